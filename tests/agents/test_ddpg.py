@@ -129,10 +129,9 @@ def _split_run(tmp_path, cfg, stop_after_checkpoints):
 
 @pytest.mark.parametrize("smooth", [0.0, 0.5])
 def test_checkpoint_resume_equals_uninterrupted_run(tmp_path, smooth):
-    # smooth_spatial > 0 draws from torch's global RNG: its state must travel in the checkpoint too;
-    # smooth_start > 0 reads the reset observations recorded so far, which must travel as well
+    # smooth_spatial > 0 draws from torch's global RNG: its state must travel in the checkpoint too
     cfg = dataclasses.replace(TOY, total_env_steps=3_200, checkpoint_interval=57, noise="ou", warmup_steps=300,
-                              updates_per_step=1.5, smooth_spatial=smooth, smooth_temporal=smooth, smooth_start=smooth)
+                              updates_per_step=1.5, smooth_spatial=smooth, smooth_temporal=smooth)
     full, hfull = train_ddpg(PointToTargetVectorEnv(8), cfg, seed=5, progress=False)
     resumed, hres = _split_run(tmp_path, cfg, stop_after_checkpoints=3)
     for k, v in weights(full).items():

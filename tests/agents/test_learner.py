@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from comfort_irl.agents.ddpg import DDPGConfig
-from comfort_irl.agents.learner import START_STATES, Adam, Learner
+from comfort_irl.agents.learner import Adam, Learner
 from comfort_irl.sim.observation import OBS_DIM, SENSOR_INDEX
 
 
@@ -89,19 +89,15 @@ def test_temporal_smoothness_pulls_consecutive_actions_together():
         assert gap() < 0.2 * before
 
 
-def test_start_term_and_range_sigma_match_autograd():
-    """The hand-written start term λ_0·mean‖μ(s₀)‖² and the per-sensor spatial σ give the
-    autograd update's numbers (31 TORCS features, range finders perturbed with their own σ)."""
-    cfg = DDPGConfig(hidden_sizes=(16, 8), smooth_temporal=0.3, smooth_spatial=0.7, smooth_sigma_range=0.5,
-                     smooth_start=2.0)
+def test_range_sigma_matches_autograd():
+    """With the per-sensor spatial σ (31 TORCS features, the range finders perturbed with their
+    own σ) the hand-written update gives the autograd update's numbers."""
+    cfg = DDPGConfig(hidden_sizes=(16, 8), smooth_temporal=0.3, smooth_spatial=0.7, smooth_sigma_range=0.5)
     torch.manual_seed(0)
     manual = Learner(cfg, OBS_DIM, 1)
     auto = Learner(cfg, OBS_DIM, 1)
-    starts = np.random.default_rng(0).standard_normal((3, OBS_DIM))
-    manual.add_start_states(starts)
     auto.load_tensors({k: v.numpy().copy() for k, v in manual.tensors().items()}, "test")
     auto.manual = False
-    assert int(auto.start_count) == 3 and torch.equal(auto.start_states[:3], torch.tensor(starts, dtype=torch.float32))
     for k in range(4):
         b = batch(D=OBS_DIM, seed=k)
         torch.manual_seed(100 + k)
@@ -123,28 +119,3 @@ def test_range_sigma_is_per_sensor_and_needs_the_torcs_sensors():
     with pytest.raises(ValueError, match="smooth_sigma_range.*31"):
         Learner(DDPGConfig(hidden_sizes=(4,), smooth_sigma_range=0.8), 5, 1)
 
-
-def test_start_term_pulls_the_first_action_to_the_initial_steering():
-    """With only the start term (critic's output weights zeroed), μ(s₀) goes to 0, the car's
-    steering before its first step; the ring keeps the last START_STATES reset observations."""
-    cfg = DDPGConfig(hidden_sizes=(16,), smooth_start=1.0, actor_lr=1e-2, action_scale=1.0)
-    torch.manual_seed(0)
-    lrn = Learner(cfg, 5, 1)
-    s0 = torch.full((1, 5), 0.7)
-    with torch.no_grad():
-        lrn.actor.net[-1].bias.fill_(0.5)  # a policy that steers at the start
-    lrn.add_start_states(s0.numpy())
-    first = lambda: float(lrn.actor.unit(s0).abs())
-    with torch.no_grad():
-        before = first()
-    for _ in range(100):
-        with torch.no_grad():
-            lrn.critic.net[-1].weight.zero_()
-        lrn.update(batch())
-    with torch.no_grad():
-        assert before > 0.3 and first() < 0.1 * before
-    lrn.add_start_states(np.arange((START_STATES + 2) * 5, dtype=np.float32).reshape(-1, 5))
-    assert int(lrn.start_count) == START_STATES + 3
-    # one row was in, so new row k went to slot (1 + k) % START_STATES: slot 0 holds row 63, slot 2 the newest
-    assert float(lrn.start_states[0, 0]) == (START_STATES - 1) * 5
-    assert float(lrn.start_states[2, 0]) == (START_STATES + 1) * 5

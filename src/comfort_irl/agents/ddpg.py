@@ -110,10 +110,6 @@ class DDPGConfig:
         0.0, "σ of the spatial perturbation on the 19 range finders track1..19 alone (normalised units; 0: smooth_sigma). "
              "A larger σ there makes the actor insensitive to the range finders, whose readings jump (e.g. 41 → 200 m in one "
              "step where a ray's hit point leaves a wall) and would jump the steering with them")
-    smooth_start: float = field(
-        0.0, "λ_0 of the start term λ_0·mean‖μ(s₀)‖² over the reset observations s₀ seen in training: CAPS's temporal "
-             "term extended to an episode's first step, whose predecessor is the car's initial steering (the centre of "
-             "the action range, 0). Without it the first action jumps from 0 to wherever the policy steers")
     obs_normalization: Literal["torcs", "identity"] = field(
         "torcs", "observation normaliser: the shared fixed TORCS scales, or identity (toy tasks)")
     total_env_steps: int = field(120_000, "stop after this many env (car) steps")
@@ -148,7 +144,6 @@ class DDPGConfig:
         need(self.grad_clip >= 0, "grad_clip", ">= 0")
         need(self.smooth_temporal >= 0 and self.smooth_spatial >= 0, "smooth_temporal", "λ_T, λ_S >= 0")
         need(self.smooth_sigma > 0, "smooth_sigma", "> 0")
-        need(self.smooth_start >= 0, "smooth_start", "λ_0 >= 0")
         need(self.smooth_sigma_range >= 0, "smooth_sigma_range", ">= 0 (0: smooth_sigma)")
         need(self.total_env_steps >= 1, "total_env_steps", ">= 1")
         need(self.time_budget_s >= 0, "time_budget_s", ">= 0")
@@ -433,8 +428,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
         "config": to_dict(cfg), "config_hash": config_hash(_learning_part(cfg)), "seed": seed,
         "reward": reward_rec, "obs_dim": obs_dim, "act_dim": act_dim, "num_envs": n,
     }
-    resumed = ckpt_stem is not None and ckpt_stem.with_suffix(".json").exists()
-    if resumed:
+    if ckpt_stem is not None and ckpt_stem.with_suffix(".json").exists():
         _load_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters)
     elapsed_before = float(counters["elapsed_s"])
     t0 = time.perf_counter()
@@ -449,8 +443,6 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
 
     obs, _ = venv.reset(seed=_segment_seed(seed, counters["segment"]))
     obs = np.asarray(obs, dtype=np.float32).reshape(n, obs_dim)
-    if not resumed:  # a checkpoint is written after its segment's reset: it holds these already
-        learner.add_start_states(normalizer(obs))
     ep = _EpisodeStats(n)
     stop_reason = None
     bar = tqdm(total=cfg.total_env_steps, initial=min(counters["env_steps"], cfg.total_env_steps), disable=not progress,
@@ -492,7 +484,6 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                     _step_info(info, "distRaced", n, ended))
             bar.update(n)
             if ended.any():
-                learner.add_start_states(normalizer(next_obs[ended]))  # SAME_STEP: the next episodes' first observations
                 rows = ep.finish(ended, term, success, counters, elapsed())
                 history.episodes.extend(rows)
                 noise.reset(ended)
@@ -531,7 +522,6 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                 ep.reset()
                 obs, _ = venv.reset(seed=_segment_seed(seed, counters["segment"]))
                 obs = np.asarray(obs, dtype=np.float32).reshape(n, obs_dim)
-                learner.add_start_states(normalizer(obs))
                 if ckpt_stem is not None:
                     counters["elapsed_s"] = elapsed()
                     _save_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters)

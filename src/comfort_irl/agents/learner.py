@@ -24,10 +24,7 @@ from torch import nn
 
 from .networks import Actor, Critic
 
-__all__ = ["Adam", "Learner", "START_STATES"]
-
-START_STATES = 64
-"""Reset observations the start term (``DDPGConfig.smooth_start``) keeps, most recent first out."""
+__all__ = ["Adam", "Learner"]
 
 
 class Adam:
@@ -177,24 +174,8 @@ class Learner:
         self.actor_opt = Adam(self.actor_view.params, cfg.actor_lr)
         self.critic_opt = Adam(self.critic_view.params, cfg.critic_lr, weight_decay=cfg.critic_weight_decay)
         self.spatial_sigma = _spatial_sigma(cfg, obs_dim)
-        # the most recent reset observations (normalised), for the start term (smooth_start)
-        self.start_states = torch.zeros(START_STATES, obs_dim)
-        self.start_count = torch.zeros((), dtype=torch.int64)
         self.target_params = [*self.actor_t_view.params, *self.critic_t_view.params]
         self.online_params = [*self.actor_view.params, *self.critic_view.params]
-
-    def add_start_states(self, obs_n: np.ndarray) -> None:
-        """Record episodes' first (normalised) observations in a ring of ``START_STATES`` rows."""
-        obs_n = np.asarray(obs_n, dtype=np.float32).reshape(-1, self.obs_dim)
-        for row in obs_n:
-            i = int(self.start_count) % START_STATES
-            self.start_states[i] = torch.from_numpy(row)
-            self.start_count += 1
-
-    def _start_batch(self) -> torch.Tensor | None:
-        if self.cfg.smooth_start <= 0 or int(self.start_count) == 0:
-            return None
-        return self.start_states[: min(int(self.start_count), START_STATES)]
 
     # -- the update
     def update(self, batch) -> None:
@@ -238,13 +219,6 @@ class Learner:
             g = (u - u_o).mul_(2.0 * lam / B)
             agrads = torch._foreach_add(agrads, self.actor_view.backward(g * (1.0 - u * u), a_ins)[0])
             agrads = torch._foreach_add(agrads, self.actor_view.backward(-g * (1.0 - u_o * u_o), o_ins)[0])
-        s0 = self._start_batch()
-        if s0 is not None:
-            # λ_0·mean‖u₀‖² over the start states: d/du₀ = 2λ_0·u₀/B₀, through tanh
-            pre0, ins0 = self.actor_view.forward(s0)
-            u0 = torch.tanh(pre0)
-            g0 = u0 * (2.0 * self.cfg.smooth_start / s0.shape[0]) * (1.0 - u0 * u0)
-            agrads = torch._foreach_add(agrads, self.actor_view.backward(g0, ins0)[0])
         self.actor_opt.step(self._clip(agrads))
 
     def _smoothness_partners(self, s: torch.Tensor, s2: torch.Tensor) -> list[tuple[float, torch.Tensor]]:
@@ -268,9 +242,6 @@ class Learner:
         actor_loss = -self.critic(s, u).mean()
         for lam, other in self._smoothness_partners(s, s2):
             actor_loss = actor_loss + lam * (u - self.actor.unit(other)).pow(2).sum(1).mean()
-        s0 = self._start_batch()
-        if s0 is not None:
-            actor_loss = actor_loss + self.cfg.smooth_start * self.actor.unit(s0).pow(2).sum(1).mean()
         agrads = list(torch.autograd.grad(actor_loss, self.actor_view.params))
         self.actor_opt.step(self._clip(agrads))
 
@@ -283,8 +254,6 @@ class Learner:
                 out[f"{name}.{k}"] = v
         out.update(self.actor_opt.state_tensors("opt_actor"))
         out.update(self.critic_opt.state_tensors("opt_critic"))
-        out["start_states"] = self.start_states
-        out["start_count"] = self.start_count
         return out
 
     def load_tensors(self, arrays: Mapping[str, np.ndarray], where: str) -> None:
@@ -307,10 +276,3 @@ class Learner:
                 raise ValueError(f"{where}: {name} weights do not match this config's networks: {exc}") from exc
         self.actor_opt.load_state_tensors(arrays, "opt_actor", where)
         self.critic_opt.load_state_tensors(arrays, "opt_critic", where)
-        for key, dst in (("start_states", self.start_states), ("start_count", self.start_count)):
-            if key not in arrays:
-                raise ValueError(f"{where}: missing tensor {key!r}")
-            val = torch.from_numpy(np.array(arrays[key])).to(dst.dtype)
-            if val.numel() != dst.numel():
-                raise ValueError(f"{where}: tensor {key!r} has shape {tuple(val.shape)}, expected {tuple(dst.shape)}")
-            dst.copy_(val.reshape(dst.shape))
