@@ -76,10 +76,10 @@ def _update_rate(ddpg_cfg, threads: int, n: int = 300) -> float:
     learner = Learner(ddpg_cfg, 31, 1)
     gen = torch.Generator().manual_seed(0)
     for _ in range(20):
-        learner.update(buf.sample(ddpg_cfg.batch_size, gen))
+        learner.update_sampled(buf, gen, ddpg_cfg.batch_size)
     t0 = time.perf_counter()
     for _ in range(n):
-        learner.update(buf.sample(ddpg_cfg.batch_size, gen))
+        learner.update_sampled(buf, gen, ddpg_cfg.batch_size)  # as in training
     rate = n / (time.perf_counter() - t0)
     torch.set_num_threads(1)
     return rate

@@ -224,3 +224,18 @@ def test_action_scale_bounds_policy_and_survives_save_load(tmp_path):
     assert np.abs(policy(big)).max() > 0.3  # it learned to push hard from far away
     policy.save(tmp_path / "p")
     np.testing.assert_array_equal(Policy.load(tmp_path / "p")(big), policy(big))
+
+
+def test_replay_checkpoint_rows_keep_the_plain_layout():
+    """Memory rows carry a learner slot and 1 - done; saved rows are [s | a | r | s' | done]."""
+    buf = ReplayBuffer(8, obs_dim=2, act_dim=1)
+    obs = np.arange(6, dtype=np.float32).reshape(3, 2)
+    buf.add(obs, np.array([[0.5], [-0.5], [0.1]]), np.array([1.0, 2.0, 3.0]), obs + 10, np.array([0.0, 1.0, 0.0]))
+    saved = buf.state_arrays()["data"]
+    assert saved.shape == (3, buf.width) == (3, 7)
+    np.testing.assert_array_equal(saved[1], [2, 3, -0.5, 2, 12, 13, 1])
+    other = ReplayBuffer(8, obs_dim=2, act_dim=1)
+    other.load_state(saved, buf.ptr, buf.size)
+    assert torch.equal(other.data, buf.data)
+    s, a, r, s2, d = other.sample(32, torch.Generator().manual_seed(0))
+    assert torch.equal(d[:, 0], (s[:, 0] == 2).float()) and torch.equal(s2, s + 10)

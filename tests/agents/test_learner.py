@@ -86,3 +86,84 @@ def test_temporal_smoothness_pulls_consecutive_actions_together():
         lrn.update((s, a, r, s2, d))
     with torch.no_grad():
         assert gap() < 0.2 * before
+
+
+@pytest.mark.parametrize("hidden,act_dim,activation,clip", [((12,), 1, "relu", 0.0), ((16, 8, 8), 2, "relu", 0.0),
+                                                            ((16, 8), 2, "tanh", 0.05), ((16, 8), 1, "relu", 0.05)])
+def test_fused_update_matches_autograd_other_shapes(hidden, act_dim, activation, clip):
+    """The fused path (batched online/target passes on views of one row tensor) for 1 and 3
+    hidden layers, a 2-D action (the slot is wider than one column) and gradient clipping."""
+    cfg = DDPGConfig(hidden_sizes=hidden, activation=activation, critic_weight_decay=0.01, tau=0.1, gamma=0.9,
+                     grad_clip=clip)
+    torch.manual_seed(0)
+    fused = Learner(cfg, 5, act_dim)
+    auto = Learner(cfg, 5, act_dim)
+    auto.load_tensors({k: v.numpy().copy() for k, v in fused.tensors().items()}, "test")
+    auto.manual = False
+    assert fused.fast and not auto.fast
+    for k in range(5):
+        s, _, r, s2, d = batch(seed=k)
+        a = torch.rand(s.shape[0], act_dim, generator=torch.Generator().manual_seed(50 + k)) * 2 - 1
+        b = (s, a, r, s2, d)
+        kept = [t.clone() for t in b]
+        fused.update(b)
+        auto.update(b)
+        assert all(torch.equal(t, u) for t, u in zip(b, kept))  # the batch is not modified
+    for (k, v), w in zip(fused.tensors().items(), auto.tensors().values()):
+        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
+
+
+def test_update_sampled_equals_update_on_sample_and_act_equals_actor():
+    from comfort_irl.agents.replay import ReplayBuffer
+
+    cfg = DDPGConfig(hidden_sizes=(16, 8), tau=0.1)
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(500, 5, 1)
+    buf.add(rng.standard_normal((300, 5)), rng.uniform(-1, 1, (300, 1)), rng.standard_normal(300),
+            rng.standard_normal((300, 5)), (rng.random(300) < 0.2).astype(np.float32))
+    torch.manual_seed(0)
+    one, two = Learner(cfg, 5, 1), Learner(cfg, 5, 1)
+    two.load_tensors({k: v.numpy().copy() for k, v in one.tensors().items()}, "test")
+    g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    for _ in range(4):
+        one.update_sampled(buf, g1, 64)
+        two.update(buf.sample(64, g2))
+    for (k, v), w in zip(one.tensors().items(), two.tensors().values()):
+        assert torch.equal(v, w), k
+    assert torch.equal(g1.get_state(), g2.get_state())
+    obs = rng.standard_normal((7, 5)).astype(np.float32)
+    with torch.no_grad():
+        ref = one.actor.unit(torch.from_numpy(obs)).numpy().astype(np.float64)
+    np.testing.assert_allclose(one.act(obs), ref, rtol=1e-6, atol=1e-7)
+    assert one.act(obs).dtype == np.float64
+
+
+def test_parameters_live_in_one_flat_tensor_and_soft_update_is_lerp():
+    cfg = DDPGConfig(hidden_sizes=(8,), tau=0.25)
+    torch.manual_seed(0)
+    lrn = Learner(cfg, 5, 1)
+    assert torch.equal(lrn.flat[0], lrn.flat[1])  # targets start as copies
+    with torch.no_grad():
+        lrn.actor.net[0].weight.add_(1.0)  # a module parameter is a view of flat
+    assert torch.equal(lrn.flat[0, :40], lrn.actor.net[0].weight.reshape(-1))
+    before = lrn.actor_target.net[0].weight.clone()
+    lrn.soft_update()
+    torch.testing.assert_close(lrn.actor_target.net[0].weight, before + 0.25)
+
+
+def test_adam_flat_step_equals_list_step():
+    torch.manual_seed(0)
+    flat_a, flat_b = torch.randn(20), None
+    flat_b = flat_a.clone()
+    pa = [flat_a[:12].view(4, 3), flat_a[12:]]
+    pb = [flat_b[:12].view(4, 3), flat_b[12:]]
+    A = Adam(pa, lr=1e-2, weight_decay=0.1, flat=flat_a)
+    Bo = Adam(pb, lr=1e-2, weight_decay=0.1)
+    for _ in range(4):
+        g = torch.randn(20)
+        A.step_flat(g)
+        Bo.step([g[:12].view(4, 3), g[12:]])
+    torch.testing.assert_close(flat_a, flat_b, rtol=1e-6, atol=1e-8)
+    assert float(A.steps[0]) == 4
+    with pytest.raises(ValueError, match="consecutive views"):
+        Adam([flat_a[12:], flat_a[:12]], lr=1e-2, flat=flat_a)

@@ -458,8 +458,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
             if cfg.warmup_random and counters["env_steps"] < cfg.warmup_steps:
                 act = rng.uniform(-1.0, 1.0, (n, act_dim))
             else:
-                with torch.no_grad():
-                    act = learner.actor.unit(torch.from_numpy(obs_n)).numpy().astype(np.float64)
+                act = learner.act(obs_n)
                 act = act + noise.sample(rng, cfg.noise_scale(counters["env_steps"]))
             act = np.clip(act, -1.0, 1.0)
             env_act = (low + (cfg.action_scale * act + 1.0) * 0.5 * (high - low)).astype(np.float32)
@@ -492,7 +491,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
             if counters["env_steps"] >= cfg.warmup_steps and buffer.size >= cfg.batch_size:
                 counters["update_credit"] += cfg.updates_per_step
                 while counters["update_credit"] >= 1.0:
-                    learner.update(buffer.sample(cfg.batch_size, sample_gen))
+                    learner.update_sampled(buffer, sample_gen, cfg.batch_size)
                     counters["updates"] += 1
                     counters["update_credit"] -= 1.0
 

@@ -36,15 +36,41 @@ class Adam:
     """
 
     def __init__(self, params: list[torch.Tensor], lr: float, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8, weight_decay: float = 0.0):
+                 eps: float = 1e-8, weight_decay: float = 0.0, flat: torch.Tensor | None = None):
         self.params = list(params)
         self.lr, self.beta1, self.beta2, self.eps, self.weight_decay = float(lr), betas[0], betas[1], float(eps), float(weight_decay)
-        self.exp_avg = [torch.zeros_like(p) for p in self.params]
-        self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
+        # flat: one contiguous 1-D tensor whose elements are ``params`` in order (each a view of
+        # it); then the state is flat too and ``step_flat`` updates everything in one kernel call
+        self.flat = flat
+        if flat is not None:
+            off = 0
+            for p in self.params:
+                if p.data_ptr() != flat[off:].data_ptr() or not p.is_contiguous():
+                    raise ValueError("Adam: params are not consecutive views of the flat tensor")
+                off += p.numel()
+            if off != flat.numel():
+                raise ValueError("Adam: params do not cover the flat tensor")
+            self.flat_exp_avg = torch.zeros_like(flat)
+            self.flat_exp_avg_sq = torch.zeros_like(flat)
+            self.exp_avg = _views(self.flat_exp_avg, self.params)
+            self.exp_avg_sq = _views(self.flat_exp_avg_sq, self.params)
+        else:
+            self.exp_avg = [torch.zeros_like(p) for p in self.params]
+            self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
         # one step counter shared by every tensor (they always step together): one increment per step
         self._step = torch.zeros((), dtype=torch.float32)
         self.steps = [self._step] * len(self.params)
         self._fused = hasattr(torch, "_fused_adam_")
+
+    def step_flat(self, grad: torch.Tensor) -> None:
+        """One step given the gradient of the whole ``flat`` tensor (same numbers as ``step``)."""
+        if not self._fused:
+            self.step(_views(grad, self.params))
+            return
+        self._step.add_(1.0)
+        torch._fused_adam_([self.flat], [grad], [self.flat_exp_avg], [self.flat_exp_avg_sq], [], [self._step],
+                           lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=self.weight_decay,
+                           eps=self.eps, amsgrad=False, maximize=False)
 
     def step(self, grads: list[torch.Tensor]) -> None:
         self._step.add_(1.0)
@@ -86,6 +112,15 @@ class Adam:
                 if val.shape != dst[i].shape:
                     raise ValueError(f"{where}: tensor {key!r} has shape {tuple(val.shape)}, expected {tuple(dst[i].shape)}")
                 dst[i].copy_(val)
+
+
+def _views(flat: torch.Tensor, like: list[torch.Tensor]) -> list[torch.Tensor]:
+    """Consecutive views of ``flat`` shaped like the tensors ``like``."""
+    out, off = [], 0
+    for t in like:
+        out.append(flat[off:off + t.numel()].view(t.shape))
+        off += t.numel()
+    return out
 
 
 class _MLPView:
@@ -135,8 +170,52 @@ class _MLPView:
         return grads, g_in
 
 
+class _Workspace:
+    """The batch tensor and every intermediate of ``Learner._update_fast`` for batch size B,
+    allocated once, with the views the update reads (so it allocates nothing)."""
+
+    def __init__(self, lrn: "Learner", B: int):
+        D, A, c = lrn.obs_dim, lrn.act_dim, lrn._cols
+        self.B = B
+        W = lrn.row_width
+        self.rows = rows = torch.zeros((B, W))
+        self.r = rows[:, c["r"]:c["r"] + 1]
+        self.not_done = rows[:, c["nd"]:c["nd"] + 1]
+        self.slot = rows[:, c["slot"]:c["slot"] + A]
+        self.u = rows[:, D:D + A]  # the action columns, overwritten by μ(s) for the actor loss
+        self.su = rows[:, :D + A]
+        a_sizes = [W_.shape[1] for W_, _ in lrn._a_pair]  # Wᵀ pairs: (2, in, out)
+        c_sizes = [W_.shape[1] for W_, _ in lrn._c_pair]
+        a_out = [W_.shape[2] for W_, _ in lrn._a_pair]
+        c_out = [W_.shape[2] for W_, _ in lrn._c_pair]
+        self.a_out = [torch.zeros((2, B, k)) for k in a_out]
+        self.c_out = [torch.zeros((2, B, k)) for k in c_out]
+        self.a_in = [rows.as_strided((2, B, D), (c["s2"], W, 1), 0)] + self.a_out[:-1]
+        self.c_in = [rows.as_strided((2, B, D + A), (c["s2"], W, 1), 0)] + self.c_out[:-1]
+        self.a_in0 = [x[0] for x in self.a_in]
+        self.c_in0 = [x[0] for x in self.c_in]
+        assert a_sizes[0] == D and c_sizes[0] == D + A
+        self.pre = self.a_out[-1]
+        self.y = torch.zeros((B, 1))
+        self.c_g = [torch.zeros((B, k)) for k in c_out]  # dL/d(output of layer i)
+        self.a_g = [torch.zeros((B, k)) for k in a_out]
+        self.c_g_t = [g.t() for g in self.c_g]
+        self.a_g_t = [g.t() for g in self.a_g]
+        self.s_h = [torch.zeros((B, k)) for k in c_out[:-1]]  # critic hidden on (s, μ(s))
+        self.s_g = [torch.zeros((B, k)) for k in c_out[:-1]]
+        self.tanh_grad = torch.zeros((B, A))
+        self.neg_inv_b = torch.tensor(-1.0 / B)
+
+
 class Learner:
-    """Actor, critic, their targets and optimisers, and one DDPG update per ``update`` call."""
+    """Actor, critic, their targets and optimisers, and one DDPG update per ``update`` call.
+
+    Storage: every weight and bias lives in one (2, P) tensor ``flat``, row 0 the online
+    networks (actor then critic, each layer's weight then bias), row 1 their targets in the
+    same places; the modules' parameters are views of it. So a soft target update is one
+    ``lerp_``, each Adam step one fused call on a contiguous slice, and each layer's
+    (online, target) weight pair is a (2, out, in) view that one ``baddbmm`` applies to two inputs.
+    """
 
     def __init__(self, cfg, obs_dim: int, act_dim: int):
         self.cfg = cfg
@@ -151,24 +230,210 @@ class Learner:
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
             p.requires_grad_(False)
         self.manual = cfg.activation in ("relu", "tanh")
+        self._pair_views = self._make_flat()
         self.actor_view = _MLPView(self.actor.net, cfg.activation)
         self.critic_view = _MLPView(self.critic.net, cfg.activation)
         self.actor_t_view = _MLPView(self.actor_target.net, cfg.activation)
         self.critic_t_view = _MLPView(self.critic_target.net, cfg.activation)
-        self.actor_opt = Adam(self.actor_view.params, cfg.actor_lr)
-        self.critic_opt = Adam(self.critic_view.params, cfg.critic_lr, weight_decay=cfg.critic_weight_decay)
-        self.target_params = [*self.actor_t_view.params, *self.critic_t_view.params]
-        self.online_params = [*self.actor_view.params, *self.critic_view.params]
+        n_actor = sum(p.numel() for p in self.actor_view.params)
+        self.actor_opt = Adam(self.actor_view.params, cfg.actor_lr, flat=self.flat[0, :n_actor])
+        self.critic_opt = Adam(self.critic_view.params, cfg.critic_lr, weight_decay=cfg.critic_weight_decay,
+                               flat=self.flat[0, n_actor:])
+        self._setup_fast(n_actor)
+
+    def _make_flat(self) -> list[list[tuple[torch.Tensor, torch.Tensor]]]:
+        """Move every parameter into ``self.flat`` (values unchanged); return, per network
+        (actor, critic), the (2, out, in) weight and (2, 1, out) bias pair views per layer."""
+        nets = ((self.actor, self.actor_target), (self.critic, self.critic_target))
+        linears = lambda m: [l for l in m.net if isinstance(l, nn.Linear)]  # noqa: E731
+        total = sum(p.numel() for net, _ in nets for p in net.parameters())
+        self.flat = torch.zeros((2, total), dtype=torch.float32)
+        pairs: list[list[tuple[torch.Tensor, torch.Tensor]]] = []
+        off = 0
+        with torch.no_grad():
+            for online, target in nets:
+                layers = []
+                for lo, lt in zip(linears(online), linears(target)):
+                    views = []
+                    for name in ("weight", "bias"):
+                        po, pt = getattr(lo, name), getattr(lt, name)
+                        k = po.numel()
+                        self.flat[0, off:off + k].copy_(po.reshape(-1))
+                        self.flat[1, off:off + k].copy_(pt.reshape(-1))
+                        po.data = self.flat[0, off:off + k].view(po.shape)
+                        pt.data = self.flat[1, off:off + k].view(pt.shape)
+                        views.append(self.flat[:, off:off + k].unflatten(1, tuple(po.shape)))
+                        off += k
+                    layers.append((views[0], views[1].unsqueeze(1)))
+                pairs.append(layers)
+        return pairs
+
+    def _setup_fast(self, n_actor: int) -> None:
+        """Views and buffers of the fused update (``_update_fast``), made once: they stay valid
+        because ``flat`` is only ever written in place."""
+        D, A = self.obs_dim, self.act_dim
+        # the replay buffer's row layout (replay.ReplayBuffer): [s | a | r | s' | slot | done]
+        self.row_width = 2 * D + 2 * A + 2
+        self._cols = {"r": D + A, "s2": D + A + 1, "slot": 2 * D + A + 1, "nd": 2 * D + 2 * A + 1}
+        (a_pairs, c_pairs) = self._pair_views
+        self._a_pair = [(W.transpose(1, 2), b) for W, b in a_pairs]  # baddbmm(b, x, Wᵀ)
+        self._c_pair = [(W.transpose(1, 2), b) for W, b in c_pairs]
+        # online weights as views of flat (plain tensors: no autograd bookkeeping, usable with out=)
+        self._a_W = [W[0] for W, _ in a_pairs]
+        self._a_Wt_b = [(W[0].t(), b[0, 0]) for W, b in a_pairs]
+        self._c_W = [W[0] for W, _ in c_pairs]
+        self._c_Wt_b = [(W[0].t(), b[0, 0]) for W, b in c_pairs]
+        self._c_W0a = c_pairs[0][0][0][:, D:]  # first critic layer, action columns (H, A)
+        self._grad_a = torch.zeros(n_actor)
+        self._grad_c = torch.zeros(self.flat.shape[1] - n_actor)
+        self._ga = _views(self._grad_a, self.actor_view.params)
+        self._gc = _views(self._grad_c, self.critic_view.params)
+        self._ws: dict[int, _Workspace] = {}
+        self._one = torch.ones(())
+        self._relu = self.cfg.activation == "relu"
+        self._act_ = torch.relu_ if self._relu else torch.tanh_
+
+    @property
+    def fast(self) -> bool:
+        """Whether ``update`` takes the fused path (ReLU/tanh, no CAPS smoothness terms)."""
+        return self.manual and self.cfg.smooth_temporal == 0 and self.cfg.smooth_spatial == 0
+
+    # -- acting
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """tanh output of the online actor (units of action_scale) for normalised float32
+        observations (N, D), as float64; the same function as ``actor.unit``."""
+        h = torch.from_numpy(obs)
+        last = len(self._a_Wt_b) - 1
+        with torch.no_grad():
+            for i, (Wt, b) in enumerate(self._a_Wt_b):
+                h = torch.addmm(b, h, Wt)
+                if i < last:
+                    self._act_(h)
+            return torch.tanh_(h).numpy().astype(np.float64)
 
     # -- the update
     def update(self, batch) -> None:
-        if self.manual:
+        """One DDPG update on ``batch`` = (s, a, r, s', done) tensors (not modified)."""
+        if self.fast:
+            s, a, r, s2, d = batch
+            rows = self._rows_for(s.shape[0])
+            D, A, c = self.obs_dim, self.act_dim, self._cols
+            rows[:, :D].copy_(s)
+            rows[:, D:D + A].copy_(a)
+            rows[:, c["r"]:c["r"] + 1].copy_(r)
+            rows[:, c["s2"]:c["s2"] + D].copy_(s2)
+            rows[:, c["nd"]:c["nd"] + 1].copy_(1.0 - d)
+            self._update_fast(rows)
+        elif self.manual:
             with torch.no_grad():
                 self._update_manual(batch)
         else:
             self._update_autograd(batch)
-        with torch.no_grad():
-            torch._foreach_lerp_(self.target_params, self.online_params, self.cfg.tau)
+        self.soft_update()
+
+    def update_sampled(self, buffer, generator: torch.Generator, batch_size: int) -> None:
+        """One DDPG update on a batch drawn from ``buffer`` (a ``replay.ReplayBuffer``), the same
+        draw and the same update as ``update(buffer.sample(batch_size, generator))``; on the fused
+        path the rows go straight into the learner's own batch tensor."""
+        if not self.fast:
+            self.update(buffer.sample(batch_size, generator))
+            return
+        if buffer.row_width != self.row_width or buffer.slot_col != self._cols["slot"]:
+            raise ValueError("Learner.update_sampled: the buffer's row layout is not the learner's")
+        rows = buffer.sample_rows(batch_size, generator, out=self._rows_for(batch_size))
+        self._update_fast(rows)
+        self.soft_update()
+
+    def soft_update(self) -> None:
+        """θ' ← θ' + τ (θ − θ') for all four networks at once."""
+        self.flat[1].lerp_(self.flat[0], self.cfg.tau)
+
+    def _rows_for(self, B: int) -> torch.Tensor:
+        return self._workspace(B).rows
+
+    def _workspace(self, B: int) -> "_Workspace":
+        ws = self._ws.get(B)
+        if ws is None:
+            ws = self._ws[B] = _Workspace(self, B)
+        return ws
+
+    def _act_grad_(self, g: torch.Tensor, h: torch.Tensor, out: torch.Tensor) -> None:
+        """out ← g · act'(pre-activation), from the activation's output h (out may be g)."""
+        if self._relu:
+            torch.ops.aten.threshold_backward.grad_input(g, h, 0.0, grad_input=out)
+        else:
+            torch.mul(g, torch.addcmul(self._one, h, h, value=-1.0), out=out)
+
+    def _backward(self, gouts: list[torch.Tensor], gouts_t: list[torch.Tensor], ins: list[torch.Tensor],
+                  Ws: list[torch.Tensor], grads: list[torch.Tensor]) -> None:
+        """Weight and bias gradients of an MLP, written into ``grads`` (views of a flat
+        gradient): gouts[-1] holds dL/d(output) on entry, gouts[i] receives dL/d(output of
+        layer i) (gouts_t: their transposes), ins[i] is layer i's input."""
+        for i in range(len(Ws) - 1, -1, -1):
+            torch.mm(gouts_t[i], ins[i], out=grads[2 * i])
+            torch.sum(gouts[i], 0, out=grads[2 * i + 1])
+            if i > 0:
+                torch.mm(gouts[i], Ws[i], out=gouts[i - 1])
+                self._act_grad_(gouts[i - 1], ins[i], gouts[i - 1])
+
+    @staticmethod
+    def _pair_forward(act_, ins: list[torch.Tensor], outs: list[torch.Tensor],
+                      pairs: list[tuple[torch.Tensor, torch.Tensor]]) -> None:
+        """Online and target MLP at once: ins[0] is (2, B, in), row 0 for the online network;
+        layer i reads ins[i] and writes outs[i] (ins[i + 1] is outs[i])."""
+        last = len(pairs) - 1
+        for i, (Wt, b) in enumerate(pairs):
+            torch.baddbmm(b, ins[i], Wt, out=outs[i])
+            if i < last:
+                act_(outs[i])
+
+    def _clip_flat(self, grad: torch.Tensor) -> None:
+        if self.cfg.grad_clip > 0:
+            norm = torch.linalg.vector_norm(grad)
+            grad.mul_(torch.clamp(self.cfg.grad_clip / (norm + 1e-6), max=1.0))
+
+    def _update_fast(self, rows: torch.Tensor) -> None:
+        """The update of ``_update_manual`` (no smoothness terms) on rows in the replay layout
+        (``rows`` is the workspace's own batch tensor), with few tensor operations and no
+        allocations: the online and target networks' forward passes on s and s' are batched
+        (``baddbmm`` on (2, B, ·) strided views of ``rows``: the critic's inputs (s, a) and
+        (s', μ'(s')) are the column windows at 0 and at s' once μ'(s') is written into the slot
+        after s'), and so is the actor's forward on s, which the actor loss needs later with
+        the same (not yet updated) actor weights; the actor loss then reuses ``rows`` with
+        μ(s) written over a, after the critic's backward is done with a. Q of the actor loss is
+        not evaluated, only its gradient. Every intermediate goes into a preallocated buffer
+        (``_Workspace``), gradients into one flat tensor per network, Adam steps once per
+        network. ``rows`` is overwritten (a and the slot)."""
+        ws = self._ws[rows.shape[0]]
+        act_ = self._act_
+        # actor and actor target on (s, s'), then critic and critic target on ((s, a), (s', μ'(s')))
+        self._pair_forward(act_, ws.a_in, ws.a_out, self._a_pair)
+        torch.tanh(ws.pre[1], out=ws.slot)
+        self._pair_forward(act_, ws.c_in, ws.c_out, self._c_pair)
+        # critic: d mean((q - y)^2) / dq with y = r + γ (1 - done) Q'(s', μ'(s'))
+        q = ws.c_out[-1]
+        torch.addcmul(ws.r, ws.not_done, q[1], value=self.cfg.gamma, out=ws.y)
+        torch.sub(q[0], ws.y, out=ws.c_g[-1]).mul_(2.0 / ws.B)
+        self._backward(ws.c_g, ws.c_g_t, ws.c_in0, self._c_W, self._gc)
+        self._clip_flat(self._grad_c)
+        self.critic_opt.step_flat(self._grad_c)
+        # actor: -mean Q(s, μ(s)) with the updated critic, through u = μ(s) = tanh(pre)
+        torch.tanh(ws.pre[0], out=ws.u)
+        h = ws.su
+        for (Wt, b), out in zip(self._c_Wt_b[:-1], ws.s_h):
+            torch.addmm(b, h, Wt, out=out)
+            h = act_(out)
+        # dQ/d(last hidden) is the last weight row; the factor -1/B comes in at the end
+        self._act_grad_(self._c_W[-1].expand(ws.B, -1), ws.s_h[-1], ws.s_g[-1])
+        for i in range(len(ws.s_h) - 1, 0, -1):
+            torch.mm(ws.s_g[i], self._c_W[i], out=ws.s_g[i - 1])
+            self._act_grad_(ws.s_g[i - 1], ws.s_h[i - 1], ws.s_g[i - 1])
+        gpre = ws.a_g[-1]
+        torch.mm(ws.s_g[0], self._c_W0a, out=gpre)
+        gpre.mul_(torch.addcmul(ws.neg_inv_b, ws.u, ws.u, value=1.0 / ws.B, out=ws.tanh_grad))  # × -(1 - u²)/B
+        self._backward(ws.a_g, ws.a_g_t, ws.a_in0, self._a_W, self._ga)
+        self._clip_flat(self._grad_a)
+        self.actor_opt.step_flat(self._grad_a)
 
     def _clip(self, grads: list[torch.Tensor]) -> list[torch.Tensor]:
         if self.cfg.grad_clip <= 0:
