@@ -239,3 +239,14 @@ def test_replay_checkpoint_rows_keep_the_plain_layout():
     assert torch.equal(other.data, buf.data)
     s, a, r, s2, d = other.sample(32, torch.Generator().manual_seed(0))
     assert torch.equal(d[:, 0], (s[:, 0] == 2).float()) and torch.equal(s2, s + 10)
+
+
+def test_replay_add_in_place_and_wrapping_paths_store_the_same_rows():
+    rng = np.random.default_rng(0)
+    obs, act, rew = rng.standard_normal((4, 2)), rng.uniform(-1, 1, (4, 1)), rng.standard_normal(4)
+    nxt, done = rng.standard_normal((4, 2)), np.array([0.0, 1.0, 0.0, 1.0], dtype=np.float32)
+    wrapped = ReplayBuffer(3, obs_dim=2, act_dim=1)
+    wrapped.add(obs, act, rew, nxt, done)  # more rows than capacity: the last 3 are kept
+    direct = ReplayBuffer(3, obs_dim=2, act_dim=1)
+    direct.add(obs[1:], act[1:], rew[1:], nxt[1:], done[1:])  # fits: written in place
+    assert torch.equal(wrapped.data, direct.data) and wrapped.ptr == direct.ptr == 0

@@ -438,12 +438,21 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
 
     obs, _ = venv.reset(seed=_segment_seed(seed, counters["segment"]))
     obs = np.asarray(obs, dtype=np.float32).reshape(n, obs_dim)
+    obs_n = normalizer(obs)
     ep = _EpisodeStats(n)
     stop_reason = None
     bar = tqdm(total=cfg.total_env_steps, initial=min(counters["env_steps"], cfg.total_env_steps), disable=not progress,
                unit="step", desc=f"ddpg seed {seed}", dynamic_ncols=True, leave=False)
     low, high = act_space.low.reshape(act_dim), act_space.high.reshape(act_dim)
     from ..vector import true_next_obs
+
+    def step_info(info, key: str, ended: np.ndarray, any_ended: bool, default: float = np.nan) -> np.ndarray:
+        # _step_info's result without its copies when no car ended (then it is info[key] itself)
+        if not any_ended and key in info:
+            val = np.asarray(info[key], dtype=np.float64)
+            if val.shape == (n,):
+                return val
+        return _step_info(info, key, n, ended, default)
 
     try:
         while True:
@@ -453,7 +462,6 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
             if cfg.time_budget_s > 0 and elapsed() >= cfg.time_budget_s:
                 stop_reason = "time_budget_s"
                 break
-            obs_n = normalizer(obs)
             # act: the action in units of action_scale, in [-1, 1] (buffer, critic and noise use it)
             if cfg.warmup_random and counters["env_steps"] < cfg.warmup_steps:
                 act = rng.uniform(-1.0, 1.0, (n, act_dim))
@@ -466,18 +474,22 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
             term = np.asarray(term, dtype=bool).reshape(n)
             trunc = np.asarray(trunc, dtype=bool).reshape(n)
             ended = term | trunc
+            any_ended = bool(ended.any())
             next_obs = np.asarray(next_obs, dtype=np.float32).reshape(n, obs_dim)
             true_next = true_next_obs(info, next_obs, ended)
-            success = _step_info(info, "success", n, ended, default=0.0) > 0.5
+            success = step_info(info, "success", ended, any_ended, default=0.0) > 0.5
             r_env = np.asarray(r_env, dtype=np.float64).reshape(n)
             r = r_env if reward is None else np.asarray(reward(obs, true_next, term, success), dtype=np.float64).reshape(n)
-            buffer.add(obs_n, act, r * cfg.reward_scale, normalizer(true_next), term.astype(np.float32))
+            # next_obs normalised is the next step's input; true_next is next_obs unless a car ended
+            next_n = normalizer(next_obs)
+            true_next_n = normalizer(true_next) if any_ended else next_n
+            buffer.add(obs_n, act, r * cfg.reward_scale, true_next_n, term.astype(np.float32))
             counters["env_steps"] += n
             counters["vector_steps"] += 1
-            ep.step(r, r_env, _step_info(info, "lat_acc_g", n, ended), _step_info(info, "lat_acc_proxy_g", n, ended),
-                    _step_info(info, "distRaced", n, ended))
+            ep.step(r, r_env, step_info(info, "lat_acc_g", ended, any_ended),
+                    step_info(info, "lat_acc_proxy_g", ended, any_ended), step_info(info, "distRaced", ended, any_ended))
             bar.update(n)
-            if ended.any():
+            if any_ended:
                 rows = ep.finish(ended, term, success, counters, elapsed())
                 history.episodes.extend(rows)
                 noise.reset(ended)
@@ -486,7 +498,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                                 ay=f"{last['max_abs_lat_acc_g']:.2f}g", refresh=False)
                 if callback is not None and any(callback({"event": "episode", **row}) for row in rows):
                     stop_reason = "callback"
-            obs = next_obs
+            obs, obs_n = next_obs, next_n
 
             if counters["env_steps"] >= cfg.warmup_steps and buffer.size >= cfg.batch_size:
                 counters["update_credit"] += cfg.updates_per_step
@@ -516,6 +528,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                 ep.reset()
                 obs, _ = venv.reset(seed=_segment_seed(seed, counters["segment"]))
                 obs = np.asarray(obs, dtype=np.float32).reshape(n, obs_dim)
+                obs_n = normalizer(obs)
                 if ckpt_stem is not None:
                     counters["elapsed_s"] = elapsed()
                     _save_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters)

@@ -37,12 +37,25 @@ class ReplayBuffer:
         self.not_done_col = 2 * D + 2 * A + 1
         self.slot_offset = self.next_obs_col  # (s, a) at column 0, (s', slot) at this column
         self.data = torch.zeros((self.capacity, self.row_width), dtype=torch.float32)
+        self._rows_np = self.data.numpy()  # the same memory
         self.ptr = 0
         self.size = 0
 
     def add(self, obs: np.ndarray, act: np.ndarray, rew: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> None:
         """Append a batch of N transitions (arrays with leading dimension N)."""
         n = obs.shape[0]
+        if n <= self.capacity - self.ptr:  # the usual case: one block of rows, written in place
+            dst = self._rows_np[self.ptr:self.ptr + n]
+            D, A = self.obs_dim, self.act_dim
+            dst[:, :D] = obs.reshape(n, D)
+            dst[:, D:D + A] = act.reshape(n, A)
+            dst[:, self.reward_col] = rew.reshape(n)
+            dst[:, self.next_obs_col:self.next_obs_col + D] = next_obs.reshape(n, D)
+            dst[:, self.slot_col:self.slot_col + A] = 0.0
+            dst[:, self.not_done_col] = 1.0 - done.reshape(n)
+            self.ptr = int((self.ptr + n) % self.capacity)
+            self.size = int(min(self.size + n, self.capacity))
+            return
         rows = np.concatenate(
             [obs.reshape(n, self.obs_dim), act.reshape(n, self.act_dim), rew.reshape(n, 1),
              next_obs.reshape(n, self.obs_dim), np.zeros((n, self.act_dim)), 1.0 - done.reshape(n, 1)], axis=1,
@@ -50,11 +63,8 @@ class ReplayBuffer:
         if n > self.capacity:
             rows = rows[-self.capacity:]
             n = self.capacity
-        if self.ptr + n <= self.capacity:  # the usual case: one contiguous block of rows
-            self.data[self.ptr:self.ptr + n] = torch.from_numpy(rows)
-        else:
-            idx = (self.ptr + np.arange(n)) % self.capacity
-            self.data[torch.from_numpy(idx)] = torch.from_numpy(rows)
+        idx = (self.ptr + np.arange(n)) % self.capacity
+        self.data[torch.from_numpy(idx)] = torch.from_numpy(rows)
         self.ptr = int((self.ptr + n) % self.capacity)
         self.size = int(min(self.size + n, self.capacity))
 
