@@ -167,3 +167,12 @@ def test_adam_flat_step_equals_list_step():
     assert float(A.steps[0]) == 4
     with pytest.raises(ValueError, match="consecutive views"):
         Adam([flat_a[12:], flat_a[:12]], lr=1e-2, flat=flat_a)
+
+
+def test_update_leaves_denormals_on():
+    """Updates flush denormals to zero internally and switch the flag off again."""
+    cfg = DDPGConfig(hidden_sizes=(8,))
+    torch.manual_seed(0)
+    lrn = Learner(cfg, 5, 1)
+    lrn.update(batch())
+    assert float(torch.tensor([1e-39]) * 1.0) > 0.0

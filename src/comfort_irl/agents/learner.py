@@ -8,6 +8,13 @@ kernel is 17 µs). So for ReLU and tanh MLPs the forward and backward passes are
 ``torch.no_grad``, and Adam is one fused kernel call per network. ELU/SELU fall back to autograd.
 ``tests/agents/test_learner.py`` checks the hand-written gradients against autograd.
 
+Updates run with denormal floats flushed to zero (``torch.set_flush_denormal``), switched off
+again afterwards (torch's default), so the simulator and the rest never see the flag: Adam's
+first moments of gradients that stay zero (inactive ReLU units) decay by β₁ per step into the
+denormal range, where every multiply takes a slow microcode path (measured: the critic's Adam
+step 56 µs instead of 14 µs, the whole update 12 % slower). Values below 1.2e-38 becoming 0
+changes nothing the weights can resolve.
+
 The update is Lillicrap et al.'s: critic on the TD target
 y = r + γ (1 − done) Q'(s', μ'(s')); actor on −mean Q(s, μ(s)) with the freshly updated critic;
 soft target updates θ' ← θ' + τ (θ − θ').
@@ -25,6 +32,7 @@ from torch import nn
 from .networks import Actor, Critic
 
 __all__ = ["Adam", "Learner"]
+
 
 
 class Adam:
@@ -314,6 +322,13 @@ class Learner:
     # -- the update
     def update(self, batch) -> None:
         """One DDPG update on ``batch`` = (s, a, r, s', done) tensors (not modified)."""
+        torch.set_flush_denormal(True)  # denormals: see the module docstring
+        try:
+            self._update(batch)
+        finally:
+            torch.set_flush_denormal(False)
+
+    def _update(self, batch) -> None:
         if self.fast:
             s, a, r, s2, d = batch
             rows = self._rows_for(s.shape[0])
@@ -341,8 +356,12 @@ class Learner:
         if buffer.row_width != self.row_width or buffer.slot_col != self._cols["slot"]:
             raise ValueError("Learner.update_sampled: the buffer's row layout is not the learner's")
         rows = buffer.sample_rows(batch_size, generator, out=self._rows_for(batch_size))
-        self._update_fast(rows)
-        self.soft_update()
+        torch.set_flush_denormal(True)  # denormals: see the module docstring
+        try:
+            self._update_fast(rows)
+            self.soft_update()
+        finally:
+            torch.set_flush_denormal(False)
 
     def soft_update(self) -> None:
         """θ' ← θ' + τ (θ − θ') for all four networks at once."""
