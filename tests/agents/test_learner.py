@@ -131,6 +131,14 @@ def test_update_sampled_equals_update_on_sample_and_act_equals_actor():
     for (k, v), w in zip(one.tensors().items(), two.tensors().values()):
         assert torch.equal(v, w), k
     assert torch.equal(g1.get_state(), g2.get_state())
+    one.update_sampled(buf, g1, 64, count=3)  # three batches from one draw
+    for _ in range(3):
+        two.update_sampled(buf, g2, 64)
+    for (k, v), w in zip(one.tensors().items(), two.tensors().values()):
+        assert torch.equal(v, w), k
+    assert torch.equal(g1.get_state(), g2.get_state())
+    one.update_sampled(buf, g1, 64, count=0)
+    assert torch.equal(g1.get_state(), g2.get_state())
     obs = rng.standard_normal((7, 5)).astype(np.float32)
     with torch.no_grad():
         ref = one.actor.unit(torch.from_numpy(obs)).numpy().astype(np.float64)

@@ -502,10 +502,12 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
 
             if counters["env_steps"] >= cfg.warmup_steps and buffer.size >= cfg.batch_size:
                 counters["update_credit"] += cfg.updates_per_step
+                due = 0
                 while counters["update_credit"] >= 1.0:
-                    learner.update_sampled(buffer, sample_gen, cfg.batch_size)
-                    counters["updates"] += 1
+                    due += 1
                     counters["update_credit"] -= 1.0
+                learner.update_sampled(buffer, sample_gen, cfg.batch_size, due)  # one draw for all of them
+                counters["updates"] += due
 
             if evaluator is not None and cfg.eval_interval > 0 and counters["env_steps"] >= counters["next_eval"]:
                 counters["next_eval"] += cfg.eval_interval * max(1, math.ceil(

@@ -182,11 +182,13 @@ class _Workspace:
     """The batch tensor and every intermediate of ``Learner._update_fast`` for batch size B,
     allocated once, with the views the update reads (so it allocates nothing)."""
 
-    def __init__(self, lrn: "Learner", B: int):
+    def __init__(self, lrn: "Learner", B: int, rows: torch.Tensor | None = None):
         D, A, c = lrn.obs_dim, lrn.act_dim, lrn._cols
         self.B = B
         W = lrn.row_width
-        self.rows = rows = torch.zeros((B, W))
+        self.rows = rows = torch.zeros((B, W)) if rows is None else rows
+        assert rows.shape == (B, W) and rows.is_contiguous()
+        so = rows.storage_offset()
         self.r = rows[:, c["r"]:c["r"] + 1]
         self.not_done = rows[:, c["nd"]:c["nd"] + 1]
         self.slot = rows[:, c["slot"]:c["slot"] + A]
@@ -198,8 +200,8 @@ class _Workspace:
         c_out = [W_.shape[2] for W_, _ in lrn._c_pair]
         self.a_out = [torch.zeros((2, B, k)) for k in a_out]
         self.c_out = [torch.zeros((2, B, k)) for k in c_out]
-        self.a_in = [rows.as_strided((2, B, D), (c["s2"], W, 1), 0)] + self.a_out[:-1]
-        self.c_in = [rows.as_strided((2, B, D + A), (c["s2"], W, 1), 0)] + self.c_out[:-1]
+        self.a_in = [rows.as_strided((2, B, D), (c["s2"], W, 1), so)] + self.a_out[:-1]
+        self.c_in = [rows.as_strided((2, B, D + A), (c["s2"], W, 1), so)] + self.c_out[:-1]
         self.a_in0 = [x[0] for x in self.a_in]
         self.c_in0 = [x[0] for x in self.c_in]
         assert a_sizes[0] == D and c_sizes[0] == D + A
@@ -292,11 +294,13 @@ class Learner:
         self._c_W = [W[0] for W, _ in c_pairs]
         self._c_Wt_b = [(W[0].t(), b[0, 0]) for W, b in c_pairs]
         self._c_W0a = c_pairs[0][0][0][:, D:]  # first critic layer, action columns (H, A)
+        self._a_np = [(Wt.numpy(), b.numpy()) for Wt, b in self._a_Wt_b]  # the same memory
         self._grad_a = torch.zeros(n_actor)
         self._grad_c = torch.zeros(self.flat.shape[1] - n_actor)
         self._ga = _views(self._grad_a, self.actor_view.params)
         self._gc = _views(self._grad_c, self.critic_view.params)
         self._ws: dict[int, _Workspace] = {}
+        self._multi: dict[tuple[int, int], tuple[torch.Tensor, list[_Workspace]]] = {}
         self._one = torch.ones(())
         self._relu = self.cfg.activation == "relu"
         self._act_ = torch.relu_ if self._relu else torch.tanh_
@@ -309,15 +313,20 @@ class Learner:
     # -- acting
     def act(self, obs: np.ndarray) -> np.ndarray:
         """tanh output of the online actor (units of action_scale) for normalised float32
-        observations (N, D), as float64; the same function as ``actor.unit``."""
-        h = torch.from_numpy(obs)
-        last = len(self._a_Wt_b) - 1
-        with torch.no_grad():
-            for i, (Wt, b) in enumerate(self._a_Wt_b):
-                h = torch.addmm(b, h, Wt)
-                if i < last:
-                    self._act_(h)
-            return torch.tanh_(h).numpy().astype(np.float64)
+        observations (N, D), as float64; the same function as ``actor.unit`` (up to float
+        rounding: another BLAS)."""
+        # NumPy on views of flat: for a handful of rows it has less overhead per layer than torch
+        h = np.asarray(obs, dtype=np.float32)
+        last = len(self._a_np) - 1
+        for i, (Wt, b) in enumerate(self._a_np):
+            h = h @ Wt
+            h += b
+            if i < last:
+                if self._relu:
+                    np.maximum(h, 0.0, out=h)
+                else:
+                    np.tanh(h, out=h)
+        return np.tanh(h, out=h).astype(np.float64)
 
     # -- the update
     def update(self, batch) -> None:
@@ -338,7 +347,7 @@ class Learner:
             rows[:, c["r"]:c["r"] + 1].copy_(r)
             rows[:, c["s2"]:c["s2"] + D].copy_(s2)
             rows[:, c["nd"]:c["nd"] + 1].copy_(1.0 - d)
-            self._update_fast(rows)
+            self._update_fast(self._ws[s.shape[0]])
         elif self.manual:
             with torch.no_grad():
                 self._update_manual(batch)
@@ -346,20 +355,33 @@ class Learner:
             self._update_autograd(batch)
         self.soft_update()
 
-    def update_sampled(self, buffer, generator: torch.Generator, batch_size: int) -> None:
-        """One DDPG update on a batch drawn from ``buffer`` (a ``replay.ReplayBuffer``), the same
-        draw and the same update as ``update(buffer.sample(batch_size, generator))``; on the fused
-        path the rows go straight into the learner's own batch tensor."""
+    def update_sampled(self, buffer, generator: torch.Generator, batch_size: int, count: int = 1) -> None:
+        """``count`` DDPG updates, one after the other, each on a batch drawn from ``buffer`` (a
+        ``replay.ReplayBuffer``): the same draws and the same updates as ``count`` calls of
+        ``update(buffer.sample(batch_size, generator))``. On the fused path the rows of all
+        ``count`` batches are drawn with one ``randint`` (torch draws a long index vector
+        element by element from the generator, so it equals ``count`` short ones in a row; a
+        test checks this) and one ``index_select``, straight into the learner's batch tensors."""
         if not self.fast:
-            self.update(buffer.sample(batch_size, generator))
+            for _ in range(count):
+                self.update(buffer.sample(batch_size, generator))
+            return
+        if count < 1:
             return
         if buffer.row_width != self.row_width or buffer.slot_col != self._cols["slot"]:
             raise ValueError("Learner.update_sampled: the buffer's row layout is not the learner's")
-        rows = buffer.sample_rows(batch_size, generator, out=self._rows_for(batch_size))
+        key = (batch_size, count)
+        if key not in self._multi:
+            rows = torch.zeros((count * batch_size, self.row_width))
+            self._multi[key] = (rows, [_Workspace(self, batch_size, rows[k * batch_size:(k + 1) * batch_size])
+                                       for k in range(count)])
+        rows, spaces = self._multi[key]
+        buffer.sample_rows(count * batch_size, generator, out=rows)
         torch.set_flush_denormal(True)  # denormals: see the module docstring
         try:
-            self._update_fast(rows)
-            self.soft_update()
+            for ws in spaces:
+                self._update_fast(ws)
+                self.soft_update()
         finally:
             torch.set_flush_denormal(False)
 
@@ -411,9 +433,9 @@ class Learner:
             norm = torch.linalg.vector_norm(grad)
             grad.mul_(torch.clamp(self.cfg.grad_clip / (norm + 1e-6), max=1.0))
 
-    def _update_fast(self, rows: torch.Tensor) -> None:
-        """The update of ``_update_manual`` (no smoothness terms) on rows in the replay layout
-        (``rows`` is the workspace's own batch tensor), with few tensor operations and no
+    def _update_fast(self, ws: "_Workspace") -> None:
+        """The update of ``_update_manual`` (no smoothness terms) on the rows ``ws.rows`` in the
+        replay layout, with few tensor operations and no
         allocations: the online and target networks' forward passes on s and s' are batched
         (``baddbmm`` on (2, B, ·) strided views of ``rows``: the critic's inputs (s, a) and
         (s', μ'(s')) are the column windows at 0 and at s' once μ'(s') is written into the slot
@@ -422,8 +444,7 @@ class Learner:
         μ(s) written over a, after the critic's backward is done with a. Q of the actor loss is
         not evaluated, only its gradient. Every intermediate goes into a preallocated buffer
         (``_Workspace``), gradients into one flat tensor per network, Adam steps once per
-        network. ``rows`` is overwritten (a and the slot)."""
-        ws = self._ws[rows.shape[0]]
+        network. The rows are overwritten (a and the slot)."""
         act_ = self._act_
         # actor and actor target on (s, s'), then critic and critic target on ((s, a), (s', μ'(s')))
         self._pair_forward(act_, ws.a_in, ws.a_out, self._a_pair)
@@ -440,8 +461,10 @@ class Learner:
         torch.tanh(ws.pre[0], out=ws.u)
         h = ws.su
         for (Wt, b), out in zip(self._c_Wt_b[:-1], ws.s_h):
-            torch.addmm(b, h, Wt, out=out)
-            h = act_(out)
+            if self._relu:
+                h = torch._addmm_activation(b, h, Wt, out=out)  # relu(addmm) in one call
+            else:
+                h = act_(torch.addmm(b, h, Wt, out=out))
         # dQ/d(last hidden) is the last weight row; the factor -1/B comes in at the end
         self._act_grad_(self._c_W[-1].expand(ws.B, -1), ws.s_h[-1], ws.s_g[-1])
         for i in range(len(ws.s_h) - 1, 0, -1):
