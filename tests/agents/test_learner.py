@@ -184,3 +184,36 @@ def test_update_leaves_denormals_on():
     lrn = Learner(cfg, 5, 1)
     lrn.update(batch())
     assert float(torch.tensor([1e-39]) * 1.0) > 0.0
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_adam_flat_grad_scale_and_external_count(fused):
+    """step_flat(grad, count=False, grad_scale=s) after the caller's own increment is a step on grad / s."""
+    torch.manual_seed(0)
+    flat_a = torch.randn(10)
+    flat_b = flat_a.clone()
+    A = Adam([flat_a], lr=1e-2, weight_decay=0.1, flat=flat_a)
+    Bo = Adam([flat_b], lr=1e-2, weight_decay=0.1)
+    A._fused = fused and A._fused
+    for _ in range(3):
+        g = torch.randn(10)
+        A._step.add_(1.0)
+        A.step_flat(g * 3.0, count=False, grad_scale=torch.tensor(3.0))
+        Bo.step([g])
+    torch.testing.assert_close(flat_a, flat_b, rtol=1e-6, atol=1e-7)
+    assert float(A.steps[0]) == 3
+
+
+def test_fused_update_with_unfused_adam_matches_autograd():
+    cfg = DDPGConfig(hidden_sizes=(16, 8), critic_weight_decay=0.01, tau=0.1, gamma=0.9)
+    torch.manual_seed(0)
+    fused = Learner(cfg, 5, 1)
+    auto = Learner(cfg, 5, 1)
+    auto.load_tensors({k: v.numpy().copy() for k, v in fused.tensors().items()}, "test")
+    auto.manual = False
+    fused.actor_opt._fused = fused.critic_opt._fused = False  # the _foreach fallback
+    for k in range(3):
+        fused.update(batch(seed=k))
+        auto.update(batch(seed=k))
+    for (k, v), w in zip(fused.tensors().items(), auto.tensors().values()):
+        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)

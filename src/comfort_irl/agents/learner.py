@@ -70,15 +70,23 @@ class Adam:
         self.steps = [self._step] * len(self.params)
         self._fused = hasattr(torch, "_fused_adam_")
 
-    def step_flat(self, grad: torch.Tensor) -> None:
-        """One step given the gradient of the whole ``flat`` tensor (same numbers as ``step``)."""
+    def step_flat(self, grad: torch.Tensor, count: bool = True, grad_scale: torch.Tensor | None = None) -> None:
+        """One step given the gradient of the whole ``flat`` tensor (same numbers as ``step``).
+        ``count=False``: the caller has already incremented the step counter (``_step``).
+        ``grad_scale``: the gradient is ``grad / grad_scale`` (the fused kernel divides before
+        anything else; ``grad`` may be overwritten)."""
         if not self._fused:
+            if grad_scale is not None:
+                grad = grad / grad_scale
+            if not count:
+                self._step.sub_(1.0)  # step() increments it again
             self.step(_views(grad, self.params))
             return
-        self._step.add_(1.0)
+        if count:
+            self._step.add_(1.0)
         torch._fused_adam_([self.flat], [grad], [self.flat_exp_avg], [self.flat_exp_avg_sq], [], [self._step],
                            lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=self.weight_decay,
-                           eps=self.eps, amsgrad=False, maximize=False)
+                           eps=self.eps, amsgrad=False, maximize=False, grad_scale=grad_scale, found_inf=None)
 
     def step(self, grads: list[torch.Tensor]) -> None:
         self._step.add_(1.0)
@@ -88,15 +96,16 @@ class Adam:
                                amsgrad=False, maximize=False)
             return
         t = float(self.steps[0])
-        if self.weight_decay:
-            grads = torch._foreach_add(grads, self.params, alpha=self.weight_decay)
-        torch._foreach_lerp_(self.exp_avg, grads, 1.0 - self.beta1)
-        torch._foreach_mul_(self.exp_avg_sq, self.beta2)
-        torch._foreach_addcmul_(self.exp_avg_sq, grads, grads, value=1.0 - self.beta2)
-        denom = torch._foreach_sqrt(self.exp_avg_sq)
-        torch._foreach_div_(denom, math.sqrt(1.0 - self.beta2**t))
-        torch._foreach_add_(denom, self.eps)
-        torch._foreach_addcdiv_(self.params, self.exp_avg, denom, value=-self.lr / (1.0 - self.beta1**t))
+        with torch.no_grad():  # params may be module parameters
+            if self.weight_decay:
+                grads = torch._foreach_add(grads, self.params, alpha=self.weight_decay)
+            torch._foreach_lerp_(self.exp_avg, grads, 1.0 - self.beta1)
+            torch._foreach_mul_(self.exp_avg_sq, self.beta2)
+            torch._foreach_addcmul_(self.exp_avg_sq, grads, grads, value=1.0 - self.beta2)
+            denom = torch._foreach_sqrt(self.exp_avg_sq)
+            torch._foreach_div_(denom, math.sqrt(1.0 - self.beta2**t))
+            torch._foreach_add_(denom, self.eps)
+            torch._foreach_addcdiv_(self.params, self.exp_avg, denom, value=-self.lr / (1.0 - self.beta1**t))
 
     def state_tensors(self, prefix: str) -> dict[str, torch.Tensor]:
         out = {}
@@ -205,7 +214,10 @@ class _Workspace:
         self.a_in0 = [x[0] for x in self.a_in]
         self.c_in0 = [x[0] for x in self.c_in]
         assert a_sizes[0] == D and c_sizes[0] == D + A
-        self.pre = self.a_out[-1]
+        self.pre = self.a_out[-1].unbind(0)  # (online, target) pre-tanh actor outputs
+        self.q = self.c_out[-1].unbind(0)  # Q(s, a), Q'(s', μ'(s'))
+        self.last_w = lrn._c_W[-1].expand(B, -1)  # dQ/d(last hidden) per row (a view: stays current)
+        self.half_b = torch.tensor(B / 2.0)
         self.y = torch.zeros((B, 1))
         self.c_g = [torch.zeros((B, k)) for k in c_out]  # dL/d(output of layer i)
         self.a_g = [torch.zeros((B, k)) for k in a_out]
@@ -250,6 +262,7 @@ class Learner:
         self.critic_opt = Adam(self.critic_view.params, cfg.critic_lr, weight_decay=cfg.critic_weight_decay,
                                flat=self.flat[0, n_actor:])
         self._setup_fast(n_actor)
+        self._steps = [self.critic_opt._step, self.actor_opt._step]
 
     def _make_flat(self) -> list[list[tuple[torch.Tensor, torch.Tensor]]]:
         """Move every parameter into ``self.flat`` (values unchanged); return, per network
@@ -448,17 +461,21 @@ class Learner:
         act_ = self._act_
         # actor and actor target on (s, s'), then critic and critic target on ((s, a), (s', μ'(s')))
         self._pair_forward(act_, ws.a_in, ws.a_out, self._a_pair)
-        torch.tanh(ws.pre[1], out=ws.slot)
+        torch.tanh(ws.pre[1], out=ws.slot)  # μ'(s') into the slot after s'
         self._pair_forward(act_, ws.c_in, ws.c_out, self._c_pair)
         # critic: d mean((q - y)^2) / dq with y = r + γ (1 - done) Q'(s', μ'(s'))
-        q = ws.c_out[-1]
-        torch.addcmul(ws.r, ws.not_done, q[1], value=self.cfg.gamma, out=ws.y)
-        torch.sub(q[0], ws.y, out=ws.c_g[-1]).mul_(2.0 / ws.B)
+        torch.addcmul(ws.r, ws.not_done, ws.q[1], value=self.cfg.gamma, out=ws.y)
+        torch.sub(ws.q[0], ws.y, out=ws.c_g[-1])  # (B/2) d mean((q - y)^2) / dq: Adam divides by B/2
         self._backward(ws.c_g, ws.c_g_t, ws.c_in0, self._c_W, self._gc)
-        self._clip_flat(self._grad_c)
-        self.critic_opt.step_flat(self._grad_c)
+        torch._foreach_add_(self._steps, 1.0)  # both optimisers' step counters at once
+        if self.cfg.grad_clip > 0:
+            self._grad_c.div_(ws.half_b)
+            self._clip_flat(self._grad_c)
+            self.critic_opt.step_flat(self._grad_c, count=False)
+        else:
+            self.critic_opt.step_flat(self._grad_c, count=False, grad_scale=ws.half_b)
         # actor: -mean Q(s, μ(s)) with the updated critic, through u = μ(s) = tanh(pre)
-        torch.tanh(ws.pre[0], out=ws.u)
+        torch.tanh(ws.pre[0], out=ws.u)  # μ(s) over a
         h = ws.su
         for (Wt, b), out in zip(self._c_Wt_b[:-1], ws.s_h):
             if self._relu:
@@ -466,7 +483,7 @@ class Learner:
             else:
                 h = act_(torch.addmm(b, h, Wt, out=out))
         # dQ/d(last hidden) is the last weight row; the factor -1/B comes in at the end
-        self._act_grad_(self._c_W[-1].expand(ws.B, -1), ws.s_h[-1], ws.s_g[-1])
+        self._act_grad_(ws.last_w, ws.s_h[-1], ws.s_g[-1])
         for i in range(len(ws.s_h) - 1, 0, -1):
             torch.mm(ws.s_g[i], self._c_W[i], out=ws.s_g[i - 1])
             self._act_grad_(ws.s_g[i - 1], ws.s_h[i - 1], ws.s_g[i - 1])
@@ -475,7 +492,7 @@ class Learner:
         gpre.mul_(torch.addcmul(ws.neg_inv_b, ws.u, ws.u, value=1.0 / ws.B, out=ws.tanh_grad))  # × -(1 - u²)/B
         self._backward(ws.a_g, ws.a_g_t, ws.a_in0, self._a_W, self._ga)
         self._clip_flat(self._grad_a)
-        self.actor_opt.step_flat(self._grad_a)
+        self.actor_opt.step_flat(self._grad_a, count=False)
 
     def _clip(self, grads: list[torch.Tensor]) -> list[torch.Tensor]:
         if self.cfg.grad_clip <= 0:
