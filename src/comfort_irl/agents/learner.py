@@ -4,9 +4,18 @@ Updates are the bottleneck of DDPG here (SPEC, "Notes that save time"). For MLPs
 the cost is per-operation overhead, not arithmetic: autograd's graph bookkeeping and
 ``torch.optim.Adam.step``'s Python wrapper (profiled: ~0.4 ms per step, of which the fused
 kernel is 17 µs). So for ReLU and tanh MLPs the forward and backward passes are written out
-(``addmm``/``mm`` per layer, the activation derivative from the saved activations) under
-``torch.no_grad``, and Adam is one fused kernel call per network. ELU/SELU fall back to autograd.
+(``addmm``/``mm`` per layer, the activation derivative from the saved activations), and Adam is
+one fused kernel call per network. ELU/SELU fall back to autograd.
 ``tests/agents/test_learner.py`` checks the hand-written gradients against autograd.
+
+Without the CAPS smoothness terms the update takes a fused path (``Learner._update_fast``) that
+cuts the operation count further (~50 tensor calls per update, all into preallocated buffers):
+weights live in one (2, P) tensor, online row and target row, so each (online, target) layer
+pair is one ``baddbmm`` over strided views of the sampled replay rows, the soft update is one
+``lerp_`` and each Adam step one fused call on a contiguous slice; the actor's forward on s rides
+along with the target actor's on s' (same weights as when the actor loss needs it); the critic
+never sees a ``torch.cat`` (μ'(s') and later μ(s) are written into the batch rows beside s' and
+s); all batches of a vector step come from one draw.
 
 Updates run with denormal floats flushed to zero (``torch.set_flush_denormal``), switched off
 again afterwards (torch's default), so the simulator and the rest never see the flag: Adam's
