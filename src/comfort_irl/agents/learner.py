@@ -4,9 +4,25 @@ Updates are the bottleneck of DDPG here (SPEC, "Notes that save time"). For MLPs
 the cost is per-operation overhead, not arithmetic: autograd's graph bookkeeping and
 ``torch.optim.Adam.step``'s Python wrapper (profiled: ~0.4 ms per step, of which the fused
 kernel is 17 µs). So for ReLU and tanh MLPs the forward and backward passes are written out
-(``addmm``/``mm`` per layer, the activation derivative from the saved activations) under
-``torch.no_grad``, and Adam is one fused kernel call per network. ELU/SELU fall back to autograd.
+(``addmm``/``mm`` per layer, the activation derivative from the saved activations), and Adam is
+one fused kernel call per network. ELU/SELU fall back to autograd.
 ``tests/agents/test_learner.py`` checks the hand-written gradients against autograd.
+
+Without the CAPS smoothness terms the update takes a fused path (``Learner._update_fast``) that
+cuts the operation count further (~50 tensor calls per update, all into preallocated buffers):
+weights live in one (2, P) tensor, online row and target row, so each (online, target) layer
+pair is one ``baddbmm`` over strided views of the sampled replay rows, the soft update is one
+``lerp_`` and each Adam step one fused call on a contiguous slice; the actor's forward on s rides
+along with the target actor's on s' (same weights as when the actor loss needs it); the critic
+never sees a ``torch.cat`` (μ'(s') and later μ(s) are written into the batch rows beside s' and
+s); all batches of a vector step come from one draw.
+
+Updates run with denormal floats flushed to zero (``torch.set_flush_denormal``), switched off
+again afterwards (torch's default), so the simulator and the rest never see the flag: Adam's
+first moments of gradients that stay zero (inactive ReLU units) decay by β₁ per step into the
+denormal range, where every multiply takes a slow microcode path (measured: the critic's Adam
+step 56 µs instead of 14 µs, the whole update 12 % slower). Values below 1.2e-38 becoming 0
+changes nothing the weights can resolve.
 
 The update is Lillicrap et al.'s: critic on the TD target
 y = r + γ (1 − done) Q'(s', μ'(s')); actor on −mean Q(s, μ(s)) with the freshly updated critic;
@@ -27,6 +43,7 @@ from .networks import Actor, Critic
 __all__ = ["Adam", "Learner"]
 
 
+
 class Adam:
     """Adam (Kingma & Ba) over a fixed list of tensors, given the gradients explicitly.
 
@@ -36,15 +53,49 @@ class Adam:
     """
 
     def __init__(self, params: list[torch.Tensor], lr: float, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8, weight_decay: float = 0.0):
+                 eps: float = 1e-8, weight_decay: float = 0.0, flat: torch.Tensor | None = None):
         self.params = list(params)
         self.lr, self.beta1, self.beta2, self.eps, self.weight_decay = float(lr), betas[0], betas[1], float(eps), float(weight_decay)
-        self.exp_avg = [torch.zeros_like(p) for p in self.params]
-        self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
+        # flat: one contiguous 1-D tensor whose elements are ``params`` in order (each a view of
+        # it); then the state is flat too and ``step_flat`` updates everything in one kernel call
+        self.flat = flat
+        if flat is not None:
+            off = 0
+            for p in self.params:
+                if p.data_ptr() != flat[off:].data_ptr() or not p.is_contiguous():
+                    raise ValueError("Adam: params are not consecutive views of the flat tensor")
+                off += p.numel()
+            if off != flat.numel():
+                raise ValueError("Adam: params do not cover the flat tensor")
+            self.flat_exp_avg = torch.zeros_like(flat)
+            self.flat_exp_avg_sq = torch.zeros_like(flat)
+            self.exp_avg = _views(self.flat_exp_avg, self.params)
+            self.exp_avg_sq = _views(self.flat_exp_avg_sq, self.params)
+        else:
+            self.exp_avg = [torch.zeros_like(p) for p in self.params]
+            self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
         # one step counter shared by every tensor (they always step together): one increment per step
         self._step = torch.zeros((), dtype=torch.float32)
         self.steps = [self._step] * len(self.params)
         self._fused = hasattr(torch, "_fused_adam_")
+
+    def step_flat(self, grad: torch.Tensor, count: bool = True, grad_scale: torch.Tensor | None = None) -> None:
+        """One step given the gradient of the whole ``flat`` tensor (same numbers as ``step``).
+        ``count=False``: the caller has already incremented the step counter (``_step``).
+        ``grad_scale``: the gradient is ``grad / grad_scale`` (the fused kernel divides before
+        anything else; ``grad`` may be overwritten)."""
+        if not self._fused:
+            if grad_scale is not None:
+                grad = grad / grad_scale
+            if not count:
+                self._step.sub_(1.0)  # step() increments it again
+            self.step(_views(grad, self.params))
+            return
+        if count:
+            self._step.add_(1.0)
+        torch._fused_adam_([self.flat], [grad], [self.flat_exp_avg], [self.flat_exp_avg_sq], [], [self._step],
+                           lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=self.weight_decay,
+                           eps=self.eps, amsgrad=False, maximize=False, grad_scale=grad_scale, found_inf=None)
 
     def step(self, grads: list[torch.Tensor]) -> None:
         self._step.add_(1.0)
@@ -54,15 +105,16 @@ class Adam:
                                amsgrad=False, maximize=False)
             return
         t = float(self.steps[0])
-        if self.weight_decay:
-            grads = torch._foreach_add(grads, self.params, alpha=self.weight_decay)
-        torch._foreach_lerp_(self.exp_avg, grads, 1.0 - self.beta1)
-        torch._foreach_mul_(self.exp_avg_sq, self.beta2)
-        torch._foreach_addcmul_(self.exp_avg_sq, grads, grads, value=1.0 - self.beta2)
-        denom = torch._foreach_sqrt(self.exp_avg_sq)
-        torch._foreach_div_(denom, math.sqrt(1.0 - self.beta2**t))
-        torch._foreach_add_(denom, self.eps)
-        torch._foreach_addcdiv_(self.params, self.exp_avg, denom, value=-self.lr / (1.0 - self.beta1**t))
+        with torch.no_grad():  # params may be module parameters
+            if self.weight_decay:
+                grads = torch._foreach_add(grads, self.params, alpha=self.weight_decay)
+            torch._foreach_lerp_(self.exp_avg, grads, 1.0 - self.beta1)
+            torch._foreach_mul_(self.exp_avg_sq, self.beta2)
+            torch._foreach_addcmul_(self.exp_avg_sq, grads, grads, value=1.0 - self.beta2)
+            denom = torch._foreach_sqrt(self.exp_avg_sq)
+            torch._foreach_div_(denom, math.sqrt(1.0 - self.beta2**t))
+            torch._foreach_add_(denom, self.eps)
+            torch._foreach_addcdiv_(self.params, self.exp_avg, denom, value=-self.lr / (1.0 - self.beta1**t))
 
     def state_tensors(self, prefix: str) -> dict[str, torch.Tensor]:
         out = {}
@@ -86,6 +138,15 @@ class Adam:
                 if val.shape != dst[i].shape:
                     raise ValueError(f"{where}: tensor {key!r} has shape {tuple(val.shape)}, expected {tuple(dst[i].shape)}")
                 dst[i].copy_(val)
+
+
+def _views(flat: torch.Tensor, like: list[torch.Tensor]) -> list[torch.Tensor]:
+    """Consecutive views of ``flat`` shaped like the tensors ``like``."""
+    out, off = [], 0
+    for t in like:
+        out.append(flat[off:off + t.numel()].view(t.shape))
+        off += t.numel()
+    return out
 
 
 class _MLPView:
@@ -151,8 +212,57 @@ def _spatial_sigma(cfg, obs_dim: int) -> float | torch.Tensor:
     return sigma
 
 
+class _Workspace:
+    """The batch tensor and every intermediate of ``Learner._update_fast`` for batch size B,
+    allocated once, with the views the update reads (so it allocates nothing)."""
+
+    def __init__(self, lrn: "Learner", B: int, rows: torch.Tensor | None = None):
+        D, A, c = lrn.obs_dim, lrn.act_dim, lrn._cols
+        self.B = B
+        W = lrn.row_width
+        self.rows = rows = torch.zeros((B, W)) if rows is None else rows
+        assert rows.shape == (B, W) and rows.is_contiguous()
+        so = rows.storage_offset()
+        self.r = rows[:, c["r"]:c["r"] + 1]
+        self.not_done = rows[:, c["nd"]:c["nd"] + 1]
+        self.slot = rows[:, c["slot"]:c["slot"] + A]
+        self.u = rows[:, D:D + A]  # the action columns, overwritten by μ(s) for the actor loss
+        self.su = rows[:, :D + A]
+        a_sizes = [W_.shape[1] for W_, _ in lrn._a_pair]  # Wᵀ pairs: (2, in, out)
+        c_sizes = [W_.shape[1] for W_, _ in lrn._c_pair]
+        a_out = [W_.shape[2] for W_, _ in lrn._a_pair]
+        c_out = [W_.shape[2] for W_, _ in lrn._c_pair]
+        self.a_out = [torch.zeros((2, B, k)) for k in a_out]
+        self.c_out = [torch.zeros((2, B, k)) for k in c_out]
+        self.a_in = [rows.as_strided((2, B, D), (c["s2"], W, 1), so)] + self.a_out[:-1]
+        self.c_in = [rows.as_strided((2, B, D + A), (c["s2"], W, 1), so)] + self.c_out[:-1]
+        self.a_in0 = [x[0] for x in self.a_in]
+        self.c_in0 = [x[0] for x in self.c_in]
+        assert a_sizes[0] == D and c_sizes[0] == D + A
+        self.pre = self.a_out[-1].unbind(0)  # (online, target) pre-tanh actor outputs
+        self.q = self.c_out[-1].unbind(0)  # Q(s, a), Q'(s', μ'(s'))
+        self.last_w = lrn._c_W[-1].expand(B, -1)  # dQ/d(last hidden) per row (a view: stays current)
+        self.half_b = torch.tensor(B / 2.0)
+        self.y = torch.zeros((B, 1))
+        self.c_g = [torch.zeros((B, k)) for k in c_out]  # dL/d(output of layer i)
+        self.a_g = [torch.zeros((B, k)) for k in a_out]
+        self.c_g_t = [g.t() for g in self.c_g]
+        self.a_g_t = [g.t() for g in self.a_g]
+        self.s_h = [torch.zeros((B, k)) for k in c_out[:-1]]  # critic hidden on (s, μ(s))
+        self.s_g = [torch.zeros((B, k)) for k in c_out[:-1]]
+        self.tanh_grad = torch.zeros((B, A))
+        self.neg_inv_b = torch.tensor(-1.0 / B)
+
+
 class Learner:
-    """Actor, critic, their targets and optimisers, and one DDPG update per ``update`` call."""
+    """Actor, critic, their targets and optimisers, and one DDPG update per ``update`` call.
+
+    Storage: every weight and bias lives in one (2, P) tensor ``flat``, row 0 the online
+    networks (actor then critic, each layer's weight then bias), row 1 their targets in the
+    same places; the modules' parameters are views of it. So a soft target update is one
+    ``lerp_``, each Adam step one fused call on a contiguous slice, and each layer's
+    (online, target) weight pair is a (2, out, in) view that one ``baddbmm`` applies to two inputs.
+    """
 
     def __init__(self, cfg, obs_dim: int, act_dim: int):
         self.cfg = cfg
@@ -167,25 +277,248 @@ class Learner:
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
             p.requires_grad_(False)
         self.manual = cfg.activation in ("relu", "tanh")
+        self._pair_views = self._make_flat()
         self.actor_view = _MLPView(self.actor.net, cfg.activation)
         self.critic_view = _MLPView(self.critic.net, cfg.activation)
         self.actor_t_view = _MLPView(self.actor_target.net, cfg.activation)
         self.critic_t_view = _MLPView(self.critic_target.net, cfg.activation)
-        self.actor_opt = Adam(self.actor_view.params, cfg.actor_lr)
-        self.critic_opt = Adam(self.critic_view.params, cfg.critic_lr, weight_decay=cfg.critic_weight_decay)
+        n_actor = sum(p.numel() for p in self.actor_view.params)
+        self.actor_opt = Adam(self.actor_view.params, cfg.actor_lr, flat=self.flat[0, :n_actor])
+        self.critic_opt = Adam(self.critic_view.params, cfg.critic_lr, weight_decay=cfg.critic_weight_decay,
+                               flat=self.flat[0, n_actor:])
         self.spatial_sigma = _spatial_sigma(cfg, obs_dim)
-        self.target_params = [*self.actor_t_view.params, *self.critic_t_view.params]
-        self.online_params = [*self.actor_view.params, *self.critic_view.params]
+        self._setup_fast(n_actor)
+        self._steps = [self.critic_opt._step, self.actor_opt._step]
+
+    def _make_flat(self) -> list[list[tuple[torch.Tensor, torch.Tensor]]]:
+        """Move every parameter into ``self.flat`` (values unchanged); return, per network
+        (actor, critic), the (2, out, in) weight and (2, 1, out) bias pair views per layer."""
+        nets = ((self.actor, self.actor_target), (self.critic, self.critic_target))
+        linears = lambda m: [l for l in m.net if isinstance(l, nn.Linear)]  # noqa: E731
+        total = sum(p.numel() for net, _ in nets for p in net.parameters())
+        self.flat = torch.zeros((2, total), dtype=torch.float32)
+        pairs: list[list[tuple[torch.Tensor, torch.Tensor]]] = []
+        off = 0
+        with torch.no_grad():
+            for online, target in nets:
+                layers = []
+                for lo, lt in zip(linears(online), linears(target)):
+                    views = []
+                    for name in ("weight", "bias"):
+                        po, pt = getattr(lo, name), getattr(lt, name)
+                        k = po.numel()
+                        self.flat[0, off:off + k].copy_(po.reshape(-1))
+                        self.flat[1, off:off + k].copy_(pt.reshape(-1))
+                        po.data = self.flat[0, off:off + k].view(po.shape)
+                        pt.data = self.flat[1, off:off + k].view(pt.shape)
+                        views.append(self.flat[:, off:off + k].unflatten(1, tuple(po.shape)))
+                        off += k
+                    layers.append((views[0], views[1].unsqueeze(1)))
+                pairs.append(layers)
+        return pairs
+
+    def _setup_fast(self, n_actor: int) -> None:
+        """Views and buffers of the fused update (``_update_fast``), made once: they stay valid
+        because ``flat`` is only ever written in place."""
+        D, A = self.obs_dim, self.act_dim
+        # the replay buffer's row layout (replay.ReplayBuffer): [s | a | r | s' | slot | done]
+        self.row_width = 2 * D + 2 * A + 2
+        self._cols = {"r": D + A, "s2": D + A + 1, "slot": 2 * D + A + 1, "nd": 2 * D + 2 * A + 1}
+        (a_pairs, c_pairs) = self._pair_views
+        self._a_pair = [(W.transpose(1, 2), b) for W, b in a_pairs]  # baddbmm(b, x, Wᵀ)
+        self._c_pair = [(W.transpose(1, 2), b) for W, b in c_pairs]
+        # online weights as views of flat (plain tensors: no autograd bookkeeping, usable with out=)
+        self._a_W = [W[0] for W, _ in a_pairs]
+        self._a_Wt_b = [(W[0].t(), b[0, 0]) for W, b in a_pairs]
+        self._c_W = [W[0] for W, _ in c_pairs]
+        self._c_Wt_b = [(W[0].t(), b[0, 0]) for W, b in c_pairs]
+        self._c_W0a = c_pairs[0][0][0][:, D:]  # first critic layer, action columns (H, A)
+        self._a_np = [(Wt.numpy(), b.numpy()) for Wt, b in self._a_Wt_b]  # the same memory
+        self._grad_a = torch.zeros(n_actor)
+        self._grad_c = torch.zeros(self.flat.shape[1] - n_actor)
+        self._ga = _views(self._grad_a, self.actor_view.params)
+        self._gc = _views(self._grad_c, self.critic_view.params)
+        self._ws: dict[int, _Workspace] = {}
+        self._multi: dict[tuple[int, int], tuple[torch.Tensor, list[_Workspace]]] = {}
+        self._one = torch.ones(())
+        self._relu = self.cfg.activation == "relu"
+        self._act_ = torch.relu_ if self._relu else torch.tanh_
+
+    @property
+    def fast(self) -> bool:
+        """Whether ``update`` takes the fused path (ReLU/tanh, no CAPS smoothness terms)."""
+        return self.manual and self.cfg.smooth_temporal == 0 and self.cfg.smooth_spatial == 0
+
+    # -- acting
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """tanh output of the online actor (units of action_scale) for normalised float32
+        observations (N, D), as float64; the same function as ``actor.unit`` (up to float
+        rounding: another BLAS)."""
+        # NumPy on views of flat: for a handful of rows it has less overhead per layer than torch
+        h = np.asarray(obs, dtype=np.float32)
+        last = len(self._a_np) - 1
+        for i, (Wt, b) in enumerate(self._a_np):
+            h = h @ Wt
+            h += b
+            if i < last:
+                if self._relu:
+                    np.maximum(h, 0.0, out=h)
+                else:
+                    np.tanh(h, out=h)
+        return np.tanh(h, out=h).astype(np.float64)
 
     # -- the update
     def update(self, batch) -> None:
-        if self.manual:
+        """One DDPG update on ``batch`` = (s, a, r, s', done) tensors (not modified)."""
+        torch.set_flush_denormal(True)  # denormals: see the module docstring
+        try:
+            self._update(batch)
+        finally:
+            torch.set_flush_denormal(False)
+
+    def _update(self, batch) -> None:
+        if self.fast:
+            s, a, r, s2, d = batch
+            rows = self._rows_for(s.shape[0])
+            D, A, c = self.obs_dim, self.act_dim, self._cols
+            rows[:, :D].copy_(s)
+            rows[:, D:D + A].copy_(a)
+            rows[:, c["r"]:c["r"] + 1].copy_(r)
+            rows[:, c["s2"]:c["s2"] + D].copy_(s2)
+            rows[:, c["nd"]:c["nd"] + 1].copy_(1.0 - d)
+            self._update_fast(self._ws[s.shape[0]])
+        elif self.manual:
             with torch.no_grad():
                 self._update_manual(batch)
         else:
             self._update_autograd(batch)
-        with torch.no_grad():
-            torch._foreach_lerp_(self.target_params, self.online_params, self.cfg.tau)
+        self.soft_update()
+
+    def update_sampled(self, buffer, generator: torch.Generator, batch_size: int, count: int = 1) -> None:
+        """``count`` DDPG updates, one after the other, each on a batch drawn from ``buffer`` (a
+        ``replay.ReplayBuffer``): the same draws and the same updates as ``count`` calls of
+        ``update(buffer.sample(batch_size, generator))``. On the fused path the rows of all
+        ``count`` batches are drawn with one ``randint`` (torch draws a long index vector
+        element by element from the generator, so it equals ``count`` short ones in a row; a
+        test checks this) and one ``index_select``, straight into the learner's batch tensors."""
+        if not self.fast:
+            for _ in range(count):
+                self.update(buffer.sample(batch_size, generator))
+            return
+        if count < 1:
+            return
+        if buffer.row_width != self.row_width or buffer.slot_col != self._cols["slot"]:
+            raise ValueError("Learner.update_sampled: the buffer's row layout is not the learner's")
+        key = (batch_size, count)
+        if key not in self._multi:
+            rows = torch.zeros((count * batch_size, self.row_width))
+            self._multi[key] = (rows, [_Workspace(self, batch_size, rows[k * batch_size:(k + 1) * batch_size])
+                                       for k in range(count)])
+        rows, spaces = self._multi[key]
+        buffer.sample_rows(count * batch_size, generator, out=rows)
+        torch.set_flush_denormal(True)  # denormals: see the module docstring
+        try:
+            for ws in spaces:
+                self._update_fast(ws)
+                self.soft_update()
+        finally:
+            torch.set_flush_denormal(False)
+
+    def soft_update(self) -> None:
+        """θ' ← θ' + τ (θ − θ') for all four networks at once."""
+        self.flat[1].lerp_(self.flat[0], self.cfg.tau)
+
+    def _rows_for(self, B: int) -> torch.Tensor:
+        return self._workspace(B).rows
+
+    def _workspace(self, B: int) -> "_Workspace":
+        ws = self._ws.get(B)
+        if ws is None:
+            ws = self._ws[B] = _Workspace(self, B)
+        return ws
+
+    def _act_grad_(self, g: torch.Tensor, h: torch.Tensor, out: torch.Tensor) -> None:
+        """out ← g · act'(pre-activation), from the activation's output h (out may be g)."""
+        if self._relu:
+            torch.ops.aten.threshold_backward.grad_input(g, h, 0.0, grad_input=out)
+        else:
+            torch.mul(g, torch.addcmul(self._one, h, h, value=-1.0), out=out)
+
+    def _backward(self, gouts: list[torch.Tensor], gouts_t: list[torch.Tensor], ins: list[torch.Tensor],
+                  Ws: list[torch.Tensor], grads: list[torch.Tensor]) -> None:
+        """Weight and bias gradients of an MLP, written into ``grads`` (views of a flat
+        gradient): gouts[-1] holds dL/d(output) on entry, gouts[i] receives dL/d(output of
+        layer i) (gouts_t: their transposes), ins[i] is layer i's input."""
+        for i in range(len(Ws) - 1, -1, -1):
+            torch.mm(gouts_t[i], ins[i], out=grads[2 * i])
+            torch.sum(gouts[i], 0, out=grads[2 * i + 1])
+            if i > 0:
+                torch.mm(gouts[i], Ws[i], out=gouts[i - 1])
+                self._act_grad_(gouts[i - 1], ins[i], gouts[i - 1])
+
+    @staticmethod
+    def _pair_forward(act_, ins: list[torch.Tensor], outs: list[torch.Tensor],
+                      pairs: list[tuple[torch.Tensor, torch.Tensor]]) -> None:
+        """Online and target MLP at once: ins[0] is (2, B, in), row 0 for the online network;
+        layer i reads ins[i] and writes outs[i] (ins[i + 1] is outs[i])."""
+        last = len(pairs) - 1
+        for i, (Wt, b) in enumerate(pairs):
+            torch.baddbmm(b, ins[i], Wt, out=outs[i])
+            if i < last:
+                act_(outs[i])
+
+    def _clip_flat(self, grad: torch.Tensor) -> None:
+        if self.cfg.grad_clip > 0:
+            norm = torch.linalg.vector_norm(grad)
+            grad.mul_(torch.clamp(self.cfg.grad_clip / (norm + 1e-6), max=1.0))
+
+    def _update_fast(self, ws: "_Workspace") -> None:
+        """The update of ``_update_manual`` (no smoothness terms) on the rows ``ws.rows`` in the
+        replay layout, with few tensor operations and no
+        allocations: the online and target networks' forward passes on s and s' are batched
+        (``baddbmm`` on (2, B, ·) strided views of ``rows``: the critic's inputs (s, a) and
+        (s', μ'(s')) are the column windows at 0 and at s' once μ'(s') is written into the slot
+        after s'), and so is the actor's forward on s, which the actor loss needs later with
+        the same (not yet updated) actor weights; the actor loss then reuses ``rows`` with
+        μ(s) written over a, after the critic's backward is done with a. Q of the actor loss is
+        not evaluated, only its gradient. Every intermediate goes into a preallocated buffer
+        (``_Workspace``), gradients into one flat tensor per network, Adam steps once per
+        network. The rows are overwritten (a and the slot)."""
+        act_ = self._act_
+        # actor and actor target on (s, s'), then critic and critic target on ((s, a), (s', μ'(s')))
+        self._pair_forward(act_, ws.a_in, ws.a_out, self._a_pair)
+        torch.tanh(ws.pre[1], out=ws.slot)  # μ'(s') into the slot after s'
+        self._pair_forward(act_, ws.c_in, ws.c_out, self._c_pair)
+        # critic: d mean((q - y)^2) / dq with y = r + γ (1 - done) Q'(s', μ'(s'))
+        torch.addcmul(ws.r, ws.not_done, ws.q[1], value=self.cfg.gamma, out=ws.y)
+        torch.sub(ws.q[0], ws.y, out=ws.c_g[-1])  # (B/2) d mean((q - y)^2) / dq: Adam divides by B/2
+        self._backward(ws.c_g, ws.c_g_t, ws.c_in0, self._c_W, self._gc)
+        torch._foreach_add_(self._steps, 1.0)  # both optimisers' step counters at once
+        if self.cfg.grad_clip > 0:
+            self._grad_c.div_(ws.half_b)
+            self._clip_flat(self._grad_c)
+            self.critic_opt.step_flat(self._grad_c, count=False)
+        else:
+            self.critic_opt.step_flat(self._grad_c, count=False, grad_scale=ws.half_b)
+        # actor: -mean Q(s, μ(s)) with the updated critic, through u = μ(s) = tanh(pre)
+        torch.tanh(ws.pre[0], out=ws.u)  # μ(s) over a
+        h = ws.su
+        for (Wt, b), out in zip(self._c_Wt_b[:-1], ws.s_h):
+            if self._relu:
+                h = torch._addmm_activation(b, h, Wt, out=out)  # relu(addmm) in one call
+            else:
+                h = act_(torch.addmm(b, h, Wt, out=out))
+        # dQ/d(last hidden) is the last weight row; the factor -1/B comes in at the end
+        self._act_grad_(ws.last_w, ws.s_h[-1], ws.s_g[-1])
+        for i in range(len(ws.s_h) - 1, 0, -1):
+            torch.mm(ws.s_g[i], self._c_W[i], out=ws.s_g[i - 1])
+            self._act_grad_(ws.s_g[i - 1], ws.s_h[i - 1], ws.s_g[i - 1])
+        gpre = ws.a_g[-1]
+        torch.mm(ws.s_g[0], self._c_W0a, out=gpre)
+        gpre.mul_(torch.addcmul(ws.neg_inv_b, ws.u, ws.u, value=1.0 / ws.B, out=ws.tanh_grad))  # × -(1 - u²)/B
+        self._backward(ws.a_g, ws.a_g_t, ws.a_in0, self._a_W, self._ga)
+        self._clip_flat(self._grad_a)
+        self.actor_opt.step_flat(self._grad_a, count=False)
 
     def _clip(self, grads: list[torch.Tensor]) -> list[torch.Tensor]:
         if self.cfg.grad_clip <= 0:
