@@ -14,8 +14,21 @@ and λ_S·‖μ(s)−μ(s+ε)‖² — which act on the policy only, not on the 
 run's reward model (3 seeds each, max |a_y| physical / proxy, medians): without them 0.25 g /
 0.27 g with chattering bursts; λ_T/λ_S = 10/10: 0.28 / 0.28; 30/30: 0.25 / 0.14; 100/100:
 0.14 / 0.10; 300/300: 0.11 / 0.06. On the paper profile's reward model (5 seeds): 300/300 0.157 /
-0.067; 1000/1000 0.099 / 0.052; 300/1000 0.063 / 0.036, the default (the course's centripetal
-floor is 0.10 g; a car may undercut it by using the road's width in the arcs).
+0.067; 1000/1000 0.099 / 0.052; 300/1000 0.063 / 0.036 (the course's centripetal floor is
+0.10 g; a car may undercut it by using the road's width in the arcs); 1000/300 0.099 / 0.052;
+3000/1000 0.117 / 0.079; 300/3000 0.086 / 0.058.
+
+What is left of the proxy maximum at 300/1000 is single-step steering jumps (the proxy is about
+4.7 g per unit of steering change in one 20 ms step): where a range finder's hit point leaves a
+wall its reading jumps (41 → 200 m in one step at 368.9 m, 102 → 200 m at 319.3 m) and the
+steering jumps with it, and at the first step, where the steering goes from the car's initial 0
+to the policy's. ``smooth_sigma_range`` gives the 19 range finders their own, larger σ in the
+spatial term, so the actor learns to be insensitive to them (on the same reward model, 300/1000,
+5 seeds, physical / proxy medians): σ_range 0.5 (50 m) 0.113 / 0.024 g; 1.0 (100 m) 0.114 /
+0.015 g, the default, two seeds at 0.001 g; 2.0 0.12 / ≥ 0.034 g (4 seeds). With σ_range = 1.0
+the maxima that remain are the first step's. A start term λ_0·‖μ(s₀)‖² against that jump
+removed it (maxima 0.002 to 0.008 g) but stalled learning: at λ_0 = 1, 10 and 100 only 1 to 2
+of 4 or 5 seeds passed within 120 000 steps.
 """
 
 from __future__ import annotations
@@ -46,9 +59,10 @@ class ShapedConfig:
     """Shaped-reward DDPG stage."""
 
     seeds: tuple[int, ...] = field((100, 101, 102, 103, 104), "DDPG seeds trained on the learned reward (S = len(seeds))")
-    ddpg: DDPGConfig = field(factory=lambda: DDPGConfig(smooth_temporal=300.0, smooth_spatial=1000.0),
+    ddpg: DDPGConfig = field(factory=lambda: DDPGConfig(smooth_temporal=300.0, smooth_spatial=1000.0, smooth_sigma_range=1.0),
                              help="DDPG hyperparameters: the experts' trainer and settings, plus CAPS smoothness terms "
-                                  "λ_T = 300, λ_S = 1000 (measured: without them the policies chatter, see the module docstring)")
+                                  "λ_T = 300, λ_S = 1000 with σ = 1.0 on the range finders (measured: without them the "
+                                  "policies chatter and jump with the range finders, see the module docstring)")
     comfort_threshold_g: float = field(0.3, "comfort threshold for the evaluation [g]")
     measure: str = field("physical", "lateral-acceleration measure of the comfort test: physical or proxy")
     workers: int = field(0, "parallel processes; 0 = one per core")
@@ -165,7 +179,9 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
     note = (f"DDPG with the learned reward only (RewardModel.transition_reward: eq. 24 plus the reward model's terminal "
             f"pricing), {len(seeds)} seeds. Same trainer and settings as the experts: actor bounded to ±{d.action_scale:g} "
             f"of the steering lock, γ = {d.gamma:g}; plus CAPS smoothness λ_T = {d.smooth_temporal:g}, λ_S = "
-            f"{d.smooth_spatial:g} on the actor. "
+            f"{d.smooth_spatial:g} (σ = {d.smooth_sigma:g}"
+            + (f", {d.smooth_sigma_range:g} on the range finders" if d.smooth_sigma_range > 0 else "")
+            + ") on the actor. "
             + (f"As in the expert search, each run stops at its first deterministic evaluation (every {d.eval_interval} env "
                f"steps, at most {d.total_env_steps}) that passes the comfort test ({config.comfort_threshold_g} g, "
                f"{config.measure}); the numbers below are that policy's course run. "
