@@ -55,6 +55,14 @@ def test_write_report_validates_and_embeds(tmp_path):
     assert "| Table III accuracy (paper's convention, training data) | 80.76 % | 80.76 % |" in md
     assert "data:image/png;base64," in html
     assert "0.101 g" in md  # the centripetal floor is stated
+    # every Markdown table row has as many cells as its header (a literal | in a cell is escaped)
+    import re
+
+    for block in md.split("\n\n"):
+        lines = [ln for ln in block.splitlines() if ln.startswith("|")]
+        if lines:
+            counts = {len(re.findall(r"(?<!\\)\|", ln)) for ln in lines}
+            assert len(counts) == 1, lines[:3]
 
 
 def test_schema_rejects_missing_and_wrong_fields():

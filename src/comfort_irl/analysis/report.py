@@ -212,9 +212,10 @@ def _render_md(blocks: Sequence[Block]) -> str:
             out.append(blk[1] + "\n")
         elif kind == "table":
             headers, rows = blk[1], blk[2]
-            out.append("| " + " | ".join(headers) + " |")
+            cell = lambda c: str(c).replace("|", "\\|")  # noqa: E731 - a literal | would split the cell
+            out.append("| " + " | ".join(cell(h) for h in headers) + " |")
             out.append("|" + "|".join("---" for _ in headers) + "|")
-            out.extend("| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows)
+            out.extend("| " + " | ".join(cell(c) for c in r) + " |" for r in rows)
             out.append("")
         elif kind == "img":
             out.append(f"![{blk[2]}]({blk[1]})\n\n*{blk[2]}*\n")
