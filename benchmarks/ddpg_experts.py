@@ -8,12 +8,16 @@ Measures, on this machine:
     --quick, the paper profile (K = 10);
   * Stable-Baselines3's DDPG on the same env in the same run: env steps/s at one gradient
     update per env step (SB3's default train_freq = 1, gradient_steps = 1) against ours at the
-    same ratio, and its wall time to a comfortable expert with its default settings (capped:
-    a run that never passes gives a lower bound, reported as such).
+    same ratio, with the same 64x64 networks and batch, in interleaved rounds (ours, SB3, ours,
+    ...; the ratio is the median of the per-round ratios, so both sides see the same machine
+    state), plus SB3 with its default [400, 300] networks once; and SB3's wall time to a
+    comfortable expert with settings like ours (capped: a run that never passes gives a lower
+    bound, reported as such).
 
 Usage:
-  .venv/bin/python benchmarks/ddpg_experts.py --quick      # a few minutes
-  .venv/bin/python benchmarks/ddpg_experts.py              # long: K = 10 search, 5 SB3 seeds
+  .venv/bin/python benchmarks/ddpg_experts.py --quick              # a few minutes
+  .venv/bin/python benchmarks/ddpg_experts.py                      # long: K = 10 search, 3 SB3 seeds
+  .venv/bin/python benchmarks/ddpg_experts.py --throughput-only    # the throughput rounds, ~2 min
 
 Stable-Baselines3 is only imported here (an optional benchmark dependency).
 """
@@ -23,6 +27,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -162,9 +167,41 @@ def _sb3_run(env_cfg, *, total_steps: int, eval_every: int, time_cap_s: float, s
             "evals": state["evals"], "last_eval": state["last"]}
 
 
+def _throughput_rounds(quick_cfg, args) -> dict:
+    same = dataclasses.replace(quick_cfg.ddpg, updates_per_step=float(quick_cfg.ddpg.num_envs))
+    short_warmup = dataclasses.replace(quick_cfg.ddpg, warmup_steps=quick_cfg.ddpg.batch_size)  # as ours
+    n_tp, n_sb3 = (3_000, 1_000) if args.quick else (6_000, 2_000)
+    rounds = []
+    for k in range(args.rounds):
+        ours = _ours_throughput(quick_cfg.env, same, n_tp)
+        sb3 = _sb3_run(quick_cfg.env, total_steps=n_sb3, eval_every=0, time_cap_s=1e9, seed=k, tuned=True,
+                       ddpg_cfg=short_warmup)
+        rounds.append({"ours_env_steps_per_s": ours["env_steps_per_s"], "sb3_env_steps_per_s": sb3["env_steps_per_s"],
+                       "ratio": ours["env_steps_per_s"] / sb3["env_steps_per_s"], "load_average_1min": os.getloadavg()[0]})
+    ours_med = statistics.median(r["ours_env_steps_per_s"] for r in rounds)
+    sb3_default = _sb3_run(quick_cfg.env, total_steps=n_sb3 if args.quick else 4_000, eval_every=0, time_cap_s=1e9,
+                           seed=0, tuned=False)
+    return {
+        "throughput_1_update_per_env_step": {
+            "rounds": rounds, "ours_env_steps_per_s_median": ours_med,
+            "sb3_same_net_env_steps_per_s_median": statistics.median(r["sb3_env_steps_per_s"] for r in rounds),
+            "ours_env_steps_per_round": n_tp, "sb3_env_steps_per_round": n_sb3,
+            "hidden_sizes": list(quick_cfg.ddpg.hidden_sizes), "batch_size": quick_cfg.ddpg.batch_size,
+        },
+        "ours_throughput_default": _ours_throughput(quick_cfg.env, quick_cfg.ddpg, 2 * n_tp),
+        "sb3_throughput_default": sb3_default,
+        "ratio_env_steps_per_s_same_updates_per_env_step": {
+            "vs_sb3_tuned_same_net_median_of_rounds": statistics.median(r["ratio"] for r in rounds),
+            "vs_sb3_default_net": ours_med / sb3_default["env_steps_per_s"],
+        },
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="short run (a few minutes)")
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved ours/SB3 throughput rounds (default 5)")
+    ap.add_argument("--throughput-only", action="store_true", help="only the throughput rounds (section 2/3)")
     ap.add_argument("--seeds", type=int, default=0, help="seeds for the time to a first expert (default 5; 3 with --quick)")
     args = ap.parse_args(argv)
 
@@ -174,11 +211,14 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     quick_cfg = load_pipeline_config("quick").experts  # the profiles' own expert-search settings
     paper_cfg = load_pipeline_config("paper").experts
-    import os
-
     out: dict = {"machine_note": "2 shared CPU cores; numbers are noisy lower bounds", "quick": args.quick,
                  "load_average_start": os.getloadavg()}
     out["updates_per_s_by_torch_threads"] = {str(t): _update_rate(quick_cfg.ddpg, t) for t in (1, 2)}
+    if args.throughput_only:
+        out.update(_throughput_rounds(quick_cfg, args))
+        out["load_average_end"] = os.getloadavg()
+        print(json.dumps(out, indent=2, default=str))
+        return 0
 
     # 1. our first comfortable expert, per seed (serial, one core each)
     seeds = args.seeds if args.seeds else (3 if args.quick else 5)
@@ -195,21 +235,14 @@ def main(argv=None) -> int:
     }
     print(json.dumps({"progress": "ours_first_pass", **out["ours_first_pass"]}, default=str), file=sys.stderr)
 
-    # 2. throughput at one gradient update per env step (SB3's default ratio) and at ours; the
-    #    warm-up is one batch on both sides, so the rate is that of training
-    same = dataclasses.replace(quick_cfg.ddpg, updates_per_step=float(quick_cfg.ddpg.num_envs))
-    n_tp = 3_000 if args.quick else 12_000
-    out["ours_throughput_1_update_per_env_step"] = _ours_throughput(quick_cfg.env, same, n_tp)
-    out["ours_throughput_default"] = _ours_throughput(quick_cfg.env, quick_cfg.ddpg, 2 * n_tp)
-
-    # 3. SB3 DDPG throughput (one gradient step per env step), no evaluations
-    n_sb3 = 1_000 if args.quick else 4_000
-    out["sb3_throughput_default"] = _sb3_run(quick_cfg.env, total_steps=n_sb3, eval_every=0, time_cap_s=1e9, seed=0,
-                                             tuned=False)
-    short_warmup = dataclasses.replace(quick_cfg.ddpg, warmup_steps=quick_cfg.ddpg.batch_size)  # as ours above
-    out["sb3_throughput_tuned"] = _sb3_run(quick_cfg.env, total_steps=n_sb3, eval_every=0,
-                                           time_cap_s=1e9, seed=0, tuned=True, ddpg_cfg=short_warmup)
-    print(json.dumps({"progress": "throughput", "sb3": out["sb3_throughput_default"]}, default=str), file=sys.stderr)
+    # 2./3. throughput at one gradient update per env step (SB3's default ratio): ours and SB3's
+    #    DDPG with the same 64x64 networks, batch and warm-up (one batch on both sides, so the
+    #    rate is that of training), interleaved round by round so that both see the same machine
+    #    state; the ratio is the median of the per-round ratios. SB3's defaults ([400, 300]) and
+    #    ours at our own ratio (1 update per vector step) are measured once.
+    out.update(_throughput_rounds(quick_cfg, args))
+    print(json.dumps({"progress": "throughput", "ratio": out["ratio_env_steps_per_s_same_updates_per_env_step"]},
+                     default=str), file=sys.stderr)
 
     # 4. SB3 time to a comfortable expert, with settings like ours (its best found here), capped
     cap = 90.0 if args.quick else 300.0
@@ -222,11 +255,6 @@ def main(argv=None) -> int:
                              "median_first_pass_wall_s_or_cap": statistics.median(sb3_times),
                              "is_lower_bound": not all(r["passed"] for r in sb3)}
 
-    ours_tp = out["ours_throughput_1_update_per_env_step"]["env_steps_per_s"]
-    out["ratio_env_steps_per_s_same_updates_per_env_step"] = {
-        "vs_sb3_default_net": ours_tp / out["sb3_throughput_default"]["env_steps_per_s"],
-        "vs_sb3_tuned_same_net": ours_tp / out["sb3_throughput_tuned"]["env_steps_per_s"],
-    }
     m = out["ours_first_pass"]["median_first_pass_wall_s"]
     out["ratio_wall_time_to_first_expert"] = {
         "value": (out["sb3_first_pass"]["median_first_pass_wall_s_or_cap"] / m) if m else None,
