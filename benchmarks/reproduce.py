@@ -53,6 +53,8 @@ def main() -> int:
             "seeds": len(res["shaped"]["seeds"]),
             "comfort_rate": sm["comfort_rate"],
             "median_max_lat_acc_proxy_g": sm["max_lat_acc_proxy_g"]["median"],
+            # diagnostic, not the target's measure: the flying start's hand-over step left out
+            "median_max_lat_acc_proxy_after_first_s_g": (sm.get("max_lat_acc_proxy_after_start_g") or {}).get("median"),
             "median_max_lat_acc_g": sm["max_lat_acc_g"]["median"],
             "centripetal_floor_g": floor,
             "physical_over_floor": sm["max_lat_acc_g"]["median"] / floor if floor else None,

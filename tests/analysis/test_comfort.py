@@ -155,3 +155,14 @@ def test_rollout_records_off_track_failure():
     assert t.num_steps == 3 and not t.success and t.terminated[-1]
     r = comfort_test(t)
     assert not r.passed and "did not reach" in r.reason
+
+
+def test_max_abs_after_leaves_out_the_steps_that_end_within_the_start():
+    from comfort_irl.analysis.comfort import max_abs_after
+
+    v = np.array([-5.0, 1.0, -2.0, 0.5])  # value after step k, dt = 0.5 s: steps end at 0.5, 1.0, 1.5, 2.0 s
+    assert max_abs_after(v, 0.5, 1.0) == 2.0  # steps ending at 0.5 and 1.0 s are the start
+    assert max_abs_after(v, 0.5, 0.0) == 5.0
+    assert max_abs_after(v, 0.02, 1.0) != max_abs_after(v, 0.02, 1.0)  # 4 steps of 20 ms: none left, NaN
+    with pytest.raises(ValueError, match="control_dt_s"):
+        max_abs_after(v, 0.0, 1.0)

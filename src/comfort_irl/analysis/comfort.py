@@ -31,6 +31,8 @@ __all__ = [
     "rollout_course",
     "steering_noise",
     "evaluate_policy",
+    "max_abs_after",
+    "START_TRANSIENT_S",
 ]
 
 G = 9.80665  # m/s^2 per g
@@ -110,6 +112,25 @@ def comfort_test(traj: Trajectory, threshold_g: float = 0.3, measure: Measure = 
         measure=measure,
         reason=reason,
     )
+
+
+START_TRANSIENT_S = 1.0
+"""The hand-over transient of a flying start [s]: the car starts with steering 0 and the policy's
+first action is a step from it (the proxy is about 4.7 g per unit of steering change in one
+20 ms step at 80 km/h). ``max_abs_after`` leaves it out for a diagnostic beside the full max."""
+
+
+def max_abs_after(values: np.ndarray, control_dt_s: float, start_s: float = START_TRANSIENT_S) -> float:
+    """max |values[k]| over the steps k that end after ``start_s``, i.e. (k + 1)·dt > start_s
+    (values[k] is the value after step k); NaN when no step is left."""
+    if not (control_dt_s > 0 and math.isfinite(control_dt_s)):
+        raise ValueError(f"max_abs_after: control_dt_s must be a positive number, got {control_dt_s!r}")
+    if start_s < 0:
+        raise ValueError(f"max_abs_after: start_s must be >= 0, got {start_s!r}")
+    v = np.abs(np.asarray(values, dtype=np.float64))
+    first = int(math.floor(start_s / control_dt_s + 1e-9))  # steps 0..first-1 end at or before start_s
+    tail = v[first:]
+    return float(np.max(tail)) if tail.size else float("nan")
 
 
 def steering_noise(

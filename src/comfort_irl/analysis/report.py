@@ -94,6 +94,12 @@ def paper_comparison(results: Mapping[str, Any]) -> list[dict[str, Any]]:
         rows.append({"quantity": "shaped policy max |a_y|, proxy Δ speedY/Δt [g] (the paper's measure)",
                      "paper": PAPER["shaped_max_lat_acc_g"], "ours": round(px["median"], 4),
                      "note": f"median over {px['n']} seeds, range {px['min']:.4f}–{px['max']:.4f}, 95 % CI {px['ci95'][0]:.4f}–{px['ci95'][1]:.4f}"})
+        pa = sh.get("max_lat_acc_proxy_after_start_g")
+        if pa:
+            rows.append({"quantity": "… the same after the first second (diagnostic: the flying start's hand-over step left out)",
+                         "paper": None, "ours": round(pa["median"], 4),
+                         "note": f"range {pa['min']:.4f}–{pa['max']:.4f}; the car starts with steering 0, the policy's first "
+                                 f"action is a step from it"})
         rows.append({"quantity": "shaped policy max |a_y|, physical v̇_y + v_x·ψ̇ [g]",
                      "paper": None, "ours": round(ph["median"], 4),
                      "note": f"course's centripetal floor {course.get('centripetal_floor_g', float('nan')):.3f} g; range {ph['min']:.4f}–{ph['max']:.4f}"})
@@ -184,13 +190,15 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
     b.append(("h2", "5. DDPG trained on the learned shaped reward only (Fig. 7)"))
     if sh.get("note"):
         b.append(("p", sh["note"]))
-    b.append(_table(["seed", "finished", "max |a_y| physical [g]", "max |a_y| proxy [g]", "distance [m]", "comfortable"],
-                    [[s["seed"], s["success"], s["max_lat_acc_g"], s["max_lat_acc_proxy_g"], s["distance_m"], s.get("comfortable")]
+    b.append(_table(["seed", "finished", "max |a_y| physical [g]", "max |a_y| proxy [g]", "proxy after the first 1 s [g]",
+                     "distance [m]", "comfortable"],
+                    [[s["seed"], s["success"], s["max_lat_acc_g"], s["max_lat_acc_proxy_g"],
+                      s.get("max_lat_acc_proxy_after_start_g"), s["distance_m"], s.get("comfortable")]
                      for s in sh["seeds"]]))
     sm = sh["summary"]
     b.append(_table(["measure", "median", "min", "max", "95 % CI of the median"],
                     [[k, sm[k]["median"], sm[k]["min"], sm[k]["max"], f"{sm[k]['ci95'][0]:.4f}–{sm[k]['ci95'][1]:.4f}"]
-                     for k in ("max_lat_acc_g", "max_lat_acc_proxy_g")]))
+                     for k in ("max_lat_acc_g", "max_lat_acc_proxy_g", "max_lat_acc_proxy_after_start_g") if k in sm]))
     for name, rel in figures.items():
         if name.startswith("fig7"):
             b.append(("img", rel, f"Fig. 7 — lateral acceleration of the shaped-reward policy ({name[5:] or 'all seeds'})"))

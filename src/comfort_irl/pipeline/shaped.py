@@ -80,6 +80,10 @@ class ShapedConfig:
             raise ValueError(f"shaped.workers must be >= 0, got {self.workers}")
 
 
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
 def _worker_count(requested: int, jobs: int) -> int:
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(jobs, requested or cores))
@@ -90,7 +94,7 @@ def _train_one(run_dir: str, seed: int, cfg: dict[str, Any], env_cfg: dict[str, 
     import torch
 
     from ..agents.ddpg import train_ddpg
-    from ..analysis.comfort import comfort_test, rollout_course
+    from ..analysis.comfort import START_TRANSIENT_S, comfort_test, max_abs_after, rollout_course
     from ..analysis.figures import plot_lateral_acceleration
     from ..irl import RewardModel
 
@@ -119,6 +123,9 @@ def _train_one(run_dir: str, seed: int, cfg: dict[str, Any], env_cfg: dict[str, 
         "comfortable": bool(res.passed),
         "max_lat_acc_g": float(res.max_abs_lat_acc_g),
         "max_lat_acc_proxy_g": float(res.max_abs_lat_acc_proxy_g),
+        # diagnostic beside the full max, not instead of it: the flying start's hand-over step left out
+        "max_lat_acc_proxy_after_start_g": _finite_or_none(max_abs_after(traj.lat_acc_proxy_g, env_config.control_dt,
+                                                                         START_TRANSIENT_S)),
         "distance_m": float(res.distance_m),
         "time_s": res.time_s,
         "reason": res.reason,
@@ -175,6 +182,9 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
         "success_rate": sum(m["success"] for m in seeds) / len(seeds),
         "comfort_rate": sum(m["comfortable"] for m in seeds) / len(seeds),
     }
+    after = [m.get("max_lat_acc_proxy_after_start_g") for m in seeds]
+    if all(v is not None for v in after):  # a run shorter than the start transient has none
+        summary["max_lat_acc_proxy_after_start_g"] = summarize(after)
     d = config.ddpg
     note = (f"DDPG with the learned reward only (RewardModel.transition_reward: eq. 24 plus the reward model's terminal "
             f"pricing), {len(seeds)} seeds. Same trainer and settings as the experts: actor bounded to ±{d.action_scale:g} "
