@@ -28,7 +28,9 @@ spatial term, so the actor learns to be insensitive to them (on the same reward 
 0.015 g, the default, two seeds at 0.001 g; 2.0 0.12 / ≥ 0.034 g (4 seeds). With σ_range = 1.0
 the maxima that remain are the first step's. A start term λ_0·‖μ(s₀)‖² against that jump
 removed it (maxima 0.002 to 0.008 g) but stalled learning: at λ_0 = 1, 10 and 100 only 1 to 2
-of 4 or 5 seeds passed within 120 000 steps.
+of 4 or 5 seeds passed within 120 000 steps. Lower gains everywhere (λ_S = 3000 with σ_range 1.0)
+or a tighter actor bound (action_scale 0.03) stall it too: no seed passed within 120 000 steps.
+After the first second every seed's proxy stays below 0.0015 g (15 seeds, two reward models).
 """
 
 from __future__ import annotations
