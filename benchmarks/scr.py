@@ -28,14 +28,6 @@ import time
 import numpy as np
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def bench_raw(port: int, steps: int) -> float:
     from comfort_irl.scr import codec
     from comfort_irl.scr.codec import CarControl
@@ -98,10 +90,11 @@ def main() -> None:
     args = ap.parse_args()
 
     from comfort_irl.scr.client_env import make_scr_env
+    from comfort_irl.scr.connection import free_udp_port
     from comfort_irl.sim import EnvConfig, make_env
 
     cfg = EnvConfig()
-    port = _free_port()
+    port = free_udp_port()
     server = subprocess.Popen(
         [sys.executable, "-m", "comfort_irl.scr.server", "--port", str(port), "--reply-timeout", "1.0",
          "--client-timeout", "60"],

@@ -6,7 +6,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["true_next_obs"]
+__all__ = ["true_next_obs", "info_array"]
 
 
 def true_next_obs(info: Mapping[str, Any], next_obs: np.ndarray, ended: np.ndarray) -> np.ndarray:
@@ -21,4 +21,27 @@ def true_next_obs(info: Mapping[str, Any], next_obs: np.ndarray, ended: np.ndarr
         fo = info["final_obs"]
         for i in np.flatnonzero(np.asarray(info.get("_final_obs", ended), dtype=bool)):
             out[i] = np.asarray(fo[i], dtype=np.float32)
+    return out
+
+
+def info_array(info: Mapping[str, Any], key: str, n: int, ended: np.ndarray, default: float = np.nan) -> np.ndarray:
+    """``info[key]`` as a new (n,) float64 array, taking ended cars' values from ``final_info``.
+
+    Gymnasium's SAME_STEP vector envs put the reset episode's info at the top level for cars
+    that just ended and the step's own info in ``info["final_info"]``; a vector env that keeps
+    the step's values at the top level works too (``final_info`` then simply lacks the key).
+    A key that is in neither gives ``default``.
+    """
+    val = info.get(key)
+    if val is None:
+        out = np.full(n, default, dtype=np.float64)
+    else:
+        out = np.array(val, dtype=np.float64)  # a copy: envs may reuse their info arrays
+        if out.shape != (n,):
+            out = np.array(np.broadcast_to(out, (n,)))
+    fin = info.get("final_info")
+    if isinstance(fin, Mapping) and key in fin and ended.any():
+        fval = np.asarray(fin[key], dtype=np.float64)
+        mask = np.asarray(fin.get("_" + key, ended), dtype=bool) & ended
+        out[mask] = fval[mask]
     return out

@@ -3,26 +3,18 @@ runs): a client drives it, and ``--max-steps`` ends it."""
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 
 import numpy as np
 
 from comfort_irl.scr.client_env import make_scr_env
+from comfort_irl.scr.connection import free_udp_port
 from comfort_irl.sim import EnvConfig
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def test_server_process_serves_and_stops_after_max_steps():
-    port = _free_port()
+    port = free_udp_port()
     proc = subprocess.Popen([sys.executable, "-m", "comfort_irl.scr.server", "--port", str(port),
                              "--max-steps", "20", "--reply-timeout", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

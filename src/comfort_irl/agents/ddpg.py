@@ -347,12 +347,6 @@ def _segment_seed(seed: int, segment: int) -> int:
 # ---------------------------------------------------------------------------- trainer
 
 
-def _step_info(info: Mapping[str, Any], key: str, n: int, ended: np.ndarray, default: float = np.nan) -> np.ndarray:
-    from ..analysis.comfort import _info_array
-
-    return _info_array(info, key, n, ended, default)
-
-
 def train_ddpg(
     env: Any,
     config: DDPGConfig,
@@ -449,15 +443,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     bar = tqdm(total=cfg.total_env_steps, initial=min(counters["env_steps"], cfg.total_env_steps), disable=not progress,
                unit="step", desc=f"ddpg seed {seed}", dynamic_ncols=True, leave=False)
     low, high = act_space.low.reshape(act_dim), act_space.high.reshape(act_dim)
-    from ..vector import true_next_obs
-
-    def step_info(info, key: str, ended: np.ndarray, any_ended: bool, default: float = np.nan) -> np.ndarray:
-        # _step_info's result without its copies when no car ended (then it is info[key] itself)
-        if not any_ended and key in info:
-            val = np.asarray(info[key], dtype=np.float64)
-            if val.shape == (n,):
-                return val
-        return _step_info(info, key, n, ended, default)
+    from ..vector import info_array, true_next_obs
 
     try:
         while True:
@@ -482,7 +468,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
             any_ended = bool(ended.any())
             next_obs = np.asarray(next_obs, dtype=np.float32).reshape(n, obs_dim)
             true_next = true_next_obs(info, next_obs, ended)
-            success = step_info(info, "success", ended, any_ended, default=0.0) > 0.5
+            success = info_array(info, "success", n, ended, default=0.0) > 0.5
             r_env = np.asarray(r_env, dtype=np.float64).reshape(n)
             r = r_env if reward is None else np.asarray(reward(obs, true_next, term, success), dtype=np.float64).reshape(n)
             # next_obs normalised is the next step's input; true_next is next_obs unless a car ended
@@ -491,8 +477,8 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
             buffer.add(obs_n, act, r * cfg.reward_scale, true_next_n, term.astype(np.float32))
             counters["env_steps"] += n
             counters["vector_steps"] += 1
-            ep.step(r, r_env, step_info(info, "lat_acc_g", ended, any_ended),
-                    step_info(info, "lat_acc_proxy_g", ended, any_ended), step_info(info, "distRaced", ended, any_ended))
+            ep.step(r, r_env, info_array(info, "lat_acc_g", n, ended), info_array(info, "lat_acc_proxy_g", n, ended),
+                    info_array(info, "distRaced", n, ended))
             bar.update(n)
             if any_ended:
                 rows = ep.finish(ended, term, success, counters, elapsed())

@@ -39,9 +39,9 @@ import torch
 from torch import nn
 
 from .networks import Actor, Critic
+from .replay import row_columns
 
 __all__ = ["Adam", "Learner"]
-
 
 
 class Adam:
@@ -321,9 +321,9 @@ class Learner:
         """Views and buffers of the fused update (``_update_fast``), made once: they stay valid
         because ``flat`` is only ever written in place."""
         D, A = self.obs_dim, self.act_dim
-        # the replay buffer's row layout (replay.ReplayBuffer): [s | a | r | s' | slot | done]
-        self.row_width = 2 * D + 2 * A + 2
-        self._cols = {"r": D + A, "s2": D + A + 1, "slot": 2 * D + A + 1, "nd": 2 * D + 2 * A + 1}
+        # the replay buffer's row layout: [s | a | r | s' | slot | 1 - done]
+        self._cols = row_columns(D, A)
+        self.row_width = self._cols["width"]
         (a_pairs, c_pairs) = self._pair_views
         self._a_pair = [(W.transpose(1, 2), b) for W, b in a_pairs]  # baddbmm(b, x, Wᵀ)
         self._c_pair = [(W.transpose(1, 2), b) for W, b in c_pairs]

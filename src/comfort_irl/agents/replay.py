@@ -6,7 +6,14 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-__all__ = ["ReplayBuffer"]
+__all__ = ["ReplayBuffer", "row_columns"]
+
+
+def row_columns(obs_dim: int, act_dim: int) -> dict[str, int]:
+    """First column of each field of a row in memory, [s | a | r | s' | slot | 1 - done], and
+    the row's ``width``; the one definition of the layout (the learner's fused update reads it)."""
+    D, A = int(obs_dim), int(act_dim)
+    return {"r": D + A, "s2": D + A + 1, "slot": 2 * D + A + 1, "nd": 2 * D + 2 * A + 1, "width": 2 * D + 2 * A + 2}
 
 
 class ReplayBuffer:
@@ -16,7 +23,7 @@ class ReplayBuffer:
     ``done`` is 1 only for terminated transitions (a truncated episode still bootstraps); memory
     holds 1 - done, the factor of the TD target's bootstrap term. The
     ``slot`` columns are scratch space for the learner: a sampled batch with μ'(s') written there
-    holds (s, a) and (s', μ'(s')) as two equal windows ``slot_offset`` columns apart, so the
+    holds (s, a) and (s', μ'(s')) as two equal windows, at column 0 and at s', so the
     critic and its target run as one batched matmul on views of the batch, without a
     ``torch.cat`` (see ``learner.Learner``). Checkpoints keep the plain layout:
     ``state_arrays`` and ``load_state`` use [obs | action | reward | next_obs | done]
@@ -29,13 +36,13 @@ class ReplayBuffer:
         self.capacity = int(capacity)
         self.obs_dim = D = int(obs_dim)
         self.act_dim = A = int(act_dim)
+        cols = row_columns(D, A)
         self.width = 2 * D + A + 2  # columns of a saved row (no slot)
-        self.row_width = 2 * D + 2 * A + 2  # columns of a row in memory
-        self.reward_col = D + A
-        self.next_obs_col = D + A + 1
-        self.slot_col = 2 * D + A + 1
-        self.not_done_col = 2 * D + 2 * A + 1
-        self.slot_offset = self.next_obs_col  # (s, a) at column 0, (s', slot) at this column
+        self.row_width = cols["width"]  # columns of a row in memory
+        self.reward_col = cols["r"]
+        self.next_obs_col = cols["s2"]
+        self.slot_col = cols["slot"]
+        self.not_done_col = cols["nd"]
         self.data = torch.zeros((self.capacity, self.row_width), dtype=torch.float32)
         self._rows_np = self.data.numpy()  # the same memory
         self.ptr = 0

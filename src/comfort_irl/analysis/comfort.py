@@ -23,7 +23,7 @@ from typing import Any, Callable, Literal, Mapping
 import numpy as np
 
 from ..data.schema import Trajectory
-from ..vector import true_next_obs
+from ..vector import info_array, true_next_obs
 
 __all__ = [
     "ComfortResult",
@@ -149,25 +149,6 @@ def steering_noise(
     raise ValueError(f"noise_distribution must be 'uniform' or 'gaussian', got {distribution!r}")
 
 
-def _info_array(info: Mapping[str, Any], key: str, n: int, ended: np.ndarray, default: float = np.nan) -> np.ndarray:
-    """``info[key]`` as an (n,) float array, taking ended cars' values from ``final_info``.
-
-    Gymnasium's SAME_STEP vector envs put the reset episode's info at the top level for cars
-    that just ended and the step's own info in ``info["final_info"]``; a vector env that keeps
-    the step's values at the top level works too (``final_info`` then simply lacks the key).
-    """
-    out = np.full(n, default, dtype=np.float64)
-    if key in info:
-        val = np.asarray(info[key], dtype=np.float64)
-        out[:] = np.broadcast_to(val, (n,))
-    fin = info.get("final_info")
-    if ended.any() and isinstance(fin, Mapping) and key in fin:
-        fval = np.asarray(fin[key], dtype=np.float64)
-        mask = np.asarray(fin.get("_" + key, ended), dtype=bool) & ended
-        out[mask] = fval[mask]
-    return out
-
-
 def rollout_course(
     policy: Callable[[np.ndarray], np.ndarray],
     env_config: Any,
@@ -250,10 +231,10 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
         cols["r"].append(np.asarray(reward, dtype=np.float32).reshape(n))
         cols["term"].append(term)
         cols["trunc"].append(trunc)
-        cols["dist"].append(_info_array(info, "distRaced", n, ended))
-        cols["lat"].append(_info_array(info, "lat_acc_g", n, ended))
-        cols["proxy"].append(_info_array(info, "lat_acc_proxy_g", n, ended))
-        step_success = _info_array(info, "success", n, ended, default=0.0) > 0.5
+        cols["dist"].append(info_array(info, "distRaced", n, ended))
+        cols["lat"].append(info_array(info, "lat_acc_g", n, ended))
+        cols["proxy"].append(info_array(info, "lat_acc_proxy_g", n, ended))
+        step_success = info_array(info, "success", n, ended, default=0.0) > 0.5
         newly = active & ended
         success[newly] = step_success[newly]
         last_obs[newly] = true_next[newly]

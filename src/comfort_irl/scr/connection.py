@@ -14,11 +14,19 @@ from typing import Sequence
 from . import codec
 from .codec import CarControl, CarState, SCRProtocolError
 
-__all__ = ["SCRConnectionError", "SCRConnection", "parse_simulator_uri"]
+__all__ = ["SCRConnectionError", "SCRConnection", "parse_simulator_uri", "free_udp_port"]
 
 
 class SCRConnectionError(ConnectionError):
     """No (or no sensible) answer from an SCR server; the message names host:port."""
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port on ``host`` that the OS reports free now (for starting a server process on a
+    known port; an in-process ``SCRServer`` can take ``port=0`` instead)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
 
 
 def parse_simulator_uri(uri: str) -> tuple[str, int]:
