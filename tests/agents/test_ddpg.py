@@ -250,3 +250,37 @@ def test_replay_add_in_place_and_wrapping_paths_store_the_same_rows():
     direct = ReplayBuffer(3, obs_dim=2, act_dim=1)
     direct.add(obs[1:], act[1:], rew[1:], nxt[1:], done[1:])  # fits: written in place
     assert torch.equal(wrapped.data, direct.data) and wrapped.ptr == direct.ptr == 0
+
+
+def test_mirror_actor_survives_save_load_and_bad_mirror_is_named(tmp_path):
+    from comfort_irl.agents.networks import Actor
+    from comfort_irl.agents.normalization import ObsNormalizer
+    from comfort_irl.sim.observation import OBS_DIM, mirror_map
+
+    perm, sign = mirror_map()
+    torch.manual_seed(0)
+    actor = Actor(OBS_DIM, 1, (8,), final_init=1.0, mirror=(perm, sign, (-1.0,)))
+    policy = Policy(actor, ObsNormalizer.torcs(), {"seed": 0})
+    policy.save(tmp_path / "m")
+    loaded = Policy.load(tmp_path / "m")
+    obs = np.random.default_rng(0).normal(50.0, 30.0, (16, OBS_DIM)).astype(np.float32)
+    np.testing.assert_array_equal(loaded(obs), policy(obs))
+    # the normaliser commutes with the mirror, so the raw-observation policy is odd too
+    mirrored = obs[:, list(perm)] * np.asarray(sign, dtype=np.float32)
+    np.testing.assert_allclose(loaded(mirrored), -loaded(obs), atol=1e-6)
+    meta = json.loads((tmp_path / "m.json").read_text())
+    assert meta["architecture"]["mirror"]["obs_perm"] == list(perm)
+    meta["architecture"]["mirror"]["obs_perm"][0] = 1  # no longer a permutation
+    (tmp_path / "m.json").write_text(json.dumps(meta))
+    with pytest.raises(ArtifactError, match="m.json.*obs_perm"):
+        Policy.load(tmp_path / "m")
+
+
+def test_mirror_actor_rejects_asymmetric_range_finders():
+    from comfort_irl.sim.env import EnvConfig
+    from comfort_irl.sim.observation import SCR_DEFAULT_TRACK_ANGLES_DEG
+
+    angles = (-80.0, *SCR_DEFAULT_TRACK_ANGLES_DEG[1:])
+    cfg = dataclasses.replace(DDPGConfig(), mirror_actor=True, total_env_steps=10)
+    with pytest.raises(ConfigError, match="mirror_actor.*track_angles_deg.*-80"):
+        train_ddpg(EnvConfig(track_angles_deg=angles), cfg, progress=False)

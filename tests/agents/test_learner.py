@@ -249,3 +249,65 @@ def test_fused_update_with_unfused_adam_matches_autograd():
         auto.update(batch(seed=k))
     for (k, v), w in zip(fused.tensors().items(), auto.tensors().values()):
         torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
+
+
+def _mirror_of(x: torch.Tensor) -> torch.Tensor:
+    from comfort_irl.sim.observation import mirror_map
+
+    perm, sign = mirror_map()
+    return x[:, list(perm)] * torch.tensor(sign)
+
+
+def test_mirror_actor_update_matches_autograd_and_stays_equivariant():
+    """With ``mirror_actor`` the hand-written update (the actor's MLP on [s; M s]) gives the
+    autograd update's numbers, CAPS terms included, and after the updates μ(M s) = −μ(s)."""
+    cfg = DDPGConfig(hidden_sizes=(16, 8), smooth_temporal=0.3, smooth_spatial=0.7, smooth_sigma_range=0.5,
+                     mirror_actor=True, tau=0.1)
+    torch.manual_seed(0)
+    manual = Learner(cfg, OBS_DIM, 1)
+    auto = Learner(cfg, OBS_DIM, 1)
+    auto.load_tensors({k: v.numpy().copy() for k, v in manual.tensors().items()}, "test")
+    auto.manual = False
+    assert not manual.fast
+    for k in range(4):
+        b = batch(D=OBS_DIM, seed=k)
+        torch.manual_seed(100 + k)
+        manual.update(b)
+        torch.manual_seed(100 + k)
+        auto.update(b)
+    for (k, v), w in zip(manual.tensors().items(), auto.tensors().values()):
+        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
+    s = batch(D=OBS_DIM, seed=9)[0]
+    with torch.no_grad():
+        u, u_m = manual.actor.unit(s), manual.actor.unit(_mirror_of(s))
+        torch.testing.assert_close(u_m, -u, rtol=0, atol=1e-6)
+        assert u.abs().max() > 1e-4  # not trivially zero
+        # the target actor is mirrored too (it gives the TD target its μ'(s'))
+        torch.testing.assert_close(manual.actor_target.unit(_mirror_of(s)), -manual.actor_target.unit(s), rtol=0, atol=1e-6)
+    # the NumPy acting path is the same function
+    np.testing.assert_allclose(manual.act(s.numpy()), u.numpy(), rtol=1e-5, atol=1e-7)
+
+
+def test_mirror_actor_steers_exactly_zero_on_a_symmetric_state():
+    """A state that is its own mirror (centred, aligned, symmetric range finders, equal left
+    and right wheels) gets steering 0, whatever the weights: the Z course's start state."""
+    torch.manual_seed(3)
+    lrn = Learner(DDPGConfig(hidden_sizes=(16, 16), mirror_actor=True), OBS_DIM, 1)
+    plain = Learner(DDPGConfig(hidden_sizes=(16, 16)), OBS_DIM, 1)
+    with torch.no_grad():
+        for p in (*lrn.actor.parameters(), *plain.actor.parameters()):
+            p.normal_(0.0, 0.5)
+    s = torch.randn(8, OBS_DIM)
+    s = 0.5 * (s + _mirror_of(s))  # symmetric states
+    torch.testing.assert_close(_mirror_of(s), s)
+    with torch.no_grad():
+        assert lrn.actor.unit(s).abs().max() < 1e-6
+        assert plain.actor.unit(s).abs().max() > 1e-2  # an unconstrained actor does steer there
+    assert np.abs(lrn.act(s.numpy())).max() < 1e-6
+
+
+def test_mirror_actor_needs_the_torcs_sensors_and_one_action():
+    with pytest.raises(ValueError, match="mirror_actor.*31"):
+        Learner(DDPGConfig(hidden_sizes=(4,), mirror_actor=True), 5, 1)
+    with pytest.raises(ValueError, match="mirror_actor.*2 action"):
+        Learner(DDPGConfig(hidden_sizes=(4,), mirror_actor=True), OBS_DIM, 2)

@@ -146,3 +146,29 @@ def test_run_demo_writes_both_figures(tmp_path):
     out = run_demo(tmp_path)
     assert out["success"] and out["comfortable"]
     assert (tmp_path / "lat_acc.png").stat().st_size > 0 and (tmp_path / "path.png").stat().st_size > 0
+
+
+def test_mirror_map_is_the_physics_left_right_mirror():
+    """Two cars started and steered as mirror images (offset, yaw and steering of opposite
+    sign) stay mirror images: every car-state sensor exactly, the range finders as long as the
+    track they see is symmetric (the Z course's first straight)."""
+    from comfort_irl.sim.env import EnvConfig, build_simulator
+    from comfort_irl.sim.observation import IDX_TRACK, mirror_map
+
+    perm, sign = mirror_map()
+    perm, sign = np.asarray(perm), np.asarray(sign)
+    assert np.array_equal(perm[perm], np.arange(31)) and np.all(sign * sign[perm] == 1)  # an involution
+    sim = build_simulator(EnvConfig(), 2)
+    sim.reset(None, None, offset_m=np.array([0.3, -0.3]), yaw_rad=np.array([0.01, -0.01]), speed_kmh=80.0)
+    track = np.zeros(31, dtype=bool)
+    track[IDX_TRACK] = True
+    for t in range(40):
+        obs = sim.observe()
+        mirrored = obs[0][perm] * sign
+        np.testing.assert_array_equal(mirrored[~track], obs[1][~track])
+        if t <= 5:
+            np.testing.assert_array_equal(mirrored[track], obs[1][track])
+        assert np.abs(obs[0] - obs[1]).max() > 1.0  # the two cars are not simply the same
+        sim.step(np.array([0.02, -0.02]), np.array([0.3, 0.3]), np.array([0.0, 0.0]), np.array([4, 4]))
+    with pytest.raises(ValueError, match="not symmetric"):
+        mirror_map((-80.0, *mirror_map.__defaults__[0][1:]))

@@ -110,6 +110,11 @@ class DDPGConfig:
         0.0, "σ of the spatial perturbation on the 19 range finders track1..19 alone (normalised units; 0: smooth_sigma). "
              "A larger σ there makes the actor insensitive to the range finders, whose readings jump (e.g. 41 → 200 m in one "
              "step where a ray's hit point leaves a wall) and would jump the steering with them")
+    mirror_actor: bool = field(
+        False, "make the actor left-right equivariant, μ(M s) = −μ(s) for the mirror M of the 31 sensors "
+               "(sim.observation.mirror_map; the car and its physics are symmetric): steering from the "
+               "pre-activation ½(f(s) − f(M s)), so a centred, aligned car between symmetric walls steers exactly 0. "
+               "Needs the 31 sensors, symmetric range-finder angles and one steering action")
     obs_normalization: Literal["torcs", "identity"] = field(
         "torcs", "observation normaliser: the shared fixed TORCS scales, or identity (toy tasks)")
     total_env_steps: int = field(120_000, "stop after this many env (car) steps")
@@ -208,7 +213,7 @@ class Policy:
             arch = meta["architecture"]
             normalizer = ObsNormalizer.from_dict(meta["normalizer"])
             actor = Actor(int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden_sizes"]), arch["activation"],
-                          action_scale=float(arch.get("action_scale", 1.0)))
+                          action_scale=float(arch.get("action_scale", 1.0)), mirror=_mirror_field(arch.get("mirror")))
         except (KeyError, TypeError, ValueError) as exc:
             raise ArtifactError(f"{sidecar}: bad or missing architecture/normalizer field ({exc})") from exc
         state = {k[len("actor."):]: torch.from_numpy(v) for k, v in arrays.items() if k.startswith("actor.")}
@@ -218,6 +223,14 @@ class Policy:
             raise ArtifactError(f"{stem.with_suffix('.safetensors')}: weights do not match the architecture "
                                 f"in {sidecar}: {exc}") from exc
         return cls(actor, normalizer, meta)
+
+
+def _mirror_field(rec: Any) -> tuple | None:
+    if rec is None:
+        return None
+    if not isinstance(rec, dict):
+        raise ValueError(f"architecture.mirror must be null or an object, got {rec!r}")
+    return rec["obs_perm"], rec["obs_sign"], rec["act_sign"]
 
 
 def _architecture(actor: Actor, obs_dim: int) -> dict[str, Any]:
@@ -230,6 +243,8 @@ def _architecture(actor: Actor, obs_dim: int) -> dict[str, Any]:
         "activation": acts[0] if acts else "relu",
         "output": "action_scale * tanh",
         "action_scale": float(actor.action_scale),
+        "mirror": None if actor.mirror is None else dict(zip(("obs_perm", "obs_sign", "act_sign"),
+                                                             (list(m) for m in actor.mirror))),
     }
 
 
@@ -329,6 +344,23 @@ def _default_evaluator(env_spec: Any, seed: int) -> Callable[["Policy"], dict[st
     return evaluate
 
 
+def _check_mirror_task(env_spec: Any, act_space: gym.spaces.Box) -> None:
+    """``mirror_actor`` flips the sign of the action: the action range must be symmetric, and
+    the env's range finders (when its config is known) must have a mirror."""
+    low, high = np.asarray(act_space.low, dtype=np.float64), np.asarray(act_space.high, dtype=np.float64)
+    if not np.array_equal(low, -high):
+        raise ConfigError(f"DDPGConfig.mirror_actor = True: the action space [{low.tolist()}, {high.tolist()}] is not "
+                          "symmetric about 0, so the mirrored steering −a is not the same action")
+    angles = getattr(env_spec, "track_angles_deg", None)
+    if angles is not None:
+        from ..sim.observation import mirror_map
+
+        try:
+            mirror_map(tuple(angles))
+        except ValueError as exc:
+            raise ConfigError(f"DDPGConfig.mirror_actor = True: env.track_angles_deg: {exc}") from exc
+
+
 def _reward_record(reward: Any, env_spec: Any) -> dict[str, Any]:
     if reward is None:
         name = getattr(env_spec, "reward", None) if env_spec is not None and not isinstance(env_spec, str) else None
@@ -406,6 +438,8 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
         evaluator = _default_evaluator(env_spec, seed)
     reward_rec = _reward_record(reward, env_spec)
 
+    if cfg.mirror_actor:
+        _check_mirror_task(env_spec, act_space)
     torch.manual_seed(seed)
     learner = Learner(cfg, obs_dim, act_dim)
     buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim)
@@ -431,7 +465,8 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
         return elapsed_before + (time.perf_counter() - t0)
 
     def make_policy() -> Policy:
-        actor = Actor(obs_dim, act_dim, tuple(cfg.hidden_sizes), cfg.activation, action_scale=cfg.action_scale)
+        actor = Actor(obs_dim, act_dim, tuple(cfg.hidden_sizes), cfg.activation, action_scale=cfg.action_scale,
+                      mirror=learner.actor.mirror)
         actor.load_state_dict(learner.actor.state_dict())
         return Policy(actor, normalizer, {**base_meta})
 

@@ -212,6 +212,47 @@ def _spatial_sigma(cfg, obs_dim: int) -> float | torch.Tensor:
     return sigma
 
 
+class _MirroredView:
+    """An actor ``_MLPView`` made mirror-equivariant (``Actor`` with ``mirror``): the forward
+    pass runs the MLP once on the stacked batch [s; M s] and returns ½ (f(s) + act_sign · f(M s));
+    the backward pass sends ½ g and ½ act_sign · g back down the two halves, so the weight
+    gradients are the sum over both."""
+
+    def __init__(self, view: _MLPView, mirror: tuple[tuple[int, ...], tuple[float, ...], tuple[float, ...]]):
+        self.view = view
+        self.params = view.params
+        perm, osign, asign = mirror
+        self.perm = torch.tensor(perm, dtype=torch.int64)
+        self.obs_sign = torch.tensor(osign, dtype=torch.float32)
+        self.half_act_sign = 0.5 * torch.tensor(asign, dtype=torch.float32)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        B = x.shape[0]
+        both = torch.cat([x, x.index_select(1, self.perm).mul_(self.obs_sign)], 0)
+        out, ins = self.view.forward(both)
+        return torch.addcmul(out[:B] * 0.5, out[B:], self.half_act_sign), ins
+
+    def backward(self, g: torch.Tensor, ins: list[torch.Tensor], weight_grads: bool = True,
+                 input_cols: slice | None = None) -> tuple[list[torch.Tensor], torch.Tensor | None]:
+        if input_cols is not None:
+            raise NotImplementedError("_MirroredView.backward: input gradients are not needed for the actor")
+        return self.view.backward(torch.cat([g * 0.5, g * self.half_act_sign], 0), ins, weight_grads)
+
+
+def _actor_mirror(cfg, obs_dim: int, act_dim: int):
+    """The actor's mirror (``DDPGConfig.mirror_actor``): the sensors' left-right mirror and a
+    sign flip of the one steering action; None when off."""
+    if not getattr(cfg, "mirror_actor", False):
+        return None
+    from ..sim.observation import OBS_DIM, mirror_map
+
+    if obs_dim != OBS_DIM or act_dim != 1:
+        raise ValueError(f"DDPGConfig.mirror_actor = True: needs the {OBS_DIM} TORCS sensors and one steering action, "
+                         f"the env has {obs_dim} features and {act_dim} action(s)")
+    perm, sign = mirror_map()
+    return perm, sign, (-1.0,)
+
+
 class _Workspace:
     """The batch tensor and every intermediate of ``Learner._update_fast`` for batch size B,
     allocated once, with the views the update reads (so it allocates nothing)."""
@@ -268,9 +309,10 @@ class Learner:
         self.cfg = cfg
         self.obs_dim, self.act_dim = obs_dim, act_dim
         h = tuple(cfg.hidden_sizes)
-        self.actor = Actor(obs_dim, act_dim, h, cfg.activation, action_scale=cfg.action_scale)
+        mirror = _actor_mirror(cfg, obs_dim, act_dim)
+        self.actor = Actor(obs_dim, act_dim, h, cfg.activation, action_scale=cfg.action_scale, mirror=mirror)
         self.critic = Critic(obs_dim, act_dim, h, cfg.activation)
-        self.actor_target = Actor(obs_dim, act_dim, h, cfg.activation, action_scale=cfg.action_scale)
+        self.actor_target = Actor(obs_dim, act_dim, h, cfg.activation, action_scale=cfg.action_scale, mirror=mirror)
         self.critic_target = Critic(obs_dim, act_dim, h, cfg.activation)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -281,6 +323,11 @@ class Learner:
         self.actor_view = _MLPView(self.actor.net, cfg.activation)
         self.critic_view = _MLPView(self.critic.net, cfg.activation)
         self.actor_t_view = _MLPView(self.actor_target.net, cfg.activation)
+        if mirror is not None:
+            self.actor_view = _MirroredView(self.actor_view, mirror)
+            self.actor_t_view = _MirroredView(self.actor_t_view, mirror)
+        self._mirror_np = None if mirror is None else (np.asarray(mirror[0]), np.asarray(mirror[1], dtype=np.float32),
+                                                       0.5 * np.asarray(mirror[2], dtype=np.float32))
         self.critic_t_view = _MLPView(self.critic_target.net, cfg.activation)
         n_actor = sum(p.numel() for p in self.actor_view.params)
         self.actor_opt = Adam(self.actor_view.params, cfg.actor_lr, flat=self.flat[0, :n_actor])
@@ -346,8 +393,9 @@ class Learner:
 
     @property
     def fast(self) -> bool:
-        """Whether ``update`` takes the fused path (ReLU/tanh, no CAPS smoothness terms)."""
-        return self.manual and self.cfg.smooth_temporal == 0 and self.cfg.smooth_spatial == 0
+        """Whether ``update`` takes the fused path (ReLU/tanh, no CAPS smoothness terms, no mirror)."""
+        return (self.manual and self.cfg.smooth_temporal == 0 and self.cfg.smooth_spatial == 0
+                and self._mirror_np is None)
 
     # -- acting
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -356,6 +404,10 @@ class Learner:
         rounding: another BLAS)."""
         # NumPy on views of flat: for a handful of rows it has less overhead per layer than torch
         h = np.asarray(obs, dtype=np.float32)
+        n = h.shape[0]
+        if self._mirror_np is not None:  # [s; M s], combined after the last layer
+            perm, osign, _ = self._mirror_np
+            h = np.concatenate([h, h[:, perm] * osign], 0)
         last = len(self._a_np) - 1
         for i, (Wt, b) in enumerate(self._a_np):
             h = h @ Wt
@@ -365,6 +417,8 @@ class Learner:
                     np.maximum(h, 0.0, out=h)
                 else:
                     np.tanh(h, out=h)
+        if self._mirror_np is not None:
+            h = h[:n] * np.float32(0.5) + h[n:] * self._mirror_np[2]
         return np.tanh(h, out=h).astype(np.float64)
 
     # -- the update

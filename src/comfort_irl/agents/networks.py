@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import torch
 from torch import nn
 
-__all__ = ["mlp", "Actor", "Critic"]
+__all__ = ["mlp", "Actor", "Critic", "check_mirror"]
 
 _ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "selu": nn.SELU}
 
@@ -24,10 +26,20 @@ def mlp(sizes: tuple[int, ...], activation: str = "relu") -> nn.Sequential:
 
 class Actor(nn.Module):
     """μ(s): normalised observation (B, D) → action in [-action_scale, action_scale]^A via
-    action_scale · tanh (action_scale <= 1 bounds the policy inside the env's [-1, 1])."""
+    action_scale · tanh (action_scale <= 1 bounds the policy inside the env's [-1, 1]).
+
+    ``mirror = (obs_perm, obs_sign, act_sign)`` makes the actor equivariant under a mirror of
+    the task (for the Z course: left-right, ``sim.observation.mirror_map``): with
+    M s = obs_sign · s[obs_perm] and the pre-activation f(s) of the MLP, the actor's
+    pre-activation is ½ (f(s) + act_sign · f(M s)), so μ(M s) = act_sign · μ(s) exactly, and
+    on a state that is its own mirror (the car centred and aligned between symmetric walls)
+    every action with act_sign −1 is exactly 0. M must be an involution (M M s = s); the
+    normaliser in front of the actor must commute with it (the fixed TORCS scales do).
+    """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: str = "relu",
-                 final_init: float = 3e-3, action_scale: float = 1.0):
+                 final_init: float = 3e-3, action_scale: float = 1.0,
+                 mirror: tuple[Sequence[int], Sequence[float], Sequence[float]] | None = None):
         super().__init__()
         if not 0 < action_scale <= 1:
             raise ValueError(f"Actor: action_scale must be in (0, 1], got {action_scale}")
@@ -37,15 +49,52 @@ class Actor(nn.Module):
         # Lillicrap et al. §7: small final-layer weights so initial actions and Q are near 0.
         nn.init.uniform_(last.weight, -final_init, final_init)
         nn.init.uniform_(last.bias, -final_init, final_init)
+        self.mirror = None if mirror is None else check_mirror(mirror, obs_dim, act_dim)
+        if self.mirror is not None:
+            perm, osign, asign = self.mirror
+            # not in state_dict: the weights file stays that of a plain MLP; the sidecar records them
+            self.register_buffer("mirror_perm", torch.tensor(perm, dtype=torch.int64), persistent=False)
+            self.register_buffer("mirror_obs_sign", torch.tensor(osign, dtype=torch.float32), persistent=False)
+            self.register_buffer("mirror_act_sign", torch.tensor(asign, dtype=torch.float32), persistent=False)
+
+    def pre(self, obs: torch.Tensor) -> torch.Tensor:
+        """The pre-tanh output: f(s), or ½ (f(s) + act_sign · f(M s)) with a mirror."""
+        out = self.net(obs)
+        if self.mirror is None:
+            return out
+        mirrored = obs.index_select(-1, self.mirror_perm) * self.mirror_obs_sign
+        return 0.5 * (out + self.mirror_act_sign * self.net(mirrored))
 
     def unit(self, obs: torch.Tensor) -> torch.Tensor:
         """tanh output in [-1, 1]: the action in units of ``action_scale`` (what DDPG learns on)."""
-        return torch.tanh(self.net(obs))
+        return torch.tanh(self.pre(obs))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if self.action_scale == 1.0:
-            return torch.tanh(self.net(obs))
-        return self.action_scale * torch.tanh(self.net(obs))
+            return torch.tanh(self.pre(obs))
+        return self.action_scale * torch.tanh(self.pre(obs))
+
+
+def check_mirror(mirror, obs_dim: int, act_dim: int) -> tuple[tuple[int, ...], tuple[float, ...], tuple[float, ...]]:
+    """Validate ``(obs_perm, obs_sign, act_sign)``: a signed permutation of the observation that
+    is an involution, and ±1 per action; ValueError says which part is wrong."""
+    try:
+        perm, osign, asign = (tuple(x) for x in mirror)
+        perm = tuple(int(i) for i in perm)
+        osign = tuple(float(v) for v in osign)
+        asign = tuple(float(v) for v in asign)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"Actor mirror: expected (obs_perm, obs_sign, act_sign) sequences, got {mirror!r}") from exc
+    if sorted(perm) != list(range(obs_dim)):
+        raise ValueError(f"Actor mirror: obs_perm must be a permutation of 0..{obs_dim - 1}, got {list(perm)}")
+    if len(osign) != obs_dim or any(v not in (-1.0, 1.0) for v in osign):
+        raise ValueError(f"Actor mirror: obs_sign needs {obs_dim} entries of ±1, got {list(osign)}")
+    if len(asign) != act_dim or any(v not in (-1.0, 1.0) for v in asign):
+        raise ValueError(f"Actor mirror: act_sign needs {act_dim} entries of ±1, got {list(asign)}")
+    bad = [i for i in range(obs_dim) if perm[perm[i]] != i or osign[i] * osign[perm[i]] != 1.0]
+    if bad:
+        raise ValueError(f"Actor mirror: not an involution (mirroring twice must give the observation back) at features {bad}")
+    return perm, osign, asign
 
 
 class Critic(nn.Module):

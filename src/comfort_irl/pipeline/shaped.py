@@ -31,6 +31,17 @@ removed it (maxima 0.002 to 0.008 g) but stalled learning: at λ_0 = 1, 10 and 1
 of 4 or 5 seeds passed within 120 000 steps. Lower gains everywhere (λ_S = 3000 with σ_range 1.0)
 or a tighter actor bound (action_scale 0.03) stall it too: no seed passed within 120 000 steps.
 After the first second every seed's proxy stays below 0.0015 g (15 seeds, two reward models).
+
+The first step's jump is what ``mirror_actor`` removes. The car, its physics and the sensors are
+left-right symmetric (``sim.observation.mirror_map``; a test drives mirrored cars and gets
+mirrored observations bit for bit), so the actor is made equivariant, μ(M s) = −μ(s), from the
+pre-activation ½(f(s) − f(M s)). The start state (centred, aligned, between symmetric walls) is
+its own mirror, so the first action is exactly 0, whatever was learned. It is a constraint on
+the policy class, not a reward term; the critic and the learned reward stay as they are. On the
+paper profile's reward model (300/1000, σ_range 1.0, 5 seeds): all 5 comfortable, max |a_y|
+physical median 0.129 g (0.126–0.142), proxy median 0.0006 g (0.0005–0.0008), against 0.123 g
+and 0.016 g without it; each seed trained for 68–124 s instead of about 33 s (the actor's
+passes run on twice the rows, and seeds took more steps to pass).
 """
 
 from __future__ import annotations
@@ -61,10 +72,12 @@ class ShapedConfig:
     """Shaped-reward DDPG stage."""
 
     seeds: tuple[int, ...] = field((100, 101, 102, 103, 104), "DDPG seeds trained on the learned reward (S = len(seeds))")
-    ddpg: DDPGConfig = field(factory=lambda: DDPGConfig(smooth_temporal=300.0, smooth_spatial=1000.0, smooth_sigma_range=1.0),
+    ddpg: DDPGConfig = field(factory=lambda: DDPGConfig(smooth_temporal=300.0, smooth_spatial=1000.0, smooth_sigma_range=1.0,
+                                                        mirror_actor=True),
                              help="DDPG hyperparameters: the experts' trainer and settings, plus CAPS smoothness terms "
                                   "λ_T = 300, λ_S = 1000 with σ = 1.0 on the range finders (measured: without them the "
-                                  "policies chatter and jump with the range finders, see the module docstring)")
+                                  "policies chatter and jump with the range finders) and a left-right equivariant actor "
+                                  "(measured: without it the first action jumps the steering from 0); see the module docstring")
     comfort_threshold_g: float = field(0.3, "comfort threshold for the evaluation [g]")
     measure: str = field("physical", "lateral-acceleration measure of the comfort test: physical or proxy")
     workers: int = field(0, "parallel processes; 0 = one per core")

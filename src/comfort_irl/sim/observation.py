@@ -54,3 +54,31 @@ IDX_WHEEL_SPIN = slice(SENSOR_INDEX["wheelSpinVel1"], SENSOR_INDEX["wheelSpinVel
 IDX_Z = SENSOR_INDEX["z"]
 
 assert OBS_DIM == 31
+
+
+def mirror_map(track_angles_deg: tuple[float, ...] = SCR_DEFAULT_TRACK_ANGLES_DEG) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """The left-right mirror of the 31 sensors as ``(perm, sign)``: the mirrored observation is
+    ``sign[i] * obs[perm[i]]``.
+
+    Reflecting the world in the car's vertical longitudinal plane flips the sign of angle,
+    speedY and trackPos, swaps range finder k with the one at the opposite angle (track_k ↔
+    track_{20-k} for angles symmetric about 0) and the left and right wheels (1 ↔ 2, 3 ↔ 4), and
+    leaves gear, rpm, speedX, speedZ and z as they are; the steering action changes sign. The
+    car (car1-trb1) and its physics are left-right symmetric, so the mirror of a trajectory is a
+    trajectory. The range-finder angles must be symmetric (``angles[k] == -angles[18 - k]``);
+    otherwise there is no mirror and ``ValueError`` names the angles.
+    """
+    angles = tuple(float(a) for a in track_angles_deg)
+    if len(angles) != 19 or any(angles[k] != -angles[18 - k] for k in range(19)):
+        raise ValueError(f"mirror_map: the range-finder angles {list(angles)} are not symmetric about 0 "
+                         "(need angles[k] == -angles[18 - k]); the sensors have no left-right mirror")
+    perm = list(range(OBS_DIM))
+    sign = [1.0] * OBS_DIM
+    for name in ("angle", "speedY", "trackPos"):
+        sign[SENSOR_INDEX[name]] = -1.0
+    for k in range(1, 20):
+        perm[SENSOR_INDEX[f"track{k}"]] = SENSOR_INDEX[f"track{20 - k}"]
+    for a, b in ((1, 2), (3, 4)):
+        perm[SENSOR_INDEX[f"wheelSpinVel{a}"]] = SENSOR_INDEX[f"wheelSpinVel{b}"]
+        perm[SENSOR_INDEX[f"wheelSpinVel{b}"]] = SENSOR_INDEX[f"wheelSpinVel{a}"]
+    return tuple(perm), tuple(sign)
