@@ -96,10 +96,10 @@ def paper_comparison(results: Mapping[str, Any]) -> list[dict[str, Any]]:
                      "note": f"median over {px['n']} seeds, range {px['min']:.4f}–{px['max']:.4f}, 95 % CI {px['ci95'][0]:.4f}–{px['ci95'][1]:.4f}"})
         pa = sh.get("max_lat_acc_proxy_after_start_g")
         if pa:
-            rows.append({"quantity": "… the same after the first second (diagnostic: the flying start's hand-over step left out)",
+            rows.append({"quantity": "… the same after the first second (diagnostic: the flying start's hand-over left out)",
                          "paper": None, "ours": round(pa["median"], 4),
-                         "note": f"range {pa['min']:.4f}–{pa['max']:.4f}; the car starts with steering 0, the policy's first "
-                                 f"action is a step from it"})
+                         "note": f"range {pa['min']:.4f}–{pa['max']:.4f}; equal to the whole run's when the car's start "
+                                 f"(steering 0, then the policy's first action) is not where the maximum is"})
         rows.append({"quantity": "shaped policy max |a_y|, physical v̇_y + v_x·ψ̇ [g]",
                      "paper": None, "ours": round(ph["median"], 4),
                      "note": f"course's centripetal floor {course.get('centripetal_floor_g', float('nan')):.3f} g; range {ph['min']:.4f}–{ph['max']:.4f}"})

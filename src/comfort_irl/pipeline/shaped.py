@@ -40,7 +40,7 @@ its own mirror, so the first action is exactly 0, whatever was learned. It is a 
 the policy class, not a reward term; the critic and the learned reward stay as they are. On the
 paper profile's reward model (300/1000, σ_range 1.0, 5 seeds): all 5 comfortable, max |a_y|
 physical median 0.129 g (0.126–0.142), proxy median 0.0006 g (0.0005–0.0008), against 0.123 g
-and 0.016 g without it; each seed trained for 68–124 s instead of about 33 s (the actor's
+and 0.016 g without it; seeds 200–204, not used to choose it: 5 of 5, 0.136 g / 0.0007 g. Each seed trained for 66–126 s instead of about 33 s (the actor's
 passes run on twice the rows, and seeds took more steps to pass).
 """
 
@@ -206,7 +206,10 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
             f"of the steering lock, γ = {d.gamma:g}; plus CAPS smoothness λ_T = {d.smooth_temporal:g}, λ_S = "
             f"{d.smooth_spatial:g} (σ = {d.smooth_sigma:g}"
             + (f", {d.smooth_sigma_range:g} on the range finders" if d.smooth_sigma_range > 0 else "")
-            + ") on the actor. "
+            + ") on the actor"
+            + (", which is left-right equivariant (μ(M s) = −μ(s) for the sensors' mirror M: the symmetric start "
+               "state gets steering 0)" if d.mirror_actor else "")
+            + ". "
             + (f"As in the expert search, each run stops at its first deterministic evaluation (every {d.eval_interval} env "
                f"steps, at most {d.total_env_steps}) that passes the comfort test ({config.comfort_threshold_g} g, "
                f"{config.measure}); the numbers below are that policy's course run. "
