@@ -21,6 +21,26 @@ def batch(B=64, D=5, seed=0):
     return s, a, r, s2, d
 
 
+def _updates_match_autograd(cfg, steps=4):
+    """Four updates of the hand-written path and of the autograd path from the same weights on
+    31-feature batches (the spatial term's draws seeded alike): the same numbers. Returns the
+    hand-written learner."""
+    torch.manual_seed(0)
+    manual = Learner(cfg, OBS_DIM, 1)
+    auto = Learner(cfg, OBS_DIM, 1)
+    auto.load_tensors({k: v.numpy().copy() for k, v in manual.tensors().items()}, "test")
+    auto.manual = False
+    for k in range(steps):
+        b = batch(D=OBS_DIM, seed=k)
+        torch.manual_seed(100 + k)
+        manual.update(b)
+        torch.manual_seed(100 + k)
+        auto.update(b)
+    for (k, v), w in zip(manual.tensors().items(), auto.tensors().values()):
+        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
+    return manual
+
+
 @pytest.mark.parametrize("activation,smooth", [("relu", 0.0), ("tanh", 0.0), ("relu", 0.7), ("tanh", 0.7)])
 def test_manual_update_matches_autograd(activation, smooth):
     cfg = DDPGConfig(hidden_sizes=(16, 8), activation=activation, critic_weight_decay=0.01, tau=0.1, gamma=0.9,
@@ -93,19 +113,7 @@ def test_range_sigma_matches_autograd():
     """With the per-sensor spatial σ (31 TORCS features, the range finders perturbed with their
     own σ) the hand-written update gives the autograd update's numbers."""
     cfg = DDPGConfig(hidden_sizes=(16, 8), smooth_temporal=0.3, smooth_spatial=0.7, smooth_sigma_range=0.5)
-    torch.manual_seed(0)
-    manual = Learner(cfg, OBS_DIM, 1)
-    auto = Learner(cfg, OBS_DIM, 1)
-    auto.load_tensors({k: v.numpy().copy() for k, v in manual.tensors().items()}, "test")
-    auto.manual = False
-    for k in range(4):
-        b = batch(D=OBS_DIM, seed=k)
-        torch.manual_seed(100 + k)
-        manual.update(b)
-        torch.manual_seed(100 + k)
-        auto.update(b)
-    for (k, v), w in zip(manual.tensors().items(), auto.tensors().values()):
-        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
+    _updates_match_autograd(cfg)
 
 
 def test_range_sigma_is_per_sensor_and_needs_the_torcs_sensors():
@@ -263,20 +271,8 @@ def test_mirror_actor_update_matches_autograd_and_stays_equivariant():
     autograd update's numbers, CAPS terms included, and after the updates μ(M s) = −μ(s)."""
     cfg = DDPGConfig(hidden_sizes=(16, 8), smooth_temporal=0.3, smooth_spatial=0.7, smooth_sigma_range=0.5,
                      mirror_actor=True, tau=0.1)
-    torch.manual_seed(0)
-    manual = Learner(cfg, OBS_DIM, 1)
-    auto = Learner(cfg, OBS_DIM, 1)
-    auto.load_tensors({k: v.numpy().copy() for k, v in manual.tensors().items()}, "test")
-    auto.manual = False
+    manual = _updates_match_autograd(cfg)
     assert not manual.fast
-    for k in range(4):
-        b = batch(D=OBS_DIM, seed=k)
-        torch.manual_seed(100 + k)
-        manual.update(b)
-        torch.manual_seed(100 + k)
-        auto.update(b)
-    for (k, v), w in zip(manual.tensors().items(), auto.tensors().values()):
-        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
     s = batch(D=OBS_DIM, seed=9)[0]
     with torch.no_grad():
         u, u_m = manual.actor.unit(s), manual.actor.unit(_mirror_of(s))
