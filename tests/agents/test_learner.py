@@ -1,11 +1,15 @@
 """The hand-written DDPG update equals the autograd one (same losses, same Adam)."""
 
 import dataclasses
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
 import torch
 
+from comfort_irl.agents import _numba_update
 from comfort_irl.agents.ddpg import DDPGConfig
 from comfort_irl.agents.learner import Adam, Learner
 from comfort_irl.sim.observation import OBS_DIM, SENSOR_INDEX
@@ -120,15 +124,21 @@ def test_range_sigma_is_per_sensor_and_needs_the_torcs_sensors():
         Learner(DDPGConfig(hidden_sizes=(4,), smooth_sigma_range=0.8), 5, 1)
 
 
+needs_compiled = pytest.mark.skipif(not _numba_update.available(), reason="torch links no usable BLAS sgemm_")
+
+
+@pytest.mark.parametrize("compiled", [pytest.param(True, marks=needs_compiled), False])
 @pytest.mark.parametrize("hidden,act_dim,activation,clip", [((12,), 1, "relu", 0.0), ((16, 8, 8), 2, "relu", 0.0),
                                                             ((16, 8), 2, "tanh", 0.05), ((16, 8), 1, "relu", 0.05)])
-def test_fused_update_matches_autograd_other_shapes(hidden, act_dim, activation, clip):
-    """The fused path (batched online/target passes on views of one row tensor) for 1 and 3
-    hidden layers, a 2-D action (the slot is wider than one column) and gradient clipping."""
+def test_fused_update_matches_autograd_other_shapes(hidden, act_dim, activation, clip, compiled):
+    """The fused path (batched online/target passes on views of one row tensor; ``compiled``:
+    the same update as one Numba call) for 1 and 3 hidden layers, a 2-D action (the slot is
+    wider than one column) and gradient clipping."""
     cfg = DDPGConfig(hidden_sizes=hidden, activation=activation, critic_weight_decay=0.01, tau=0.1, gamma=0.9,
                      grad_clip=clip)
     torch.manual_seed(0)
     fused = Learner(cfg, 5, act_dim)
+    fused.use_numba = compiled
     auto = Learner(cfg, 5, act_dim)
     auto.load_tensors({k: v.numpy().copy() for k, v in fused.tensors().items()}, "test")
     auto.manual = False
@@ -145,16 +155,23 @@ def test_fused_update_matches_autograd_other_shapes(hidden, act_dim, activation,
         torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
 
 
-def test_update_sampled_equals_update_on_sample_and_act_equals_actor():
+def _buffer(n=300, D=5, A=1, seed=0):
     from comfort_irl.agents.replay import ReplayBuffer
 
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(n + 200, D, A)
+    buf.add(rng.standard_normal((n, D)), rng.uniform(-1, 1, (n, A)), rng.standard_normal(n),
+            rng.standard_normal((n, D)), (rng.random(n) < 0.2).astype(np.float32))
+    return buf, rng
+
+
+@pytest.mark.parametrize("compiled", [pytest.param(True, marks=needs_compiled), False])
+def test_update_sampled_equals_update_on_sample_and_act_equals_actor(compiled):
     cfg = DDPGConfig(hidden_sizes=(16, 8), tau=0.1)
-    rng = np.random.default_rng(0)
-    buf = ReplayBuffer(500, 5, 1)
-    buf.add(rng.standard_normal((300, 5)), rng.uniform(-1, 1, (300, 1)), rng.standard_normal(300),
-            rng.standard_normal((300, 5)), (rng.random(300) < 0.2).astype(np.float32))
+    buf, rng = _buffer()
     torch.manual_seed(0)
     one, two = Learner(cfg, 5, 1), Learner(cfg, 5, 1)
+    one.use_numba = two.use_numba = compiled
     two.load_tensors({k: v.numpy().copy() for k, v in one.tensors().items()}, "test")
     g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
     for _ in range(4):
@@ -244,8 +261,82 @@ def test_fused_update_with_unfused_adam_matches_autograd():
     auto.load_tensors({k: v.numpy().copy() for k, v in fused.tensors().items()}, "test")
     auto.manual = False
     fused.actor_opt._fused = fused.critic_opt._fused = False  # the _foreach fallback
+    fused.use_numba = False  # (the compiled update has its own Adam)
     for k in range(3):
         fused.update(batch(seed=k))
         auto.update(batch(seed=k))
     for (k, v), w in zip(fused.tensors().items(), auto.tensors().values()):
         torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
+
+
+def _tensors_close(x: Learner, y: Learner, rtol=1e-4, atol=1e-6) -> None:
+    for (k, v), w in zip(x.tensors().items(), y.tensors().values()):
+        torch.testing.assert_close(v, w, rtol=rtol, atol=atol, msg=k)
+
+
+@needs_compiled
+@pytest.mark.parametrize("hidden,act_dim,activation,clip,wd", [((16, 8), 1, "relu", 0.0, 0.01), ((12,), 1, "relu", 0.0, 0.0),
+                                                               ((16, 8, 8), 2, "relu", 0.05, 0.0),
+                                                               ((16, 8), 2, "tanh", 0.0, 0.01),
+                                                               ((16, 8), 1, "tanh", 0.05, 0.0)])
+def test_compiled_update_matches_torch_fused_path(hidden, act_dim, activation, clip, wd):
+    """The compiled update (``_numba_update``) and the torch fused path: the same gradients from
+    the same weights, and the same weights, targets and Adam state after several updates, through
+    ``update`` and ``update_sampled`` (several batches per call)."""
+    cfg = DDPGConfig(hidden_sizes=hidden, activation=activation, critic_weight_decay=wd, tau=0.1, gamma=0.9,
+                     grad_clip=clip, actor_lr=1e-3)
+    buf, _ = _buffer(A=act_dim)
+    torch.manual_seed(0)
+    comp, ref = Learner(cfg, 5, act_dim), Learner(cfg, 5, act_dim)
+    ref.load_tensors({k: v.numpy().copy() for k, v in comp.tensors().items()}, "test")
+    ref.use_numba = False
+    assert comp.use_numba and comp.fast
+    g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    comp.update_sampled(buf, g1, 64)
+    ref.update_sampled(buf, g2, 64)
+    # both leave the gradients of the update in _grad (the critic's divided by B/2, as Adam saw it)
+    torch.testing.assert_close(comp._grad, ref._grad, rtol=1e-4, atol=1e-7)
+    assert comp._grad.abs().max() > 0
+    _tensors_close(comp, ref)
+    for k in range(3):
+        b = buf.sample(64, torch.Generator().manual_seed(10 + k))
+        kept = [t.clone() for t in b]
+        comp.update(b)
+        ref.update(b)
+        assert all(torch.equal(t, u) for t, u in zip(b, kept))  # the batch is not modified
+    comp.update_sampled(buf, g1, 64, count=4)
+    ref.update_sampled(buf, g2, 64, count=4)
+    assert float(comp.actor_opt.steps[0]) == float(comp.critic_opt.steps[0]) == 8
+    _tensors_close(comp, ref)
+    assert not torch.equal(comp.flat[0], comp.flat[1])  # the targets trail the online networks
+
+
+_SEEDED_RUN = textwrap.dedent("""
+    import hashlib, numpy as np, torch
+    from comfort_irl.agents.ddpg import DDPGConfig
+    from comfort_irl.agents.learner import Learner
+    from comfort_irl.agents.replay import ReplayBuffer
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    n, D = 2000, 31
+    buf = ReplayBuffer(n, D, 1)
+    buf.add(rng.standard_normal((n, D)), rng.uniform(-1, 1, (n, 1)), rng.standard_normal(n),
+            rng.standard_normal((n, D)), (rng.random(n) < 0.05).astype(np.float32))
+    lrn = Learner(DDPGConfig(), D, 1)  # the default 64x64 networks, batch 256
+    gen = torch.Generator().manual_seed(1)
+    for count in (1, 4, 1, 2):
+        lrn.update_sampled(buf, gen, 256, count)
+    h = hashlib.sha256()
+    for k, v in lrn.tensors().items():
+        h.update(k.encode() + v.numpy().tobytes())
+    print(lrn.use_numba, h.hexdigest())
+""")
+
+
+def test_seeded_runs_give_bit_identical_weights():
+    """Two processes with the same seed end with the same bits in every weight, target and
+    Adam state (the compiled update where available)."""
+    out = [subprocess.run([sys.executable, "-c", _SEEDED_RUN], capture_output=True, text=True, check=True).stdout
+           for _ in range(2)]
+    assert out[0] == out[1] and out[0].split()[0] == str(_numba_update.available())

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import _numba_update as _nbu
 from .networks import Actor, Critic
 from .replay import row_columns
 
@@ -289,6 +290,12 @@ class Learner:
         self.spatial_sigma = _spatial_sigma(cfg, obs_dim)
         self._setup_fast(n_actor)
         self._steps = [self.critic_opt._step, self.actor_opt._step]
+        # the fused path as one compiled call (_numba_update) where torch's BLAS is reachable;
+        # False: the torch fused path (the same update)
+        self.use_numba = self.manual and _nbu.available()
+        self._nb_spaces: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._nb_rows: dict[int, np.ndarray] = {}
+        self._nb_multi: dict[tuple[int, int], torch.Tensor] = {}
 
     def _make_flat(self) -> list[list[tuple[torch.Tensor, torch.Tensor]]]:
         """Move every parameter into ``self.flat`` (values unchanged); return, per network
@@ -334,8 +341,9 @@ class Learner:
         self._c_Wt_b = [(W[0].t(), b[0, 0]) for W, b in c_pairs]
         self._c_W0a = c_pairs[0][0][0][:, D:]  # first critic layer, action columns (H, A)
         self._a_np = [(Wt.numpy(), b.numpy()) for Wt, b in self._a_Wt_b]  # the same memory
-        self._grad_a = torch.zeros(n_actor)
-        self._grad_c = torch.zeros(self.flat.shape[1] - n_actor)
+        self._grad = torch.zeros(self.flat.shape[1])  # actor then critic, as in flat
+        self._grad_a = self._grad[:n_actor]
+        self._grad_c = self._grad[n_actor:]
         self._ga = _views(self._grad_a, self.actor_view.params)
         self._gc = _views(self._grad_c, self.critic_view.params)
         self._ws: dict[int, _Workspace] = {}
@@ -386,6 +394,9 @@ class Learner:
             rows[:, c["r"]:c["r"] + 1].copy_(r)
             rows[:, c["s2"]:c["s2"] + D].copy_(s2)
             rows[:, c["nd"]:c["nd"] + 1].copy_(1.0 - d)
+            if self.use_numba:
+                self._update_numba(rows, s.shape[0], 1)  # soft update included
+                return
             self._update_fast(self._ws[s.shape[0]])
         elif self.manual:
             with torch.no_grad():
@@ -410,6 +421,17 @@ class Learner:
         if buffer.row_width != self.row_width or buffer.slot_col != self._cols["slot"]:
             raise ValueError("Learner.update_sampled: the buffer's row layout is not the learner's")
         key = (batch_size, count)
+        if self.use_numba:
+            rows = self._nb_multi.get(key)
+            if rows is None:
+                rows = self._nb_multi[key] = torch.zeros((count * batch_size, self.row_width))
+            buffer.sample_rows(count * batch_size, generator, out=rows)
+            torch.set_flush_denormal(True)  # denormals: see the module docstring
+            try:
+                self._update_numba(rows, batch_size, count)
+            finally:
+                torch.set_flush_denormal(False)
+            return
         if key not in self._multi:
             rows = torch.zeros((count * batch_size, self.row_width))
             self._multi[key] = (rows, [_Workspace(self, batch_size, rows[k * batch_size:(k + 1) * batch_size])
@@ -423,6 +445,35 @@ class Learner:
                 self.soft_update()
         finally:
             torch.set_flush_denormal(False)
+
+    def _update_numba(self, rows: torch.Tensor, B: int, count: int) -> None:
+        """``count`` fused updates with soft updates (``_numba_update.fused_updates``) on the
+        consecutive B-row batches of ``rows`` (a contiguous tensor kept by the caller: its NumPy
+        view is cached by address)."""
+        space = self._nb_spaces.get(B)
+        if space is None:
+            space = self._nb_spaces[B] = self._numba_workspace(B)
+        rows_np = self._nb_rows.get(rows.data_ptr())
+        if rows_np is None or rows_np.shape[0] != rows.numel():
+            rows_np = self._nb_rows[rows.data_ptr()] = rows.numpy().reshape(-1)
+        meta, ws = space
+        _nbu.fused_updates(*self._nb_args, rows_np, count, ws, meta, self._nb_hp)
+
+    def _numba_workspace(self, B: int) -> tuple[np.ndarray, np.ndarray]:
+        if not hasattr(self, "_nb_args"):
+            a, c, cfg = self.actor_opt, self.critic_opt, self.cfg
+            self._nb_args = (_nbu.sgemm_address(), self.flat.numpy().reshape(-1), self._grad.numpy(),
+                             a.flat_exp_avg.numpy(), a.flat_exp_avg_sq.numpy(), c.flat_exp_avg.numpy(),
+                             c.flat_exp_avg_sq.numpy(), a._step.view(1).numpy(), c._step.view(1).numpy())
+            if a.beta1 != c.beta1 or a.beta2 != c.beta2 or a.eps != c.eps or a.weight_decay != 0.0:
+                raise ValueError("Learner: the compiled update assumes the optimisers' default betas/eps")
+            self._nb_hp = np.array([cfg.gamma, cfg.tau, a.lr, c.lr, a.beta1, a.beta2, a.eps, c.weight_decay,
+                                    cfg.grad_clip, 1.0 if self._relu else 2.0], dtype=np.float64)
+        sizes = lambda view: [view.W[0].shape[1]] + [W.shape[0] for W in view.W]  # noqa: E731
+        meta, n = _nbu.layout(B, self.obs_dim, self.act_dim, self._cols, sizes(self.actor_view),
+                              sizes(self.critic_view))
+        assert meta[11] == self.flat.shape[1] and meta[10] == self._grad_a.numel()
+        return meta, torch.zeros(max(n, 1)).numpy()  # torch's allocator: 64-byte aligned
 
     def soft_update(self) -> None:
         """θ' ← θ' + τ (θ − θ') for all four networks at once."""
