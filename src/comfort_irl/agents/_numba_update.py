@@ -34,7 +34,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["available", "sgemm_address", "layout", "fused_updates", "HEADER", "FIELDS"]
+__all__ = ["available", "enabled", "sgemm_address", "layout", "fused_updates", "HEADER", "FIELDS"]
 
 
 def _cache_ok() -> bool:
@@ -91,7 +91,14 @@ def sgemm_address() -> int:
 
 
 def available() -> bool:
+    """Whether this torch build links a usable ``sgemm_``."""
     return sgemm_address() != 0
+
+
+def enabled() -> bool:
+    """``available()``, unless the environment sets COMFORT_IRL_COMPILED_UPDATE=0 (then learners
+    take the torch fused path: the same update, for comparisons and as an escape hatch)."""
+    return os.environ.get("COMFORT_IRL_COMPILED_UPDATE", "1") != "0" and available()
 
 
 # --- the BLAS call
@@ -135,7 +142,7 @@ _ONE = np.float32(1.0)
 _ZERO = np.float32(0.0)
 
 
-@numba.njit(cache=_CACHE, error_model="numpy", inline="always")
+@_jit
 def _mm(fn, ta, tb, M, N, K, A, lda, B, ldb, beta, C, ldc):
     """Row-major C (M, N) ← op(A) op(B) + β C, op(X) = Xᵀ when its flag is set; A, B, C are
     addresses, ld* the row strides in elements. Column-major BLAS sees the transposes:
@@ -143,9 +150,24 @@ def _mm(fn, ta, tb, M, N, K, A, lda, B, ldb, beta, C, ldc):
     _sgemm(fn, tb, ta, N, M, K, _ONE, B, ldb, A, lda, beta, C, ldc)
 
 
-@numba.njit(cache=_CACHE, error_model="numpy", inline="always")
+@intrinsic
+def _data(typingctx, arr):
+    """The address of a float32 array's first element (as ``arr.ctypes.data``, without the
+    ctypes object, which would keep the function out of Numba's cache)."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.ptrtoint(ary.data, context.get_value_type(types.intp))
+
+    return types.intp(arr), codegen
+
+
+@_jit
 def _ptr(arr, off):
-    return arr.ctypes.data + 4 * off
+    """The address of arr[off] (float32 elements)."""
+    return _data(arr) + 4 * off
 
 
 # --- layout: which numbers live where (computed once per batch size in Python)
@@ -193,7 +215,7 @@ def layout(B: int, D: int, A: int, cols: dict[str, int], actor_sizes: list[int],
 # --- elementwise pieces (on views: loops over range() indices of a view vectorise, ones over
 # computed offsets into a whole array do not)
 
-@numba.njit(cache=_CACHE, error_model="numpy", inline="always")
+@_jit
 def _block(arr, off, rows_n, n):
     """The (rows_n, n) row-major block of the 1-D ``arr`` at ``off`` (a view)."""
     return arr[off:off + rows_n * n].reshape((rows_n, n))
@@ -327,19 +349,8 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
     R = _block(rows, r0 * Wr, B, Wr)  # this update's batch rows
 
     # actor on s and actor target on s'
-    for i in range(nA):
-        row = a0 + FIELDS * i
-        k_in, k_out = meta[row + _IN], meta[row + _OUT]
-        if i == 0:
-            xo, xt, ldx = rp, rp + 4 * c_s2, Wr
-        else:
-            xo, xt, ldx = _ptr(ws, meta[row - FIELDS + _HO]), _ptr(ws, meta[row - FIELDS + _HT]), k_in
-        w = 4 * meta[row + _W]
-        _mm(fn, 0, 1, B, k_out, k_in, xo, ldx, wp + w, k_in, _ZERO, _ptr(ws, meta[row + _HO]), k_out)
-        _mm(fn, 0, 1, B, k_out, k_in, xt, ldx, tp + w, k_in, _ZERO, _ptr(ws, meta[row + _HT]), k_out)
-        a = act if i < nA - 1 else 0
-        _bias_act(ws, meta[row + _HO], B, k_out, flat, meta[row + _B], a)
-        _bias_act(ws, meta[row + _HT], B, k_out, flat, P + meta[row + _B], a)
+    _forward(fn, meta, a0, nA, rp, Wr, wp, flat, 0, ws, _HO, act, 0, B)
+    _forward(fn, meta, a0, nA, rp + 4 * c_s2, Wr, tp, flat, P, ws, _HT, act, 0, B)
     last_a = a0 + FIELDS * (nA - 1)
     pre_o, pre_t = meta[last_a + _HO], meta[last_a + _HT]
     pt = _block(ws, pre_t, B, A)
@@ -347,20 +358,9 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
         for j in range(A):
             R[b, c_slot + j] = np.tanh(pt[b, j])
 
-    # critic on (s, a) and critic target on (s', μ'(s'))
-    for i in range(nC):
-        row = c0 + FIELDS * i
-        k_in, k_out = meta[row + _IN], meta[row + _OUT]
-        if i == 0:
-            xo, xt, ldx = rp, rp + 4 * c_s2, Wr
-        else:
-            xo, xt, ldx = _ptr(ws, meta[row - FIELDS + _HO]), _ptr(ws, meta[row - FIELDS + _HT]), k_in
-        w = 4 * meta[row + _W]
-        _mm(fn, 0, 1, B, k_out, k_in, xo, ldx, wp + w, k_in, _ZERO, _ptr(ws, meta[row + _HO]), k_out)
-        _mm(fn, 0, 1, B, k_out, k_in, xt, ldx, tp + w, k_in, _ZERO, _ptr(ws, meta[row + _HT]), k_out)
-        a = act if i < nC - 1 else 0
-        _bias_act(ws, meta[row + _HO], B, k_out, flat, meta[row + _B], a)
-        _bias_act(ws, meta[row + _HT], B, k_out, flat, P + meta[row + _B], a)
+    # critic on (s, a) and critic target on (s', μ'(s')): the windows at columns 0 and s'
+    _forward(fn, meta, c0, nC, rp, Wr, wp, flat, 0, ws, _HO, act, 0, B)
+    _forward(fn, meta, c0, nC, rp + 4 * c_s2, Wr, tp, flat, P, ws, _HT, act, 0, B)
 
     # critic loss: (B/2) d mean((q − y)²)/dq = q − y, y = r + γ (1 − done) Q'(s', μ'(s'))
     last_c = c0 + FIELDS * (nC - 1)
@@ -387,15 +387,7 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
     for b in range(B):
         for j in range(A):
             R[b, D + j] = np.tanh(po[b, j])
-    for i in range(nC - 1):
-        row = c0 + FIELDS * i
-        k_in, k_out = meta[row + _IN], meta[row + _OUT]
-        if i == 0:
-            x, ldx = rp, Wr
-        else:
-            x, ldx = _ptr(ws, meta[row - FIELDS + _SH]), k_in
-        _mm(fn, 0, 1, B, k_out, k_in, x, ldx, wp + 4 * meta[row + _W], k_in, _ZERO, _ptr(ws, meta[row + _SH]), k_out)
-        _bias_act(ws, meta[row + _SH], B, k_out, flat, meta[row + _B], act)
+    _forward(fn, meta, c0, nC - 1, rp, Wr, wp, flat, 0, ws, _SH, act, act, B)
     # dQ/d(last hidden) is the last weight row; through the hidden layers to the action columns
     row = c0 + FIELDS * (nC - 2)
     H = meta[row + _OUT]
@@ -427,6 +419,24 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
         _clip(grad, 0, n_actor, clip)
     _adam(flat, 0, grad, ma, va, np.float64(step_a[0]), lr_a, beta1, beta2, eps, 0.0, 1.0)
     _lerp(flat, P, tau)
+
+
+@_jit
+def _forward(fn, meta, first, n, x0, ld0, wp, flat, shift, ws, slot, act, act_last, B):
+    """Layers 0 .. n − 1 of the MLP whose meta rows start at ``first``, on x0 (B rows, row
+    stride ld0): weights from address wp onwards (the online or the target row of flat), biases
+    at flat[shift + offset]; layer i writes the block at ws[meta[row + slot]], activated with
+    ``act`` (0: none, 1: ReLU, 2: tanh), the last of the n with ``act_last``."""
+    for i in range(n):
+        row = first + FIELDS * i
+        k_in, k_out = meta[row + _IN], meta[row + _OUT]
+        if i == 0:
+            x, ldx = x0, ld0
+        else:
+            x, ldx = _ptr(ws, meta[row - FIELDS + slot]), k_in
+        out = meta[row + slot]
+        _mm(fn, 0, 1, B, k_out, k_in, x, ldx, wp + 4 * meta[row + _W], k_in, _ZERO, _ptr(ws, out), k_out)
+        _bias_act(ws, out, B, k_out, flat, shift + meta[row + _B], act if i < n - 1 else act_last)
 
 
 @_jit

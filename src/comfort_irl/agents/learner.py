@@ -291,8 +291,8 @@ class Learner:
         self._setup_fast(n_actor)
         self._steps = [self.critic_opt._step, self.actor_opt._step]
         # the fused path as one compiled call (_numba_update) where torch's BLAS is reachable;
-        # False: the torch fused path (the same update)
-        self.use_numba = self.manual and _nbu.available()
+        # False: the torch fused path (the same update). COMFORT_IRL_COMPILED_UPDATE=0 turns it off.
+        self.use_numba = self.manual and _nbu.enabled()
         self._nb_spaces: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._nb_rows: dict[int, np.ndarray] = {}
         self._nb_multi: dict[tuple[int, int], torch.Tensor] = {}
