@@ -340,3 +340,23 @@ def test_seeded_runs_give_bit_identical_weights():
     out = [subprocess.run([sys.executable, "-c", _SEEDED_RUN], capture_output=True, text=True, check=True).stdout
            for _ in range(2)]
     assert out[0] == out[1] and out[0].split()[0] == str(_numba_update.available())
+
+
+@needs_compiled
+def test_compiled_hidden_tanh_is_float32_accurate():
+    """The compiled update's vectorisable tanh (hidden layers of tanh networks): within 8 ulp of
+    float64 tanh, never beyond ±1, odd, and the identity for tiny inputs."""
+    pos = np.concatenate([np.linspace(0, 12, 400_001), np.geomspace(1e-9, 12, 100_000)]).astype(np.float32)
+
+    def tanh(x):
+        y = x.copy()
+        _numba_update._bias_act(y, 0, 1, x.size, np.zeros(x.size, np.float32), 0, 2)  # tanh(x + 0)
+        return y
+
+    y, y_neg = tanh(pos), tanh(-pos)
+    ref = np.tanh(pos.astype(np.float64))
+    ulp = np.abs(y - ref) / np.spacing(np.abs(ref).astype(np.float32))
+    assert ulp.max() <= 8 and y.max() <= 1.0
+    assert np.array_equal(y_neg, -y)
+    tiny = pos < 1e-4
+    assert np.array_equal(y[tiny], pos[tiny])

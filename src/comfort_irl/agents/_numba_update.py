@@ -16,8 +16,11 @@ and autograd, and two seeded runs for bit-identical weights.
 
 Arithmetic: float32 throughout, in the torch path's order where it is cheap to keep (Adam as
 ``torch._fused_adam_``'s CPU kernel, the lerp as ``torch.lerp``'s); sums over the batch are
-accumulated in another order than torch's, so weights agree with the torch path to float32
-rounding, not bit for bit.
+accumulated in another order than torch's, and hidden tanh layers use a rational approximation
+(within 7 ulp; libm's scalar tanhf would cost more than the whole update), so weights agree with
+the torch path to float32 rounding, not bit for bit. The same seed gives the same bits run after
+run (one thread; every buffer is allocated by torch, so alignment, and with it the BLAS's code
+path, is the same each time).
 """
 
 from __future__ import annotations
@@ -221,6 +224,28 @@ def _block(arr, off, rows_n, n):
     return arr[off:off + rows_n * n].reshape((rows_n, n))
 
 
+_TANH_CLAMP, _TANH_TINY = np.float32(7.90531110763549805), np.float32(0.0004)
+_TA = [np.float32(c) for c in (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05, 5.12229709037114e-08,
+                               -8.60467152213735e-11, 2.00018790482477e-13, -2.76076847742355e-16)]
+_TB = [np.float32(c) for c in (4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04, 1.19825839466702e-06)]
+_A1, _A3, _A5, _A7, _A9, _A11, _A13 = _TA
+_B0, _B2, _B4, _B6 = _TB
+
+
+@numba.njit(cache=_CACHE, error_model="numpy", inline="always")
+def _tanh_rational(x):
+    """tanh of a float32 as a [13/6] rational function (the approximation Eigen and XLA use):
+    only multiplies, adds, one division, so a loop of it vectorises, where libm's tanhf is a
+    scalar call of ~12 ns. Measured against float64 tanh on a dense grid: at most 7 ulp, 4e-7
+    absolute, |value| <= 1. Used for the hidden layers of tanh networks (the actor's output
+    tanh stays libm's)."""
+    x = min(max(x, -_TANH_CLAMP), _TANH_CLAMP)
+    x2 = x * x
+    p = ((((((x2 * _A13 + _A11) * x2 + _A9) * x2 + _A7) * x2 + _A5) * x2 + _A3) * x2 + _A1) * x
+    q = ((x2 * _B6 + _B4) * x2 + _B2) * x2 + _B0
+    return x if abs(x) < _TANH_TINY else p / q
+
+
 @_jit
 def _bias_act(ws, o, rows_n, n, flat, boff, act):
     """The (rows_n, n) block at ws[o] += bias flat[boff:boff + n], then the activation
@@ -234,7 +259,7 @@ def _bias_act(ws, o, rows_n, n, flat, boff, act):
     elif act == 2:
         for i in range(rows_n):
             for j in range(n):
-                y[i, j] = np.tanh(y[i, j] + b[j])
+                y[i, j] = _tanh_rational(y[i, j] + b[j])
     else:
         for i in range(rows_n):
             for j in range(n):
