@@ -186,8 +186,15 @@ def layout(B: int, D: int, A: int, cols: dict[str, int], actor_sizes: list[int],
 
     ``actor_sizes``/``critic_sizes``: layer widths including input and output, (D, ..., A) and
     (D + A, ..., 1). Parameters are laid out as in ``Learner.flat``: actor then critic, each
-    layer's (out, in) weight row-major, then its bias. Every workspace block starts on a 64-byte
-    boundary."""
+    layer's (out, in) weight row-major, then its bias.
+
+    Workspace blocks (B rows of a layer's width, each on a 64-byte boundary) are shared where
+    their lives do not overlap, so that the working set stays in L2 beside the sampled rows: the
+    online actor's outputs (HO) live to the actor's backward pass, each in its own block; the
+    online critic's live to the critic's backward pass, then its blocks take the critic's hidden
+    outputs on (s, μ(s)) (SH); target outputs (HT) alternate between two blocks, layer by layer,
+    and so do all gradients with respect to layer outputs (G, and SG for the actor loss), except
+    the actor's output gradient, which has its own block (it is computed from SG of layer 0)."""
     nA, nC = len(actor_sizes) - 1, len(critic_sizes) - 1
     meta = np.zeros(HEADER + FIELDS * (nA + nC), np.int64)
     meta[:12] = [B, D, A, cols["width"], cols["r"], cols["s2"], cols["slot"], cols["nd"], nA, nC, 0, 0]
@@ -199,16 +206,22 @@ def layout(B: int, D: int, A: int, cols: dict[str, int], actor_sizes: list[int],
         ws += -(-n // 16) * 16
         return off
 
+    widest = max(max(actor_sizes[1:]), max(critic_sizes[1:]))
+    target = (block(B * widest), block(B * widest))
+    grads = (block(B * widest), block(B * widest))
     p = 0
     for net, sizes, base in (("a", actor_sizes, HEADER), ("c", critic_sizes, HEADER + FIELDS * nA)):
-        for i in range(len(sizes) - 1):
+        n = len(sizes) - 1
+        for i in range(n):
             k_in, k_out = sizes[i], sizes[i + 1]
             row = meta[base + FIELDS * i: base + FIELDS * (i + 1)]
             row[_IN], row[_OUT], row[_W], row[_B] = k_in, k_out, p, p + k_out * k_in
             p += k_out * k_in + k_out
-            row[_HO], row[_HT], row[_G] = block(B * k_out), block(B * k_out), block(B * k_out)
+            row[_HO], row[_HT], row[_G] = block(B * k_out), target[i % 2], grads[i % 2]
+            if net == "a" and i == n - 1:
+                row[_G] = block(B * k_out)
             if net == "c":
-                row[_SH], row[_SG] = block(B * k_out), block(B * k_out)
+                row[_SH], row[_SG] = row[_HO], grads[i % 2]
         if net == "a":
             meta[10] = p  # parameters of the actor
     meta[11] = p
