@@ -296,6 +296,9 @@ class Learner:
         self._nb_spaces: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._nb_rows: dict[int, np.ndarray] = {}
         self._nb_multi: dict[tuple[int, int], torch.Tensor] = {}
+        if self.fast and self.use_numba:  # compile (or load from Numba's cache) now, in the setup
+            meta, ws = self._nb_spaces[cfg.batch_size] = self._numba_workspace(cfg.batch_size)
+            _nbu.fused_updates(*self._nb_args, np.zeros(0, np.float32), 0, ws, meta, self._nb_hp)
 
     def _make_flat(self) -> list[list[tuple[torch.Tensor, torch.Tensor]]]:
         """Move every parameter into ``self.flat`` (values unchanged); return, per network
