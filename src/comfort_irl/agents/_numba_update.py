@@ -145,12 +145,25 @@ _ONE = np.float32(1.0)
 _ZERO = np.float32(0.0)
 
 
+# Row-major C (M, N) ← op(A) op(B) (β = 0), A, B, C addresses, ld* the row strides in elements;
+# the BLAS is column-major, so it is asked for Cᵀ = op(B)ᵀ op(A)ᵀ. One function per pair of
+# transposes: Numba compiles a jitted callee once per value of each constant integer argument.
 @_jit
-def _mm(fn, ta, tb, M, N, K, A, lda, B, ldb, beta, C, ldc):
-    """Row-major C (M, N) ← op(A) op(B) + β C, op(X) = Xᵀ when its flag is set; A, B, C are
-    addresses, ld* the row strides in elements. Column-major BLAS sees the transposes:
-    Cᵀ = op(B)ᵀ op(A)ᵀ."""
-    _sgemm(fn, tb, ta, N, M, K, _ONE, B, ldb, A, lda, beta, C, ldc)
+def _mm_nt(fn, M, N, K, A, lda, B, ldb, C, ldc):
+    """C ← A Bᵀ."""
+    _sgemm(fn, 1, 0, N, M, K, _ONE, B, ldb, A, lda, _ZERO, C, ldc)
+
+
+@_jit
+def _mm_tn(fn, M, N, K, A, lda, B, ldb, C, ldc):
+    """C ← Aᵀ B."""
+    _sgemm(fn, 0, 1, N, M, K, _ONE, B, ldb, A, lda, _ZERO, C, ldc)
+
+
+@_jit
+def _mm_nn(fn, M, N, K, A, lda, B, ldb, C, ldc):
+    """C ← A B."""
+    _sgemm(fn, 0, 0, N, M, K, _ONE, B, ldb, A, lda, _ZERO, C, ldc)
 
 
 @intrinsic
@@ -198,6 +211,7 @@ def layout(B: int, D: int, A: int, cols: dict[str, int], actor_sizes: list[int],
     nA, nC = len(actor_sizes) - 1, len(critic_sizes) - 1
     meta = np.zeros(HEADER + FIELDS * (nA + nC), np.int64)
     meta[:12] = [B, D, A, cols["width"], cols["r"], cols["s2"], cols["slot"], cols["nd"], nA, nC, 0, 0]
+    meta[12] = 0  # the kernel's zero (see _update)
     ws = 0
 
     def block(n: int) -> int:
@@ -379,16 +393,20 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
         hp[0], hp[1], hp[2], hp[3], hp[4], hp[5], hp[6], hp[7], hp[8], hp[9])
     relu = act_code == 1.0
     act = 1 if relu else 2
-    a0 = HEADER
-    c0 = HEADER + FIELDS * nA
-    wp = _ptr(flat, 0)  # online weights; targets at + 4 P bytes
+    # z = 0, read from memory: a constant integer argument would make Numba compile the callee
+    # once per value (seconds of first-use compile time, nothing at run time)
+    z = meta[12]
+    a0 = z + HEADER
+    c0 = a0 + FIELDS * nA
+    ho, ht, sh = z + _HO, z + _HT, z + _SH
+    wp = _ptr(flat, z)  # online weights; targets at + 4 P bytes
     tp = _ptr(flat, P)
     rp = _ptr(rows, r0 * Wr)
     R = _block(rows, r0 * Wr, B, Wr)  # this update's batch rows
 
     # actor on s and actor target on s'
-    _forward(fn, meta, a0, nA, rp, Wr, wp, flat, 0, ws, _HO, act, 0, B)
-    _forward(fn, meta, a0, nA, rp + 4 * c_s2, Wr, tp, flat, P, ws, _HT, act, 0, B)
+    _forward(fn, meta, a0, nA, rp, Wr, wp, flat, z, ws, ho, act, z, B)
+    _forward(fn, meta, a0, nA, rp + 4 * c_s2, Wr, tp, flat, P, ws, ht, act, z, B)
     last_a = a0 + FIELDS * (nA - 1)
     pre_o, pre_t = meta[last_a + _HO], meta[last_a + _HT]
     pt = _block(ws, pre_t, B, A)
@@ -397,8 +415,8 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
             R[b, c_slot + j] = np.tanh(pt[b, j])
 
     # critic on (s, a) and critic target on (s', μ'(s')): the windows at columns 0 and s'
-    _forward(fn, meta, c0, nC, rp, Wr, wp, flat, 0, ws, _HO, act, 0, B)
-    _forward(fn, meta, c0, nC, rp + 4 * c_s2, Wr, tp, flat, P, ws, _HT, act, 0, B)
+    _forward(fn, meta, c0, nC, rp, Wr, wp, flat, z, ws, ho, act, z, B)
+    _forward(fn, meta, c0, nC, rp + 4 * c_s2, Wr, tp, flat, P, ws, ht, act, z, B)
 
     # critic loss: (B/2) d mean((q − y)²)/dq = q − y, y = r + γ (1 − done) Q'(s', μ'(s'))
     last_c = c0 + FIELDS * (nC - 1)
@@ -425,7 +443,7 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
     for b in range(B):
         for j in range(A):
             R[b, D + j] = np.tanh(po[b, j])
-    _forward(fn, meta, c0, nC - 1, rp, Wr, wp, flat, 0, ws, _SH, act, act, B)
+    _forward(fn, meta, c0, nC - 1, rp, Wr, wp, flat, z, ws, sh, act, act, B)
     # dQ/d(last hidden) is the last weight row; through the hidden layers to the action columns
     row = c0 + FIELDS * (nC - 2)
     H = meta[row + _OUT]
@@ -439,13 +457,12 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
         row = c0 + FIELDS * i
         prev = row - FIELDS
         k_in, k_out = meta[row + _IN], meta[row + _OUT]
-        _mm(fn, 0, 0, B, k_in, k_out, _ptr(ws, meta[row + _SG]), k_out, wp + 4 * meta[row + _W], k_in, _ZERO,
-            _ptr(ws, meta[prev + _SG]), k_in)
+        _mm_nn(fn, B, k_in, k_out, _ptr(ws, meta[row + _SG]), k_out, wp + 4 * meta[row + _W], k_in,
+               _ptr(ws, meta[prev + _SG]), k_in)
         _act_grad(ws, meta[prev + _SG], meta[prev + _SH], B * k_in, relu)
     H0 = meta[c0 + _OUT]
     gpre = meta[last_a + _G]
-    _mm(fn, 0, 0, B, A, H0, _ptr(ws, meta[c0 + _SG]), H0, wp + 4 * (meta[c0 + _W] + D), D + A, _ZERO,
-        _ptr(ws, gpre), A)
+    _mm_nn(fn, B, A, H0, _ptr(ws, meta[c0 + _SG]), H0, wp + 4 * (meta[c0 + _W] + D), D + A, _ptr(ws, gpre), A)
     neg_inv_b, inv_b = np.float32(-1.0 / B), np.float32(1.0 / B)
     gp = _block(ws, gpre, B, A)
     for b in range(B):
@@ -454,8 +471,8 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
             gp[b, j] = gp[b, j] * (neg_inv_b + inv_b * u * u)  # × −(1 − u²)/B
     _backward(fn, meta, a0, nA, rp, Wr, wp, ws, grad, relu, B)
     if clip > 0.0:
-        _clip(grad, 0, n_actor, clip)
-    _adam(flat, 0, grad, ma, va, np.float64(step_a[0]), lr_a, beta1, beta2, eps, 0.0, 1.0)
+        _clip(grad, z, n_actor, clip)
+    _adam(flat, z, grad, ma, va, np.float64(step_a[0]), lr_a, beta1, beta2, eps, 0.0, 1.0)
     _lerp(flat, P, tau)
 
 
@@ -473,7 +490,7 @@ def _forward(fn, meta, first, n, x0, ld0, wp, flat, shift, ws, slot, act, act_la
         else:
             x, ldx = _ptr(ws, meta[row - FIELDS + slot]), k_in
         out = meta[row + slot]
-        _mm(fn, 0, 1, B, k_out, k_in, x, ldx, wp + 4 * meta[row + _W], k_in, _ZERO, _ptr(ws, out), k_out)
+        _mm_nt(fn, B, k_out, k_in, x, ldx, wp + 4 * meta[row + _W], k_in, _ptr(ws, out), k_out)
         _bias_act(ws, out, B, k_out, flat, shift + meta[row + _B], act if i < n - 1 else act_last)
 
 
@@ -490,12 +507,12 @@ def _backward(fn, meta, first, n, x0, ld0, wp, ws, grad, relu, B):
             x, ldx = x0, ld0
         else:
             x, ldx = _ptr(ws, meta[row - FIELDS + _HO]), k_in
-        _mm(fn, 1, 0, k_out, k_in, B, _ptr(ws, g), k_out, x, ldx, _ZERO, _ptr(grad, meta[row + _W]), k_in)
+        _mm_tn(fn, k_out, k_in, B, _ptr(ws, g), k_out, x, ldx, _ptr(grad, meta[row + _W]), k_in)
         _col_sum(ws, g, B, k_out, grad, meta[row + _B])
         if i > 0:
             prev = row - FIELDS
-            _mm(fn, 0, 0, B, k_in, k_out, _ptr(ws, g), k_out, wp + 4 * meta[row + _W], k_in, _ZERO,
-                _ptr(ws, meta[prev + _G]), k_in)
+            _mm_nn(fn, B, k_in, k_out, _ptr(ws, g), k_out, wp + 4 * meta[row + _W], k_in,
+                   _ptr(ws, meta[prev + _G]), k_in)
             _act_grad(ws, meta[prev + _G], meta[prev + _HO], B * k_in, relu)
 
 
