@@ -17,6 +17,13 @@ along with the target actor's on s' (same weights as when the actor loss needs i
 never sees a ``torch.cat`` (μ'(s') and later μ(s) are written into the batch rows beside s' and
 s); all batches of a vector step come from one draw.
 
+Where torch links a usable BLAS ``sgemm_`` (MKL in the x86-64 wheels) the fused path runs as one
+compiled Numba call instead (``_numba_update``: the same update, its products through that same
+BLAS, everything else in vectorised loops, on the same memory; ~1.7x the updates per CPU-second
+of the torch fused path at 64x64 networks and batch 256). ``Learner.use_numba`` chooses (default:
+``_numba_update.enabled()``); the torch fused path stays as the fallback and the reference its
+tests compare with.
+
 Updates run with denormal floats flushed to zero (``torch.set_flush_denormal``), switched off
 again afterwards (torch's default), so the simulator and the rest never see the flag: Adam's
 first moments of gradients that stay zero (inactive ReLU units) decay by β₁ per step into the
