@@ -17,10 +17,14 @@ and autograd, and two seeded runs for bit-identical weights.
 Arithmetic: float32 throughout, in the torch path's order where it is cheap to keep (Adam as
 ``torch._fused_adam_``'s CPU kernel, the lerp as ``torch.lerp``'s); sums over the batch are
 accumulated in another order than torch's, and hidden tanh layers use a rational approximation
-(within 7 ulp; libm's scalar tanhf would cost more than the whole update), so weights agree with
-the torch path to float32 rounding, not bit for bit. The same seed gives the same bits run after
-run (one thread; every buffer is allocated by torch, so alignment, and with it the BLAS's code
-path, is the same each time).
+(within 7 ulp; libm's tanhf is a scalar call, ~2 ms per update with 64-wide tanh layers), so
+weights agree with the torch path to float32 rounding, not bit for bit. The same seed gives the
+same bits run after run (one BLAS thread; every buffer is allocated by torch, so alignment, and
+with it the BLAS's code path, is the same each time; no reassociation, so LLVM's vector width
+does not change a result either).
+
+The BLAS is called with 32-bit integers (LP64, as torch's own calls); ``_check_sgemm`` runs one
+small product through it before first use.
 """
 
 from __future__ import annotations
