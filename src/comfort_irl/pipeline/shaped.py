@@ -40,8 +40,9 @@ its own mirror, so the first action is exactly 0, whatever was learned. It is a 
 the policy class, not a reward term; the critic and the learned reward stay as they are. On the
 paper profile's reward model (300/1000, σ_range 1.0, 5 seeds): all 5 comfortable, max |a_y|
 physical median 0.129 g (0.126–0.142), proxy median 0.0006 g (0.0005–0.0008), against 0.123 g
-and 0.016 g without it; seeds 200–204, not used to choose it: 5 of 5, 0.136 g / 0.0007 g. Each seed trained for 66–126 s instead of about 33 s (the actor's
-passes run on twice the rows, and seeds took more steps to pass).
+and 0.016 g without it; seeds 200–204, not used to choose it: 5 of 5, 0.136 g / 0.0007 g.
+Each seed trained for 66–126 s on a busy machine (41–64 s on a quiet one) instead of about
+33 s (the actor's passes run on twice the rows, and seeds took more steps to pass).
 """
 
 from __future__ import annotations
