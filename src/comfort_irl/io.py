@@ -26,11 +26,25 @@ __all__ = [
     "read_json",
     "save_model",
     "load_model",
+    "numba_cache_ok",
 ]
 
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
+
+
+def numba_cache_ok(module_file: str) -> bool:
+    """True when Numba can write its cache for ``module_file``: in NUMBA_CACHE_DIR if set, else
+    in the ``__pycache__`` beside the module (a read-only install gets no caching, not an error)."""
+    target = os.environ.get("NUMBA_CACHE_DIR") or str(Path(module_file).with_name("__pycache__"))
+    try:
+        Path(target).mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=target, prefix=".numba-probe-"):
+            pass
+        return True
+    except OSError:
+        return False
 
 
 class ArtifactError(ValueError):

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import ctypes
 import os
-import tempfile
 from pathlib import Path
 
 import numba
@@ -41,22 +40,12 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from ..io import numba_cache_ok
+
 __all__ = ["available", "enabled", "sgemm_address", "layout", "fused_updates", "HEADER", "FIELDS"]
 
 
-def _cache_ok() -> bool:
-    """True when Numba can write its cache next to this file or in NUMBA_CACHE_DIR."""
-    target = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).with_name("__pycache__"))
-    try:
-        Path(target).mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=target, prefix=".numba-probe-"):
-            pass
-        return True
-    except OSError:
-        return False
-
-
-_CACHE = _cache_ok()
+_CACHE = numba_cache_ok(__file__)
 _SGEMM: int | None = None
 
 

@@ -57,7 +57,6 @@ from __future__ import annotations
 import math
 import hashlib
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +64,7 @@ import llvmlite.binding as llvm
 import numba
 import numpy as np
 
+from ..io import numba_cache_ok
 from . import track as trk
 from .observation import (
     IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_SPEED_Y, IDX_SPEED_Z, IDX_TRACK, IDX_TRACK_POS,
@@ -84,18 +84,6 @@ BLOCK = 256  # cars per block: a block's state rows stay in L1/L2 over the subst
 PARALLEL_MIN_CARS = 2 * BLOCK  # smaller batches run on the calling thread
 _TRACK0 = IDX_TRACK.start
 _WHEEL0 = IDX_WHEEL_SPIN.start
-
-
-def _cache_ok() -> bool:
-    """True when Numba can write its cache next to this file or in NUMBA_CACHE_DIR."""
-    target = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).with_name("__pycache__"))
-    try:
-        Path(target).mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=target, prefix=".numba-probe-"):
-            pass
-        return True
-    except OSError:
-        return False
 
 
 def _invalidate_stale_cache() -> None:
@@ -128,7 +116,7 @@ def _invalidate_stale_cache() -> None:
         pass  # an unwritable cache is handled by _cache_ok (no caching)
 
 
-_CACHE = _cache_ok()
+_CACHE = numba_cache_ok(__file__)
 if _CACHE:
     _invalidate_stale_cache()
 # The parallel drivers are short calls (a few ms) made thousands of times: Numba's "workqueue"
