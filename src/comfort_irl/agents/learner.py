@@ -39,7 +39,8 @@ soft target updates θ' ← θ' + τ (θ − θ').
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from contextlib import contextmanager
+from typing import Iterator, Mapping
 
 import numpy as np
 import torch
@@ -148,6 +149,16 @@ class Adam:
                 dst[i].copy_(val)
 
 
+@contextmanager
+def _denormals_flushed() -> Iterator[None]:
+    """Denormal floats flushed to zero inside, torch's default (off) again after (module docstring)."""
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
 def _views(flat: torch.Tensor, like: list[torch.Tensor]) -> list[torch.Tensor]:
     """Consecutive views of ``flat`` shaped like the tensors ``like``."""
     out, off = [], 0
@@ -221,22 +232,20 @@ def _spatial_sigma(cfg, obs_dim: int) -> float | torch.Tensor:
 
 
 class _MirroredView:
-    """An actor ``_MLPView`` made mirror-equivariant (``Actor`` with ``mirror``): the forward
-    pass runs the MLP once on the stacked batch [s; M s] and returns ½ (f(s) + act_sign · f(M s));
-    the backward pass sends ½ g and ½ act_sign · g back down the two halves, so the weight
-    gradients are the sum over both."""
+    """The ``_MLPView`` of an ``Actor`` with a mirror, made equivariant like the actor: the
+    forward pass runs the MLP once on the stacked batch [s; M s] and returns
+    ½ (f(s) + act_sign · f(M s)); the backward pass sends ½ g and ½ act_sign · g back down the two
+    halves, so the weight gradients are the sum over both."""
 
-    def __init__(self, view: _MLPView, mirror: tuple[tuple[int, ...], tuple[float, ...], tuple[float, ...]]):
+    def __init__(self, view: _MLPView, actor: Actor):
         self.view = view
         self.params = view.params
-        perm, osign, asign = mirror
-        self.perm = torch.tensor(perm, dtype=torch.int64)
-        self.obs_sign = torch.tensor(osign, dtype=torch.float32)
-        self.half_act_sign = 0.5 * torch.tensor(asign, dtype=torch.float32)
+        self.mirror_obs = actor.mirror_obs
+        self.half_act_sign = 0.5 * actor.mirror_act_sign
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         B = x.shape[0]
-        both = torch.cat([x, x.index_select(1, self.perm).mul_(self.obs_sign)], 0)
+        both = torch.cat([x, self.mirror_obs(x)], 0)
         out, ins = self.view.forward(both)
         return torch.addcmul(out[:B] * 0.5, out[B:], self.half_act_sign), ins
 
@@ -331,11 +340,12 @@ class Learner:
         self.actor_view = _MLPView(self.actor.net, cfg.activation)
         self.critic_view = _MLPView(self.critic.net, cfg.activation)
         self.actor_t_view = _MLPView(self.actor_target.net, cfg.activation)
+        self._mirror_np = None  # the actor's mirror for ``act``: (perm, obs_sign, ½ act_sign) as arrays
         if mirror is not None:
-            self.actor_view = _MirroredView(self.actor_view, mirror)
-            self.actor_t_view = _MirroredView(self.actor_t_view, mirror)
-        self._mirror_np = None if mirror is None else (np.asarray(mirror[0]), np.asarray(mirror[1], dtype=np.float32),
-                                                       0.5 * np.asarray(mirror[2], dtype=np.float32))
+            self.actor_view = _MirroredView(self.actor_view, self.actor)
+            self.actor_t_view = _MirroredView(self.actor_t_view, self.actor_target)
+            a = self.actor
+            self._mirror_np = (a.mirror_perm.numpy(), a.mirror_obs_sign.numpy(), 0.5 * a.mirror_act_sign.numpy())
         self.critic_t_view = _MLPView(self.critic_target.net, cfg.activation)
         n_actor = sum(p.numel() for p in self.actor_view.params)
         self.actor_opt = Adam(self.actor_view.params, cfg.actor_lr, flat=self.flat[0, :n_actor])
@@ -413,7 +423,7 @@ class Learner:
     def fast(self) -> bool:
         """Whether ``update`` takes the fused path (ReLU/tanh, no CAPS smoothness terms, no mirror)."""
         return (self.manual and self.cfg.smooth_temporal == 0 and self.cfg.smooth_spatial == 0
-                and self._mirror_np is None)
+                and self.actor.mirror is None)
 
     # -- acting
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -442,16 +452,14 @@ class Learner:
     # -- the update
     def update(self, batch) -> None:
         """One DDPG update on ``batch`` = (s, a, r, s', done) tensors (not modified)."""
-        torch.set_flush_denormal(True)  # denormals: see the module docstring
-        try:
+        with _denormals_flushed():
             self._update(batch)
-        finally:
-            torch.set_flush_denormal(False)
 
     def _update(self, batch) -> None:
         if self.fast:
             s, a, r, s2, d = batch
-            rows = self._rows_for(s.shape[0])
+            B = s.shape[0]
+            rows = self._numba_rows(B, 1) if self.use_numba else self._workspace(B).rows
             D, A, c = self.obs_dim, self.act_dim, self._cols
             rows[:, :D].copy_(s)
             rows[:, D:D + A].copy_(a)
@@ -459,9 +467,9 @@ class Learner:
             rows[:, c["s2"]:c["s2"] + D].copy_(s2)
             rows[:, c["nd"]:c["nd"] + 1].copy_(1.0 - d)
             if self.use_numba:
-                self._update_numba(rows, s.shape[0], 1)  # soft update included
+                self._update_numba(rows, B, 1)  # soft update included
                 return
-            self._update_fast(self._ws[s.shape[0]])
+            self._update_fast(self._ws[B])
         elif self.manual:
             with torch.no_grad():
                 self._update_manual(batch)
@@ -486,15 +494,10 @@ class Learner:
             raise ValueError("Learner.update_sampled: the buffer's row layout is not the learner's")
         key = (batch_size, count)
         if self.use_numba:
-            rows = self._nb_multi.get(key)
-            if rows is None:
-                rows = self._nb_multi[key] = torch.zeros((count * batch_size, self.row_width))
+            rows = self._numba_rows(batch_size, count)
             buffer.sample_rows(count * batch_size, generator, out=rows)
-            torch.set_flush_denormal(True)  # denormals: see the module docstring
-            try:
+            with _denormals_flushed():
                 self._update_numba(rows, batch_size, count)
-            finally:
-                torch.set_flush_denormal(False)
             return
         if key not in self._multi:
             rows = torch.zeros((count * batch_size, self.row_width))
@@ -502,13 +505,10 @@ class Learner:
                                        for k in range(count)])
         rows, spaces = self._multi[key]
         buffer.sample_rows(count * batch_size, generator, out=rows)
-        torch.set_flush_denormal(True)  # denormals: see the module docstring
-        try:
+        with _denormals_flushed():
             for ws in spaces:
                 self._update_fast(ws)
                 self.soft_update()
-        finally:
-            torch.set_flush_denormal(False)
 
     def _update_numba(self, rows: torch.Tensor, B: int, count: int) -> None:
         """``count`` fused updates with soft updates (``_numba_update.fused_updates``) on the
@@ -543,8 +543,12 @@ class Learner:
         """θ' ← θ' + τ (θ − θ') for all four networks at once."""
         self.flat[1].lerp_(self.flat[0], self.cfg.tau)
 
-    def _rows_for(self, B: int) -> torch.Tensor:
-        return self._workspace(B).rows
+    def _numba_rows(self, B: int, count: int) -> torch.Tensor:
+        """The compiled path's batch rows for ``count`` batches of B (kept: cached by address)."""
+        rows = self._nb_multi.get((B, count))
+        if rows is None:
+            rows = self._nb_multi[(B, count)] = torch.zeros((count * B, self.row_width))
+        return rows
 
     def _workspace(self, B: int) -> "_Workspace":
         ws = self._ws.get(B)

@@ -62,8 +62,11 @@ class Actor(nn.Module):
         out = self.net(obs)
         if self.mirror is None:
             return out
-        mirrored = obs.index_select(-1, self.mirror_perm) * self.mirror_obs_sign
-        return 0.5 * (out + self.mirror_act_sign * self.net(mirrored))
+        return 0.5 * (out + self.mirror_act_sign * self.net(self.mirror_obs(obs)))
+
+    def mirror_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        """M s = obs_sign · s[obs_perm] (a new tensor); needs a mirror."""
+        return obs.index_select(-1, self.mirror_perm) * self.mirror_obs_sign
 
     def unit(self, obs: torch.Tensor) -> torch.Tensor:
         """tanh output in [-1, 1]: the action in units of ``action_scale`` (what DDPG learns on)."""
