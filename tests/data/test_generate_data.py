@@ -6,6 +6,7 @@ import csv
 import math
 import os
 import shutil
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -233,3 +234,25 @@ def test_experts_loaded_from_run_and_routed_per_car(tmp_path):
         for t in trajs:
             pol = Policy.load(tmp_path / "experts" / t.meta["model"])
             np.testing.assert_allclose(t.actions_policy, pol(t.observations[:-1]), atol=1e-6)
+
+
+def test_fig5_shows_a_finished_expert_episode(tmp_path, monkeypatch):
+    """The first expert episode left the track; Fig. 5 must show the second, which finished."""
+    import types
+
+    from comfort_irl.analysis import figures
+    from comfort_irl.data import generate
+
+    calls = []
+    monkeypatch.setattr(figures, "plot_lateral_acceleration",
+                        lambda trajs, path, **kw: calls.append((trajs, Path(path).name, kw)) or Path(path))
+    ep = lambda ok, d: types.SimpleNamespace(success=ok, distance_m=d)  # noqa: E731
+    cfg = generate.GenerateConfig()
+    left, done = ep(False, 505.0), ep(True, 600.0)
+    generate._figures(tmp_path, {"expert": [(left, "e0", 0), (done, "e1", 1)], "baseline": [(ep(False, 90.0), "e0", 0)]}, cfg)
+    fig5 = next(c for c in calls if c[1] == "fig5_expert_example.png")
+    assert fig5[0] == [done] and fig5[2]["title"] == "Expert trajectory (paper Fig. 5)"
+    calls.clear()
+    generate._figures(tmp_path, {"expert": [(left, "e0", 0)], "baseline": [(ep(False, 90.0), "e0", 0)]}, cfg)
+    fig5 = next(c for c in calls if c[1] == "fig5_expert_example.png")
+    assert fig5[0] == [left] and "no expert episode finished" in fig5[2]["title"] and "505 m" in fig5[2]["title"]

@@ -220,13 +220,16 @@ def _figures(run_dir: Path, episodes, config) -> list[Path]:
     from ..analysis.figures import plot_lateral_acceleration
 
     fig_dir = run_dir / "figures"
-    ex, ex_name, _ = episodes["expert"][0]
+    # Fig. 5 shows an expert episode that finished the course, as the paper's does; if none did, the title says so.
+    finished = [e for e in episodes["expert"] if e[0].success]
+    ex, ex_name, _ = (finished or episodes["expert"])[0]
+    ex_title = ("Expert trajectory (paper Fig. 5)" if finished else
+                f"Expert trajectory (paper Fig. 5); no expert episode finished: this one ended at {ex.distance_m:.0f} m")
     ba, ba_name, _ = episodes["baseline"][0]
     thr = config.comfort_threshold_g
     paths = [
         plot_lateral_acceleration([ex], fig_dir / "fig5_expert_example.png", threshold_g=thr, measure="both",
-                                  labels=[f"{ex_name}, w={config.expert_noise:g}"],
-                                  title="Expert trajectory (paper Fig. 5)"),
+                                  labels=[f"{ex_name}, w={config.expert_noise:g}"], title=ex_title),
         plot_lateral_acceleration([ba], fig_dir / "fig6_baseline_example.png", threshold_g=thr, measure="both",
                                   labels=[f"{ba_name}, w={config.baseline_noise:g}"],
                                   title="Baseline trajectory (paper Fig. 6)"),
