@@ -23,8 +23,10 @@ OVERRIDES = [
     "shaped.workers=1",
     "shaped.ddpg.total_env_steps=600",
     "shaped.ddpg.warmup_steps=200",
-    "shaped.ddpg.eval_interval=0",
+    "shaped.ddpg.eval_interval=300",
     "shaped.ddpg.checkpoint_interval=100",
+    "controls.seeds=[5]",
+    "controls.workers=1",
 ]
 
 
@@ -57,7 +59,8 @@ def test_every_stage_completes_and_writes_its_outputs(finished_run):
         for out in e["outputs"]:
             assert (run / out).exists(), out
     for f in ("results.json", "report.md", "report.html", "irl/reward_model.safetensors", "figures/fig8_gradients.png",
-              "shaped/fig7_seed005.png", "datasets/trajectories.csv"):
+              "shaped/fig7_seed005.png", "datasets/trajectories.csv", "controls/summary.json",
+              "controls/permuted/reward_model.safetensors", "figures/controls_overlay.png"):
         assert (run / f).exists(), f
 
 
@@ -75,6 +78,14 @@ def test_results_carry_the_measured_numbers(finished_run):
     assert res["classifier"]["paper"]["indices_paper_convention"]["specificity"] == pytest.approx(0.7301, abs=5e-5)
     assert len(res["gradients"]["sensors"]) == 31
     assert res["shaped"]["seeds"][0]["seed"] == 5
+    conds = {(c["trainer"], c["reward"]): c for c in res["controls"]["conditions"]}
+    assert set(conds) == {(t, r) for t in ("constrained", "plain") for r in ("learned", "kai", "tutorial", "survival", "permuted")}
+    # the learned x constrained cell is the shaped stage's seed, copied, not retrained
+    assert conds[("constrained", "learned")]["seeds"][0]["max_lat_acc_g"] == res["shaped"]["seeds"][0]["max_lat_acc_g"]
+    assert conds[("constrained", "learned")]["reward_scale"] == 1.0
+    assert len(res["controls"]["verdict"]) == 2
+    report = (run / "report.md").read_text()
+    assert report.index("What the controls show") < report.index("The paper's numbers beside ours")
     assert res["course"]["centripetal_floor_g"] == pytest.approx(centripetal_floor_g("zcourse", 80.0))
     assert res["course"]["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 500 / 9.80665)
 

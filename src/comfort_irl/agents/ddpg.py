@@ -390,6 +390,7 @@ def train_ddpg(
     progress: bool = True,
     evaluator: Callable[[Policy], Mapping[str, Any]] | None = None,
     curves: str | Path | None = None,
+    comfort_info: bool = True,
 ) -> tuple[Policy, TrainingHistory]:
     """Train DDPG on ``env`` and return the deterministic policy and its learning curves.
 
@@ -407,6 +408,9 @@ def train_ddpg(
       ``config.stop_on_pass`` training stops at the first evaluation with ``passed`` true.
     curves: CSV path for the learning curves (written at checkpoints and at the end; default
       STEM.curves.csv beside a checkpoint).
+    comfort_info: read the env's lateral-acceleration infos for the episode curves. False: never
+      read them (the curves hold NaN), so a stage that must not see the comfort measure provably
+      does not; the default evaluator reads them, so pass your own ``evaluator`` then.
     """
     if not isinstance(config, DDPGConfig):
         raise TypeError(f"train_ddpg: config must be a DDPGConfig, got {type(config).__name__}")
@@ -414,15 +418,18 @@ def train_ddpg(
     t_start = time.perf_counter()
     venv, env_spec, own_env = _build_env(env, config.num_envs, seed)
     try:
+        if not comfort_info and evaluator is None and config.eval_interval > 0:
+            raise ValueError("train_ddpg: comfort_info=False needs an evaluator of your own (the default one runs the "
+                             "comfort test)")
         return _train(venv, env_spec, config, reward, int(seed), callback, checkpoint, progress,
-                      evaluator, curves, t_start)
+                      evaluator, curves, t_start, comfort_info)
     finally:
         if own_env:
             venv.close()
 
 
 def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, progress, evaluator,
-           curves, t_start) -> tuple[Policy, TrainingHistory]:
+           curves, t_start, comfort_info=True) -> tuple[Policy, TrainingHistory]:
     n = int(venv.num_envs)
     obs_space = venv.single_observation_space
     act_space = venv.single_action_space
@@ -478,6 +485,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     bar = tqdm(total=cfg.total_env_steps, initial=min(counters["env_steps"], cfg.total_env_steps), disable=not progress,
                unit="step", desc=f"ddpg seed {seed}", dynamic_ncols=True, leave=False)
     low, high = act_space.low.reshape(act_dim), act_space.high.reshape(act_dim)
+    no_comfort = np.full(n, np.nan)
     from ..vector import info_array, true_next_obs
 
     try:
@@ -512,8 +520,9 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
             buffer.add(obs_n, act, r * cfg.reward_scale, true_next_n, term.astype(np.float32))
             counters["env_steps"] += n
             counters["vector_steps"] += 1
-            ep.step(r, r_env, info_array(info, "lat_acc_g", n, ended), info_array(info, "lat_acc_proxy_g", n, ended),
-                    info_array(info, "distRaced", n, ended))
+            lat = info_array(info, "lat_acc_g", n, ended) if comfort_info else no_comfort
+            proxy = info_array(info, "lat_acc_proxy_g", n, ended) if comfort_info else no_comfort
+            ep.step(r, r_env, lat, proxy, info_array(info, "distRaced", n, ended))
             bar.update(n)
             if any_ended:
                 rows = ep.finish(ended, term, success, counters, elapsed())

@@ -159,6 +159,7 @@ def rollout_course(
     noise_distribution: str = "uniform",
     meta: Mapping[str, Any] | None = None,
     max_steps: int | None = None,
+    comfort_info: bool = True,
 ) -> list[Trajectory]:
     """Drive ``num_cars`` cars down the course once and return their trajectories.
 
@@ -169,6 +170,8 @@ def rollout_course(
       0.01 expert, 0.2 baseline); with ``noise_distribution="gaussian"`` the standard deviation.
     seed: seeds the env reset and the noise generator; car i's meta records ``seed`` and ``car``.
     max_steps: safety cap on vector steps (default: the env's time limit + 1, or 10⁶).
+    comfort_info: False never reads the env's lateral-acceleration infos (the trajectory's a_y
+      columns are NaN): an evaluation that must not see the comfort measure.
 
     Each car is recorded to its first episode end; its meta holds the given ``meta`` plus
     steer_noise, noise_distribution, seed, car, control_dt_s (if the env config has one).
@@ -187,7 +190,7 @@ def rollout_course(
             raise ValueError(f"rollout_course: the vector env has {venv.num_envs} cars, num_cars is {num_cars}")
     try:
         return _rollout(policy, venv, env_config if own_env else None, num_cars, seed, steer_noise,
-                        noise_distribution, dict(meta or {}), max_steps)
+                        noise_distribution, dict(meta or {}), max_steps, comfort_info)
     finally:
         if own_env:
             venv.close()
@@ -204,7 +207,7 @@ def _control_dt(env_config: Any, venv: Any) -> float | None:
     return None
 
 
-def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_steps) -> list[Trajectory]:
+def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_steps, comfort_info=True) -> list[Trajectory]:
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EED]))
     obs, _ = venv.reset(seed=int(seed))
     obs = np.asarray(obs, dtype=np.float32)
@@ -232,8 +235,8 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
         cols["term"].append(term)
         cols["trunc"].append(trunc)
         cols["dist"].append(info_array(info, "distRaced", n, ended))
-        cols["lat"].append(info_array(info, "lat_acc_g", n, ended))
-        cols["proxy"].append(info_array(info, "lat_acc_proxy_g", n, ended))
+        cols["lat"].append(info_array(info, "lat_acc_g", n, ended) if comfort_info else np.full(n, np.nan))
+        cols["proxy"].append(info_array(info, "lat_acc_proxy_g", n, ended) if comfort_info else np.full(n, np.nan))
         step_success = info_array(info, "success", n, ended, default=0.0) > 0.5
         newly = active & ended
         success[newly] = step_success[newly]

@@ -14,7 +14,7 @@ import numpy as np
 from ..data.schema import Trajectory
 from ..io import atomic_path
 
-__all__ = ["plot_lateral_acceleration", "trace_arrays"]
+__all__ = ["plot_lateral_acceleration", "plot_controls_overlay", "trace_arrays"]
 
 _MEASURES = ("physical", "proxy", "both")
 _MEASURE_LABEL = {"physical": "a_y (physical)", "proxy": "Δ speedY/Δt (proxy)"}
@@ -129,3 +129,31 @@ def plot_lateral_acceleration(
         fig.savefig(tmp, dpi=120, format=out_path.suffix.lstrip(".") or "png")
     plt.close(fig)
     return out_path
+
+
+def plot_controls_overlay(traces: Mapping[str, Mapping[str, Mapping[str, Any]]], path: str | Path, *, threshold_g: float,
+                          floor_g: float, seed: int) -> Path:
+    """Physical a_y against distance, one panel per trainer, one line per reward condition
+    (``traces[trainer][reward]`` holds ``dist_raced`` and ``lat_acc_g``), with the comfort
+    threshold and the course's centripetal floor."""
+    plt = _pyplot()
+    trainers = list(traces)
+    fig, axes = plt.subplots(len(trainers), 1, figsize=(10, 3.2 * len(trainers)), sharex=True, squeeze=False)
+    for ax, trainer in zip(axes[:, 0], trainers):
+        for reward, tr in traces[trainer].items():
+            arr = trace_arrays(tr, where=f"{trainer}/{reward}")
+            ax.plot(arr["dist_raced"], arr["lat_acc_g"], lw=1.0 if reward != "learned" else 1.8, label=reward,
+                    zorder=3 if reward == "learned" else 2)
+        for sign in (1, -1):
+            ax.axhline(sign * threshold_g, color="red", ls="--", lw=0.8)
+            ax.axhline(sign * floor_g, color="grey", ls=":", lw=0.8)
+        ax.set_ylabel("a_y physical [g]")
+        ax.set_title(f"{trainer} trainer, seed {seed} (red: ±{threshold_g:g} g threshold; grey: ±{floor_g:.3f} g floor)")
+        ax.legend(loc="upper right", fontsize=8, ncol=len(traces[trainer]))
+    axes[-1, 0].set_xlabel("distance raced [m]")
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)

@@ -132,6 +132,8 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
         f"acceleration in the arcs: that floor stands beside every physical result below. Comfort threshold "
         f"{course['comfort_threshold_g']} g. Created {results.get('created', '')}."
     )))
+    if results.get("controls"):
+        b.extend(_controls_blocks(results["controls"], course, figures))
     b.append(("h2", "The paper's numbers beside ours"))
     b.append(_table(["quantity", "paper", "ours", "note"],
                     [[r["quantity"], r["paper"], r["ours"], r.get("note", "")] for r in results["paper_comparison"]]))
@@ -205,6 +207,47 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
 
     b.append(("h2", "Timings"))
     b.append(_table(["stage", "wall time [s]"], [[k, v] for k, v in results["timings"].items()]))
+    return b
+
+
+def _ci(s: Mapping[str, Any] | None, digits: int = 3) -> str:
+    if not s:
+        return "–"
+    return f"{s['median']:.{digits}f} ({s['ci95'][0]:.{digits}f}–{s['ci95'][1]:.{digits}f})"
+
+
+def _diff(d: Mapping[str, Any] | None, digits: int = 3) -> str:
+    if not d:
+        return "–"
+    return f"{d['diff']:+.{digits}f} ({d['ci95'][0]:+.{digits}f} to {d['ci95'][1]:+.{digits}f})"
+
+
+def _controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
+    """The first section: what the controls say about whether the learned reward carries the result."""
+    b: list[Block] = [("h2", "Is it the learned reward? What the controls show")]
+    b.extend(("p", v) for v in c.get("verdict", []))
+    stop = ("the whole step budget" if c["stop_patience"] < 0 else "the first evaluation that finishes the course"
+            if c["stop_patience"] == 0 else f"{c['stop_patience']} evaluations after the first that finishes")
+    b.append(("p", f"Every condition is trained with the same seeds, settings and oracle-free stop ({stop}; the policy "
+                   f"reported is the finished evaluation with the highest return under its own training reward; no comfort "
+                   f"measure is read before the final judgement). Rewards are normalised `{c['normalisation']}` "
+                   f"(pipeline/rewards.py). Medians over seeds with 95 % bootstrap intervals; the last columns give the "
+                   f"difference of the median to the learned reward's under the same trainer. Threshold "
+                   f"{c['comfort_threshold_g']} g ({c['measure']}); the course's centripetal floor is "
+                   f"{course.get('centripetal_floor_g', float('nan')):.3f} g."))
+    rows = []
+    for r in c["conditions"]:
+        sm, vs = r["summary"], r.get("vs_learned", {})
+        rows.append([r["trainer"], r["reward"], f"{round(sm['success_rate'] * r['n'])}/{r['n']}",
+                     f"{round(sm['comfort_rate'] * r['n'])}/{r['n']}", _ci(sm.get("max_lat_acc_g")),
+                     _ci(sm.get("max_lat_acc_proxy_g"), 4), _ci(sm.get("max_lat_jerk_g_s"), 2),
+                     _diff(vs.get("max_lat_acc_g")), _diff(vs.get("max_lat_jerk_g_s"), 2),
+                     f"{sm['train_wall_s']['median']:.0f}"])
+    b.append(_table(["trainer", "reward", "finished", "comfortable", "max |a_y| physical [g]", "max |a_y| proxy [g]",
+                     "max lateral jerk [g/s]", "Δ max |a_y| vs learned [g]", "Δ jerk vs learned [g/s]",
+                     "training wall time [s]"], rows))
+    if "controls_overlay" in figures:
+        b.append(("img", figures["controls_overlay"], "Physical lateral acceleration of one seed per condition and trainer"))
     return b
 
 

@@ -6,7 +6,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["bootstrap_median_ci", "summarize"]
+__all__ = ["bootstrap_median_ci", "bootstrap_median_diff_ci", "summarize"]
 
 
 def bootstrap_median_ci(values: Sequence[float], *, confidence: float = 0.95, n_resamples: int = 10_000, seed: int = 0) -> tuple[float, float]:
@@ -40,3 +40,18 @@ def summarize(values: Sequence[float], *, confidence: float = 0.95, seed: int = 
         "mean": float(x.mean()),
         "ci95": [lo, hi],
     }
+
+
+def bootstrap_median_diff_ci(a: Sequence[float], b: Sequence[float], *, confidence: float = 0.95, n_resamples: int = 10_000,
+                             seed: int = 0) -> dict[str, float | list[float]]:
+    """median(a) − median(b) with a percentile-bootstrap interval, resampling each group on its own
+    (independent seeds per condition): ``{"diff", "ci95": [lo, hi]}``."""
+    x, y = (np.asarray(v, dtype=np.float64) for v in (a, b))
+    for name, v in (("a", x), ("b", y)):
+        if v.ndim != 1 or v.size == 0 or not np.all(np.isfinite(v)):
+            raise ValueError(f"bootstrap_median_diff_ci: {name} must be a non-empty 1-D array of finite values, got {v!r}")
+    rng = np.random.default_rng(seed)
+    mx = np.median(x[rng.integers(0, x.size, size=(n_resamples, x.size))], axis=1)
+    my = np.median(y[rng.integers(0, y.size, size=(n_resamples, y.size))], axis=1)
+    lo, hi = np.quantile(mx - my, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return {"diff": float(np.median(x) - np.median(y)), "ci95": [float(lo), float(hi)]}

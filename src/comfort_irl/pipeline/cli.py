@@ -5,6 +5,7 @@
     comfort-irl generate --run RUN                             # stage 2
     comfort-irl irl --run RUN                                  # stage 3
     comfort-irl train-shaped --run RUN                         # stage 4
+    comfort-irl controls --run RUN                             # controls: other rewards, a plain trainer
     comfort-irl analyse --run RUN                              # stage 5: tables, figures, report
     comfort-irl drive --out DIR                                # the simulator with a built-in lane keeper
     comfort-irl serve --track zcourse --port 3001              # the simulator as an SCR server
@@ -50,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, text in (("generate", "stage 2: expert and baseline trajectories as Minari datasets"),
                        ("irl", "stage 3: LogReg-IRL networks F, q̃, Ṽ and the shaped reward"),
                        ("train-shaped", "stage 4: DDPG with the learned reward only"),
+                       ("controls", "controls: hand-written, survival and permuted-label rewards; a plain DDPG"),
                        ("analyse", "stage 5: Tables II–III, Fig. 8, report")):
         p = sub.add_parser(name, help=text, aliases=["analyze"] if name == "analyse" else [])
         _add_config_args(p, needs_profile=False)
@@ -132,7 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             res = reproduce(run, cfg, progress=not args.no_progress)
             print(f"done in {res['total_wall_s']:.1f} s; report: {run / 'report.md'} and {run / 'report.html'}")
             return 0
-        if args.command in ("train-experts", "generate", "irl", "train-shaped", "analyse"):
+        if args.command in ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse"):
             return _stage(args, args.command)
         if args.command == "drive":
             from ..sim.demo import run_demo

@@ -20,6 +20,7 @@ from ..data.generate import GenerateConfig
 from ..io import read_json, write_json
 from ..irl.trainer import IRLConfig
 from ..sim.env import EnvConfig
+from .controls import ControlsConfig
 from .experts import ExpertSearchConfig
 from .shaped import ShapedConfig
 
@@ -50,6 +51,7 @@ class PipelineConfig:
     generate: GenerateConfig = field(factory=GenerateConfig, help="stage 2: expert and baseline trajectories")
     irl: IRLConfig = field(factory=IRLConfig, help="stage 3: LogReg-IRL")
     shaped: ShapedConfig = field(factory=ShapedConfig, help="stage 4: DDPG on the learned reward")
+    controls: ControlsConfig = field(factory=ControlsConfig, help="controls: other rewards and a plain trainer, same seeds and stop")
     analysis: AnalysisConfig = field(factory=AnalysisConfig, help="stage 5: analyses and report")
 
     def __post_init__(self) -> None:

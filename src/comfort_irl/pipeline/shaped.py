@@ -1,48 +1,20 @@
-"""Stage 4 of the paper: DDPG trained on the learned shaped reward only (Fig. 7).
+"""Stage 4 of the paper: DDPG trained on the learned shaped reward only (Fig. 7), with no oracle.
 
-For each of S seeds, the same ``train_ddpg`` that trained the experts runs with
-``reward=RewardModel.transition_reward`` — r(s, s′) = −(q̃(s) + γṼ(s′) − Ṽ(s)) (eq. 24), with the
-failure-terminal pricing the reward model records — and no hand-written term at all. Each
-policy is then driven once, deterministically, over the course and judged by the comfort test.
-Seeds run in parallel processes (one per core by default); each finished seed is written
-(policy + JSON) at once, so a killed stage resumes with the seeds still missing.
+For each of S seeds, the same ``train_ddpg`` that trained the experts runs with the learned
+reward r(s, s′) = −(q̃(s) + γṼ(s′) − Ṽ(s)) (eq. 24) plus the reward model's terminal pricing, and
+no hand-written term. Training, stopping and selecting the policy use only what a user without a
+comfort measure has: the learned reward's returns, the env's success flag and the step budget
+(``train_and_select`` never reads the env's lateral-acceleration infos). Every ``eval_interval``
+env steps the deterministic policy drives the course once; training stops ``stop_patience``
+evaluations after the first one that finishes the course, and the reported policy is, among the
+evaluations that finished, the one with the highest return under its training reward. Only then
+does the comfort test judge that policy (``judge``). Seeds run in parallel processes; each
+finished seed is written at once, so a killed stage resumes with the seeds still missing.
 
-Like an expert attempt, a run stops at its first deterministic evaluation that passes the
-comfort test (``ddpg.stop_on_pass``) or at its step budget; the final evaluation is that policy's
-course run. The actor carries the CAPS smoothness terms (Mysore et al. 2021) — λ_T·‖μ(s)−μ(s′)‖²
-and λ_S·‖μ(s)−μ(s+ε)‖² — which act on the policy only, not on the reward. Measured on a quick
-run's reward model (3 seeds each, max |a_y| physical / proxy, medians): without them 0.25 g /
-0.27 g with chattering bursts; λ_T/λ_S = 10/10: 0.28 / 0.28; 30/30: 0.25 / 0.14; 100/100:
-0.14 / 0.10; 300/300: 0.11 / 0.06. On the paper profile's reward model (5 seeds): 300/300 0.157 /
-0.067; 1000/1000 0.099 / 0.052; 300/1000 0.063 / 0.036 (the course's centripetal floor is
-0.10 g; a car may undercut it by using the road's width in the arcs); 1000/300 0.099 / 0.052;
-3000/1000 0.117 / 0.079; 300/3000 0.086 / 0.058.
-
-What is left of the proxy maximum at 300/1000 is single-step steering jumps (the proxy is about
-4.7 g per unit of steering change in one 20 ms step): where a range finder's hit point leaves a
-wall its reading jumps (41 → 200 m in one step at 368.9 m, 102 → 200 m at 319.3 m) and the
-steering jumps with it, and at the first step, where the steering goes from the car's initial 0
-to the policy's. ``smooth_sigma_range`` gives the 19 range finders their own, larger σ in the
-spatial term, so the actor learns to be insensitive to them (on the same reward model, 300/1000,
-5 seeds, physical / proxy medians): σ_range 0.5 (50 m) 0.113 / 0.024 g; 1.0 (100 m) 0.114 /
-0.015 g, the default, two seeds at 0.001 g; 2.0 0.12 / ≥ 0.034 g (4 seeds). With σ_range = 1.0
-the maxima that remain are the first step's. A start term λ_0·‖μ(s₀)‖² against that jump
-removed it (maxima 0.002 to 0.008 g) but stalled learning: at λ_0 = 1, 10 and 100 only 1 to 2
-of 4 or 5 seeds passed within 120 000 steps. Lower gains everywhere (λ_S = 3000 with σ_range 1.0)
-or a tighter actor bound (action_scale 0.03) stall it too: no seed passed within 120 000 steps.
-After the first second every seed's proxy stays below 0.0015 g (15 seeds, two reward models).
-
-The first step's jump is what ``mirror_actor`` removes. The car, its physics and the sensors are
-left-right symmetric (``sim.observation.mirror_map``; a test drives mirrored cars and gets
-mirrored observations bit for bit), so the actor is made equivariant, μ(M s) = −μ(s), from the
-pre-activation ½(f(s) − f(M s)). The start state (centred, aligned, between symmetric walls) is
-its own mirror, so the first action is exactly 0, whatever was learned. It is a constraint on
-the policy class, not a reward term; the critic and the learned reward stay as they are. On the
-paper profile's reward model (300/1000, σ_range 1.0, 5 seeds): all 5 comfortable, max |a_y|
-physical median 0.129 g (0.126–0.142), proxy median 0.0006 g (0.0005–0.0008), against 0.123 g
-and 0.016 g without it; seeds 200–204, not used to choose it: 5 of 5, 0.136 g / 0.0007 g.
-Each seed trained for 66–126 s on a busy machine (41–64 s on a quiet one) instead of about
-33 s (the actor's passes run on twice the rows, and seeds took more steps to pass).
+The actor carries the CAPS smoothness terms (Mysore et al. 2021), a larger spatial σ on the range
+finders and a left-right equivariant actor: constraints on the policy, not reward terms. Why each
+setting: docs/decisions.md. The controls stage (``controls.py``) runs the same function on other
+rewards and on a plain trainer.
 """
 
 from __future__ import annotations
@@ -53,7 +25,7 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
@@ -62,7 +34,7 @@ from ..config import config_hash, field, from_dict, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
 
-__all__ = ["ShapedConfig", "run_train_shaped", "SHAPED_DIR"]
+__all__ = ["ShapedConfig", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_key", "SHAPED_DIR"]
 
 SHAPED_DIR = "shaped"
 REWARD_MODEL_STEM = "irl/reward_model"
@@ -74,12 +46,15 @@ class ShapedConfig:
 
     seeds: tuple[int, ...] = field((100, 101, 102, 103, 104), "DDPG seeds trained on the learned reward (S = len(seeds))")
     ddpg: DDPGConfig = field(factory=lambda: DDPGConfig(smooth_temporal=300.0, smooth_spatial=1000.0, smooth_sigma_range=1.0,
-                                                        mirror_actor=True),
-                             help="DDPG hyperparameters: the experts' trainer and settings, plus CAPS smoothness terms "
-                                  "λ_T = 300, λ_S = 1000 with σ = 1.0 on the range finders (measured: without them the "
-                                  "policies chatter and jump with the range finders) and a left-right equivariant actor "
-                                  "(measured: without it the first action jumps the steering from 0); see the module docstring")
-    comfort_threshold_g: float = field(0.3, "comfort threshold for the evaluation [g]")
+                                                        mirror_actor=True, total_env_steps=60_000),
+                             help="DDPG hyperparameters: the experts' trainer and settings, plus CAPS smoothness "
+                                  "λ_T = 300, λ_S = 1000 with σ = 1.0 on the range finders and a left-right equivariant "
+                                  "actor (docs/decisions.md)")
+    stop_patience: int = field(
+        0, "oracle-free stop: evaluations to go on after the first deterministic course run that finishes; the "
+           "reported policy is the finished evaluation of highest return under the training reward "
+           "(0: the first that finishes; -1: train the whole step budget)")
+    comfort_threshold_g: float = field(0.3, "comfort threshold of the final judgement [g]")
     measure: str = field("physical", "lateral-acceleration measure of the comfort test: physical or proxy")
     workers: int = field(0, "parallel processes; 0 = one per core")
 
@@ -94,6 +69,10 @@ class ShapedConfig:
             raise ValueError(f"shaped.comfort_threshold_g must be > 0, got {self.comfort_threshold_g}")
         if self.workers < 0:
             raise ValueError(f"shaped.workers must be >= 0, got {self.workers}")
+        if self.stop_patience < -1:
+            raise ValueError(f"shaped.stop_patience must be >= -1, got {self.stop_patience}")
+        if self.ddpg.eval_interval <= 0:
+            raise ValueError("shaped.ddpg.eval_interval must be > 0: the oracle-free stop evaluates the policy")
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -105,117 +84,259 @@ def _worker_count(requested: int, jobs: int) -> int:
     return max(1, min(jobs, requested or cores))
 
 
-def _train_one(run_dir: str, seed: int, cfg: dict[str, Any], env_cfg: dict[str, Any], progress: bool) -> dict[str, Any]:
-    """One seed, in its own process: train on the learned reward, save, evaluate."""
-    import torch
+# ----------------------------------------------------------------------------- oracle-free training
 
+
+class _Selector:
+    """The evaluator of an oracle-free run: drives the course once without reading comfort infos,
+    scores it by the training reward's return, keeps the best finished policy (in memory and in
+    ``snapshot``, so a resumed run finds it), and says "stop" ``patience`` evaluations after the
+    first finish."""
+
+    def __init__(self, env_config: EnvConfig, reward, seed: int, patience: int, snapshot: Path | None,
+                 earlier: list[dict[str, Any]]):
+        self.env_config, self.reward, self.seed, self.patience, self.snapshot = env_config, reward, seed, patience, snapshot
+        self.count = len(earlier)  # evaluations restored from a checkpoint count too
+        self.first_finish = next((i + 1 for i, e in enumerate(earlier) if e.get("success")), None)
+        returns = [e["course_return"] for e in earlier if e.get("success")]
+        self.best_return = max(returns) if returns else None
+        self.best_policy = None
+
+    def __call__(self, policy) -> dict[str, Any]:
+        from ..analysis.comfort import rollout_course
+
+        traj = rollout_course(policy, self.env_config, num_cars=1, seed=self.seed, comfort_info=False)[0]
+        self.count += 1
+        ret = self.reward.course_return(traj)
+        m = {"success": bool(traj.success), "distance_m": float(traj.distance_m), "course_return": ret,
+             "steps": int(traj.num_steps)}
+        if traj.success:
+            if self.first_finish is None:
+                self.first_finish = self.count
+            if self.best_return is None or ret > self.best_return:
+                self.best_return, self.best_policy = ret, policy
+                if self.snapshot is not None:
+                    policy.save(self.snapshot, extra_meta={"course_return": ret})
+        m["passed"] = self.patience >= 0 and self.first_finish is not None and self.count - self.first_finish >= self.patience
+        return m
+
+    def selected(self, final_policy):
+        """(policy, how): the best finished evaluation's policy, or the final one if none finished."""
+        from ..agents.ddpg import Policy
+
+        if self.best_return is None:
+            return final_policy, "final policy (no evaluation finished the course)"
+        if self.best_policy is None:  # found before a resume: its snapshot holds it
+            policy = Policy.load(self.snapshot)
+            if policy.meta.get("course_return") != self.best_return:
+                raise ArtifactError(f"{self.snapshot}.json: the kept policy's return {policy.meta.get('course_return')} "
+                                    f"is not the best evaluation's {self.best_return}; delete the checkpoint to retrain")
+            return policy, "best finished evaluation"
+        return self.best_policy, "best finished evaluation"
+
+
+def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: int, patience: int,
+                     checkpoint: str | Path | None = None, progress: bool = False):
+    """Train on ``reward`` (a ``rewards.TrainingReward``) and select a policy with no comfort
+    measure: returns (policy, record with the selected evaluation, env steps and wall time)."""
     from ..agents.ddpg import train_ddpg
-    from ..analysis.comfort import START_TRANSIENT_S, comfort_test, max_abs_after, rollout_course
-    from ..analysis.figures import plot_lateral_acceleration
-    from ..irl import RewardModel
 
-    shaped = from_dict(ShapedConfig, cfg, source="shaped")
-    env_config = from_dict(EnvConfig, env_cfg, source="env")
-    torch.set_num_threads(max(1, shaped.ddpg.torch_threads))
-    run = Path(run_dir)
-    out = run / SHAPED_DIR
-    model = RewardModel.load(run / REWARD_MODEL_STEM)
-    stem = out / f"policy_seed{seed:03d}"
+    env = dataclasses.replace(env_config, reward=reward.env_reward)
+    ckpt = Path(checkpoint) if checkpoint is not None else None
+    earlier: list[dict[str, Any]] = []
+    if ckpt is not None and ckpt.with_suffix(".json").exists():
+        earlier = list(((read_json(ckpt.with_suffix(".json")).get("history") or {}).get("evals")) or [])
+    snapshot = ckpt.with_name(ckpt.name + ".selected") if ckpt is not None else None
+    selector = _Selector(env, reward, seed, patience, snapshot, earlier)
     t0 = time.perf_counter()
-    policy, _ = train_ddpg(  # learning curves: checkpoint_seedNNN.curves.csv
-        env_config,
-        shaped.ddpg,
-        reward=model.transition_reward,
-        seed=seed,
-        checkpoint=out / f"checkpoint_seed{seed:03d}",
-        progress=progress,
-    )
-    train_s = time.perf_counter() - t0
-    traj = rollout_course(policy, env_config, num_cars=1, seed=seed, steer_noise=0.0, meta={"id": f"shaped_seed{seed}", "seed": seed})[0]
-    res = comfort_test(traj, shaped.comfort_threshold_g, shaped.measure)
+    policy, history = train_ddpg(env, reward.ddpg_config(ddpg), reward=reward.fn, seed=seed, checkpoint=ckpt,
+                                 progress=progress, evaluator=selector, comfort_info=False)
+    wall = time.perf_counter() - t0
+    policy, how = selector.selected(policy)
+    evals = history.evals
+    finished = [e for e in evals if e.get("success")]
+    pick = max(finished, key=lambda e: e["course_return"]) if finished else (evals[-1] if evals else {})
+    record = {"selected": how, "selected_env_steps": int(pick.get("env_steps", history.summary["env_steps"])),
+              "selected_wall_s": float(pick.get("wall_s", history.summary["wall_s"])),
+              "course_return": pick.get("course_return"), "env_steps": history.summary["env_steps"],
+              "evaluations": len(evals), "finished_evaluations": len(finished),
+              "stop_reason": history.summary["stop_reason"], "train_wall_s": wall}
+    return policy, record
+
+
+def judge(policy, env_config: EnvConfig, seed: int, threshold_g: float, measure: str, meta: dict[str, Any]):
+    """The comfort test on the selected policy's deterministic course run: (metrics, trajectory)."""
+    from ..analysis.comfort import START_TRANSIENT_S, comfort_test, max_abs_after, rollout_course
+
+    traj = rollout_course(policy, env_config, num_cars=1, seed=seed, steer_noise=0.0, meta=meta)[0]
+    res = comfort_test(traj, threshold_g, measure)
     metrics = {
         "seed": seed,
         "success": bool(res.success),
         "comfortable": bool(res.passed),
         "max_lat_acc_g": float(res.max_abs_lat_acc_g),
         "max_lat_acc_proxy_g": float(res.max_abs_lat_acc_proxy_g),
-        # diagnostic beside the full max, not instead of it: the flying start's hand-over step left out
         "max_lat_acc_proxy_after_start_g": _finite_or_none(max_abs_after(traj.lat_acc_proxy_g, env_config.control_dt,
                                                                          START_TRANSIENT_S)),
         "distance_m": float(res.distance_m),
         "time_s": res.time_s,
         "reason": res.reason,
-        "train_wall_s": round(train_s, 2),
+        # lateral jerk: the first difference of the physical a_y over one control step, unfiltered [g/s]
+        "max_lat_jerk_g_s": _finite_or_none(float(np.max(np.abs(np.diff(traj.lat_acc_g)))) / env_config.control_dt
+                                            if traj.num_steps > 1 else float("nan")),
+        "rms_lat_acc_g": _finite_or_none(float(np.sqrt(np.mean(np.square(traj.lat_acc_g))))),
     }
-    fig = out / f"fig7_seed{seed:03d}.png"
-    plot_lateral_acceleration([traj], fig, threshold_g=shaped.comfort_threshold_g, measure="both",
-                              title=f"Shaped-reward DDPG, seed {seed} (cf. paper Fig. 7)")
-    policy.save(stem, extra_meta={"reward": "learned shaped reward (eq. 24)", "reward_model": str(run / REWARD_MODEL_STEM),
-                                  "evaluation": metrics})
-    write_json(out / f"seed{seed:03d}.json", {"config_hash": config_hash(cfg), "metrics": metrics, "trajectory": {
-        "dist_raced": traj.dist_raced, "lat_acc_g": traj.lat_acc_g, "lat_acc_proxy_g": traj.lat_acc_proxy_g}})
+    return metrics, traj
+
+
+def cell_key(reward: str, scale: float, ddpg: dict[str, Any], env: dict[str, Any], seed: int, patience: int,
+             threshold_g: float, measure: str, model_digest: str | None) -> str:
+    """What a trained-and-judged policy depends on; equal keys give equal results."""
+    return config_hash({"reward": reward, "scale": float(scale), "ddpg": ddpg, "env": env, "seed": int(seed),
+                        "patience": int(patience), "threshold_g": threshold_g, "measure": measure, "model": model_digest})
+
+
+def model_digest(run: Path, reward: str) -> str | None:
+    """A digest of the reward model file a condition reads (None for the env's and constant rewards)."""
+    import hashlib
+
+    from .rewards import LEARNED_MODEL, PERMUTED_MODEL
+
+    stem = {"learned": LEARNED_MODEL, "permuted": PERMUTED_MODEL}.get(reward)
+    if stem is None:
+        return None
+    h = hashlib.sha256()
+    for suffix in (".safetensors", ".json"):
+        h.update((run / stem).with_suffix(suffix).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _run_cell(job: dict[str, Any]) -> dict[str, Any]:
+    """One (reward, trainer, seed) cell in its own process: train, select, judge, write."""
+    import torch
+
+    from ..analysis.figures import plot_lateral_acceleration
+    from .rewards import build_reward
+
+    ddpg = from_dict(DDPGConfig, job["ddpg"], source="ddpg")
+    env_config = from_dict(EnvConfig, job["env"], source="env")
+    torch.set_num_threads(max(1, ddpg.torch_threads))
+    run, out, tag, seed = Path(job["run"]), Path(job["out"]), job["tag"], int(job["seed"])
+    reward = build_reward(job["reward"], run, ddpg.gamma, job["scale"])
+    policy, rec = train_and_select(env_config, ddpg, reward, seed=seed, patience=job["patience"],
+                                   checkpoint=out / f"checkpoint_{tag}", progress=job["progress"])
+    metrics, traj = judge(policy, env_config, seed, job["threshold_g"], job["measure"], {"id": tag, "seed": seed})
+    metrics.update(reward=job["reward"], trainer=job.get("trainer", "constrained"), reward_scale=job["scale"],
+                   train_wall_s=round(rec["train_wall_s"], 2), **{k: v for k, v in rec.items() if k != "train_wall_s"})
+    if job.get("figure_title"):
+        plot_lateral_acceleration([traj], out / f"fig7_{tag}.png", threshold_g=job["threshold_g"], measure="both",
+                                  title=job["figure_title"])
+    policy.save(out / f"policy_{tag}", extra_meta={"reward": job["reward"], "evaluation": metrics})
+    write_json(out / f"{tag}.json", {"cell_key": job["key"], "metrics": metrics, "trajectory": {
+        "dist_raced": traj.dist_raced, "lat_acc_g": traj.lat_acc_g, "lat_acc_proxy_g": traj.lat_acc_proxy_g,
+        "steer": traj.actions[:, 0]}})
     return metrics
 
 
-def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvConfig, *, progress: bool = True) -> dict[str, Any]:
-    """Train and evaluate every seed not already done with this configuration; return the
-    per-seed metrics and their summary (median, min, max, 95 % bootstrap CI)."""
+def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = print,
+              reuse: Iterable[Path] = ()) -> dict[str, dict[str, Any]]:
+    """Run every job whose ``OUT/TAG.json`` is missing or has another key (a finished cell is kept:
+    resume after a kill); a cell found under one of the ``reuse`` folders with the same key is
+    copied instead of trained. Returns {tag: metrics}."""
+    done: dict[str, dict[str, Any]] = {}
+    todo = []
+    for job in jobs:
+        found = None
+        for folder in (Path(job["out"]), *map(Path, reuse)):
+            p = folder / f"{job['reuse_tag'] if folder != Path(job['out']) else job['tag']}.json"
+            if p.exists():
+                rec = read_json(p)
+                if rec.get("cell_key") == job["key"]:
+                    found = rec
+                    break
+        if found is not None:
+            if p.parent != Path(job["out"]):
+                write_json(Path(job["out"]) / f"{job['tag']}.json", found)
+            done[job["tag"]] = found["metrics"]
+        else:
+            todo.append(job)
+    if todo:
+        n = _worker_count(workers, len(todo))
+        if n == 1:
+            for job in todo:
+                done[job["tag"]] = _run_cell(job)
+                _log_cell(log, job, done[job["tag"]])
+        else:
+            with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn")) as pool:
+                futs = {pool.submit(_run_cell, {**job, "progress": False}): job for job in todo}
+                for f in as_completed(futs):
+                    job = futs[f]
+                    done[job["tag"]] = f.result()
+                    _log_cell(log, job, done[job["tag"]])
+    return done
+
+
+def _log_cell(log, job, m) -> None:
+    log(f"[{job['stage']}] {job['tag']}: finished={m['success']} max|a_y|={m['max_lat_acc_g']:.3f} g "
+        f"(proxy {m['max_lat_acc_proxy_g']:.4f} g) after {m['selected_env_steps']} env steps, {m['train_wall_s']:.0f} s")
+
+
+def shaped_jobs(run: Path, config: ShapedConfig, env_config: EnvConfig, progress: bool) -> list[dict[str, Any]]:
+    """The stage's cells: the learned reward (normalisation factor 1 by definition) on the shaped trainer."""
+    ddpg, env = to_dict(config.ddpg), to_dict(env_config)
+    digest = model_digest(run, "learned")
+    return [{"stage": "train-shaped", "run": str(run), "out": str(run / SHAPED_DIR), "tag": f"seed{s:03d}",
+             "reuse_tag": f"seed{s:03d}", "reward": "learned", "trainer": "constrained", "scale": 1.0, "ddpg": ddpg,
+             "env": env, "seed": s, "patience": config.stop_patience, "threshold_g": config.comfort_threshold_g,
+             "measure": config.measure, "progress": progress,
+             "key": cell_key("learned", 1.0, ddpg, env, s, config.stop_patience, config.comfort_threshold_g,
+                             config.measure, digest),
+             "figure_title": f"Shaped-reward DDPG, seed {s} (cf. paper Fig. 7)"} for s in config.seeds]
+
+
+def summarize_cells(cells: list[dict[str, Any]]) -> dict[str, Any]:
+    """Rates and medians with 95 % bootstrap intervals over a list of cell metrics."""
     from ..analysis.stats import summarize
 
+    out = {
+        "max_lat_acc_g": summarize([m["max_lat_acc_g"] for m in cells]),
+        "max_lat_acc_proxy_g": summarize([m["max_lat_acc_proxy_g"] for m in cells]),
+        "success_rate": sum(m["success"] for m in cells) / len(cells),
+        "comfort_rate": sum(m["comfortable"] for m in cells) / len(cells),
+        "train_wall_s": summarize([m["train_wall_s"] for m in cells]),
+        "selected_env_steps": summarize([m["selected_env_steps"] for m in cells]),
+    }
+    after = [m.get("max_lat_acc_proxy_after_start_g") for m in cells]
+    if all(v is not None for v in after):  # a run shorter than the start transient has none
+        out["max_lat_acc_proxy_after_start_g"] = summarize(after)
+    return out
+
+
+def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvConfig, *, progress: bool = True) -> dict[str, Any]:
+    """Train, select (no oracle) and judge every seed not already done with this configuration;
+    return the per-seed metrics and their summary (median, min, max, 95 % bootstrap CI)."""
     run = Path(run_dir)
     if not (run / REWARD_MODEL_STEM).with_suffix(".json").exists():
         raise ArtifactError(f"{run / REWARD_MODEL_STEM}.json: no reward model; run `comfort-irl irl --run {run}` first")
     out = run / SHAPED_DIR
     out.mkdir(parents=True, exist_ok=True)
-    cfg = to_dict(config)
-    env_cfg = to_dict(env_config)
-    h = config_hash(cfg)
-    done: dict[int, dict[str, Any]] = {}
-    for seed in config.seeds:
-        p = out / f"seed{seed:03d}.json"
-        if p.exists():
-            rec = read_json(p)
-            if rec.get("config_hash") == h:
-                done[seed] = rec["metrics"]
-    todo = [s for s in config.seeds if s not in done]
-    if todo:
-        workers = _worker_count(config.workers, len(todo))
-        if workers == 1:
-            for s in todo:
-                done[s] = _train_one(str(run), s, cfg, env_cfg, progress)
-        else:
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-                futs = {pool.submit(_train_one, str(run), s, cfg, env_cfg, False): s for s in todo}
-                for f in as_completed(futs):
-                    done[futs[f]] = f.result()
-                    m = done[futs[f]]
-                    print(f"[train-shaped] seed {m['seed']}: success={m['success']} max|a_y|={m['max_lat_acc_g']:.3f} g "
-                          f"(proxy {m['max_lat_acc_proxy_g']:.4f} g)", flush=True)
-    seeds = [done[s] for s in config.seeds]
-    summary = {
-        "max_lat_acc_g": summarize([m["max_lat_acc_g"] for m in seeds]),
-        "max_lat_acc_proxy_g": summarize([m["max_lat_acc_proxy_g"] for m in seeds]),
-        "success_rate": sum(m["success"] for m in seeds) / len(seeds),
-        "comfort_rate": sum(m["comfortable"] for m in seeds) / len(seeds),
-    }
-    after = [m.get("max_lat_acc_proxy_after_start_g") for m in seeds]
-    if all(v is not None for v in after):  # a run shorter than the start transient has none
-        summary["max_lat_acc_proxy_after_start_g"] = summarize(after)
+    jobs = shaped_jobs(run, config, env_config, progress)
+    done = run_cells(jobs, config.workers)
+    seeds = [done[j["tag"]] for j in jobs]
     d = config.ddpg
-    note = (f"DDPG with the learned reward only (RewardModel.transition_reward: eq. 24 plus the reward model's terminal "
-            f"pricing), {len(seeds)} seeds. Same trainer and settings as the experts: actor bounded to ±{d.action_scale:g} "
-            f"of the steering lock, γ = {d.gamma:g}; plus CAPS smoothness λ_T = {d.smooth_temporal:g}, λ_S = "
-            f"{d.smooth_spatial:g} (σ = {d.smooth_sigma:g}"
-            + (f", {d.smooth_sigma_range:g} on the range finders" if d.smooth_sigma_range > 0 else "")
-            + ") on the actor"
-            + (", which is left-right equivariant (μ(M s) = −μ(s) for the sensors' mirror M: the symmetric start "
-               "state gets steering 0)" if d.mirror_actor else "")
-            + ". "
-            + (f"As in the expert search, each run stops at its first deterministic evaluation (every {d.eval_interval} env "
-               f"steps, at most {d.total_env_steps}) that passes the comfort test ({config.comfort_threshold_g} g, "
-               f"{config.measure}); the numbers below are that policy's course run. "
-               if d.stop_on_pass else f"Each run trains {d.total_env_steps} env steps; the numbers are the final policy's course run. ")
-            + f"Median training wall time per seed {float(np.median([m['train_wall_s'] for m in seeds])):.0f} s.")
-    result = {"seeds": seeds, "summary": summary, "config_hash": h, "note": note}
+    stop = ("trains the whole step budget" if config.stop_patience < 0 else
+            "stops at the first evaluation that finishes the course" if config.stop_patience == 0 else
+            f"stops {config.stop_patience} evaluations after the first that finishes the course")
+    note = (f"DDPG with the learned reward only (eq. 24 plus the reward model's terminal pricing), {len(seeds)} seeds. "
+            f"Actor bounded to ±{d.action_scale:g} of the steering lock, γ = {d.gamma:g}, CAPS λ_T = {d.smooth_temporal:g}, "
+            f"λ_S = {d.smooth_spatial:g} (σ = {d.smooth_sigma:g}"
+            + (f", {d.smooth_sigma_range:g} on the range finders" if d.smooth_sigma_range > 0 else "") + ")"
+            + (", left-right equivariant actor" if d.mirror_actor else "") + ". "
+            f"No oracle: every {d.eval_interval} env steps (at most {d.total_env_steps}) the deterministic policy drives "
+            f"the course without its lateral acceleration being read; training {stop}, and the reported policy is the "
+            f"finished evaluation with the highest learned-reward return. The comfort test ({config.comfort_threshold_g} g, "
+            f"{config.measure}) judges that policy only. Median training wall time per seed "
+            f"{float(np.median([m['train_wall_s'] for m in seeds])):.0f} s.")
+    result = {"seeds": seeds, "summary": summarize_cells(seeds), "config_hash": config_hash(to_dict(config)), "note": note}
     write_json(out / "summary.json", result)
     return result

@@ -1,6 +1,6 @@
 """The five stages of the paper as functions of a run directory, and the chain that joins them.
 
-    train-experts → generate → irl → train-shaped → analyse
+    train-experts → generate → irl → train-shaped → controls → analyse
 
 Each ``run_*`` reads what the stages before it wrote under ``RUN/`` and writes its own
 outputs atomically; ``pipeline_stages`` wraps them as ``manifest.Stage`` objects whose keys
@@ -16,6 +16,7 @@ Layout of a run::
     RUN/figures/               Figs. 5, 6, 8 and the overlay
     RUN/irl/                   reward_model.safetensors + .json, history.json, loss_curves.png
     RUN/shaped/                policy_seedNNN.*, seedNNN.json, fig7_seedNNN.png, summary.json
+    RUN/controls/              REWARD_TRAINER_seedNNN.json + policies, permuted/ reward model, summary.json
     RUN/results.json, report.md, report.html
 """
 
@@ -46,7 +47,7 @@ __all__ = [
     "centripetal_floor_g",
 ]
 
-STAGE_NAMES = ("train-experts", "generate", "irl", "train-shaped", "analyse")
+STAGE_NAMES = ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse")
 G = 9.80665
 
 
@@ -105,6 +106,21 @@ def run_shaped(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tup
     return outs, {"median_max_lat_acc_g": sm["max_lat_acc_g"]["median"],
                   "median_max_lat_acc_proxy_g": sm["max_lat_acc_proxy_g"]["median"],
                   "comfort_rate": sm["comfort_rate"], "success_rate": sm["success_rate"]}
+
+
+def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[list[str], dict[str, Any]]:
+    """The controls: every reward condition under both trainers, the shaped stage's seeds and stop."""
+    from ..analysis.figures import plot_controls_overlay
+    from .controls import run_controls
+
+    run = Path(run_dir)
+    res = run_controls(run, cfg.controls, cfg.shaped, cfg.env, cfg.irl, progress=progress)
+    seed = cfg.controls.seeds[0]  # one seed per condition in the overlay
+    traces = {t: {r: read_json(run / "controls" / f"{r}_{t}_seed{seed:03d}.json")["trajectory"] for r in cfg.controls.rewards}
+              for t in cfg.controls.trainers}
+    fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.shaped.comfort_threshold_g,
+                                floor_g=centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh), seed=seed)
+    return ["controls/summary.json", _rel(Path(run_dir), [fig])[0]], {"verdict": res["verdict"]}
 
 
 def centripetal_floor_g(track_name: str, speed_kmh: float) -> float:
@@ -180,6 +196,8 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
                 for c in ("expert", "baseline")}
     datasets["premise"] = ds.get("premise")
     shaped = read_json(run / "shaped" / "summary.json")
+    controls_path = run / "controls" / "summary.json"
+    controls = read_json(controls_path) if controls_path.exists() else None
 
     manifest = Manifest.open(run)
     timings = {name: (manifest.entry(name) or {}).get("wall_s") for name in STAGE_NAMES if name != "analyse"}
@@ -201,12 +219,14 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "classifier": classifier,
         "gradients": gradients,
         "shaped": {"seeds": shaped["seeds"], "summary": shaped["summary"], "note": shaped.get("note", "")},
+        **({"controls": _controls_entry(controls)} if controls else {}),
         "timings": timings,
     }
     results = _finite(results)
     figures = {}
     for name, rel in (("fig5_expert", "figures/fig5_expert_example.png"), ("fig6_baseline", "figures/fig6_baseline_example.png"),
-                      ("trajectories_overlay", "figures/trajectories_overlay.png"), ("fig8_gradients", "figures/fig8_gradients.png")):
+                      ("trajectories_overlay", "figures/trajectories_overlay.png"), ("fig8_gradients", "figures/fig8_gradients.png"),
+                      ("controls_overlay", "figures/controls_overlay.png")):
         if (run / rel).exists():
             figures[name] = rel
     for s in cfg.shaped.seeds:
@@ -215,6 +235,11 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
             figures[f"fig7_seed{s:03d}"] = rel
     write_report(run, results, figures)
     return ["results.json", "report.md", "report.html", _rel(run, [fig8])[0]], {"report": "report.md"}
+
+
+def _controls_entry(c: dict[str, Any]) -> dict[str, Any]:
+    """The controls summary as results.json carries it (per-seed rows kept, trajectories left in RUN/controls)."""
+    return {k: c[k] for k in ("conditions", "normalisation", "stop_patience", "comfort_threshold_g", "measure", "verdict")}
 
 
 def _track_length(name: str) -> float:
@@ -228,6 +253,7 @@ STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str
     "generate": run_generate,
     "irl": run_irl,
     "train-shaped": run_shaped,
+    "controls": run_controls_stage,
     "analyse": run_analyse,
 }
 
@@ -241,10 +267,11 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
         "generate": {"generate": to_dict(cfg.generate), **common},
         "irl": {"irl": to_dict(cfg.irl)},
         "train-shaped": {"shaped": to_dict(cfg.shaped), **common},
+        "controls": {"controls": to_dict(cfg.controls), "shaped": to_dict(cfg.shaped), "irl": to_dict(cfg.irl), **common},
         "analyse": {"analysis": to_dict(cfg.analysis)},
     }
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
-            "analyse": ("generate", "irl", "train-shaped")}
+            "controls": ("train-shaped",), "analyse": ("generate", "irl", "train-shaped", "controls")}
     stages = [Stage(name, sections[name], (lambda f: (lambda run: f(run, cfg, progress)))(STAGE_FUNCTIONS[name]), deps[name])
               for name in STAGE_NAMES]
     return [s for s in stages if s.name in only]

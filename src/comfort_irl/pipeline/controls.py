@@ -1,0 +1,186 @@
+"""The controls of the shaped-reward result: is it the learned reward that makes the policy
+comfortable, or the trainer?
+
+Every condition of ``rewards.REWARDS`` (the learned reward, the hand-written ``kai`` and
+``tutorial`` rewards, a survival-only reward and the permutation control) is trained under two
+trainers with the same seeds, settings and oracle-free stop as the shaped stage
+(``shaped.train_and_select``), each reward normalised the same way (``rewards``):
+
+* ``constrained``: the shaped stage's DDPG (CAPS smoothness terms, the mirror actor, ±0.05 bound);
+* ``plain``: DDPG as in the paper, no smoothness terms, no mirror, and an actor bound
+  (``plain_action_scale``) that lets the car exceed the comfort threshold.
+
+The learned × constrained cell is the shaped stage's own result when its key matches (it is
+copied, not retrained). Each cell is written when it finishes, so a killed stage resumes with
+the cells still missing. ``RUN/controls/summary.json`` holds per condition the finished and
+comfort rates, median max |a_y| (physical, proxy) and max lateral jerk with 95 % bootstrap
+intervals, the difference to the learned reward with its interval, and training wall time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, Callable
+
+from ..agents.ddpg import DDPGConfig
+from ..config import field, to_dict
+from ..io import ArtifactError, read_json, write_json
+from ..sim.env import EnvConfig
+from .rewards import NORMALISATIONS, PERMUTED_MODEL, REWARDS, scales_for_run, train_permuted_model
+from .shaped import SHAPED_DIR, ShapedConfig, cell_key, model_digest, run_cells
+
+__all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "run_controls"]
+
+CONTROLS_DIR = "controls"
+TRAINERS = ("constrained", "plain")
+
+
+@dataclasses.dataclass(frozen=True)
+class ControlsConfig:
+    """Controls stage: other rewards and a plain trainer, same seeds and stop as the shaped stage."""
+
+    seeds: tuple[int, ...] = field((100, 101, 102, 103, 104), "seeds of every condition (the shaped stage's by default, "
+                                                               "so its learned-reward cells are reused)")
+    rewards: tuple[str, ...] = field(REWARDS, f"reward conditions, any of {list(REWARDS)}")
+    trainers: tuple[str, ...] = field(TRAINERS, f"trainers, any of {list(TRAINERS)}")
+    plain_action_scale: float = field(0.25, "actor bound of the plain trainer [fraction of the steering lock]; 0.25 "
+                                            "lets the car exceed the threshold by far")
+    normalisation: str = field("learned_rms", f"reward normalisation, one of {list(NORMALISATIONS)} (see pipeline/rewards.py)")
+    permutation_seed: int = field(0, "seed of the episode-label shuffle of the permutation control")
+    workers: int = field(0, "parallel processes; 0 = one per core")
+
+    def __post_init__(self) -> None:
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"controls.seeds: expected distinct seeds, got {list(self.seeds)}")
+        for name, values, allowed in (("rewards", self.rewards, REWARDS), ("trainers", self.trainers, TRAINERS)):
+            bad = [v for v in values if v not in allowed]
+            if bad or not values or len(set(values)) != len(values):
+                raise ValueError(f"controls.{name}: expected distinct values among {list(allowed)}, got {list(values)}")
+        if "learned" not in self.rewards:
+            raise ValueError("controls.rewards: the learned reward must be among the conditions (it is what they control)")
+        if self.normalisation not in NORMALISATIONS:
+            raise ValueError(f"controls.normalisation: expected one of {list(NORMALISATIONS)}, got {self.normalisation!r}")
+        if not 0 < self.plain_action_scale <= 1:
+            raise ValueError(f"controls.plain_action_scale: expected 0 < scale <= 1, got {self.plain_action_scale}")
+        if self.workers < 0:
+            raise ValueError(f"controls.workers must be >= 0, got {self.workers}")
+
+
+def trainer_config(trainer: str, shaped: DDPGConfig, plain_action_scale: float) -> DDPGConfig:
+    """The DDPG settings of a trainer: the shaped stage's, or the same without its constraints."""
+    if trainer == "constrained":
+        return shaped
+    if trainer == "plain":
+        return dataclasses.replace(shaped, smooth_temporal=0.0, smooth_spatial=0.0, smooth_sigma_range=0.0,
+                                   mirror_actor=False, action_scale=plain_action_scale)
+    raise ValueError(f"trainer {trainer!r}: expected one of {list(TRAINERS)}")
+
+
+def _ensure_permuted(run: Path, irl_config: Any, seed: int) -> None:
+    """Train the permutation control's reward model once per (IRL config, seed)."""
+    from ..config import config_hash
+
+    stamp = run / PERMUTED_MODEL
+    want = config_hash({"irl": to_dict(irl_config), "seed": seed, "learned_model": model_digest(run, "learned")})
+    labels = stamp.parent / "labels.json"
+    if stamp.with_suffix(".json").exists() and labels.exists() and read_json(labels).get("key") == want:
+        return
+    _, record = train_permuted_model(run, irl_config, seed)
+    write_json(labels, {**record, "key": want})
+
+
+def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedConfig, env_config: EnvConfig,
+                 irl_config: Any, *, progress: bool = True, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Train, select (no oracle) and judge every (reward, trainer, seed) cell; write the summary."""
+    run = Path(run_dir)
+    if not (run / "irl" / "reward_model.json").exists():
+        raise ArtifactError(f"{run / 'irl' / 'reward_model.json'}: no reward model; run `comfort-irl irl --run {run}` first")
+    out = run / CONTROLS_DIR
+    out.mkdir(parents=True, exist_ok=True)
+    if "permuted" in controls.rewards:
+        _ensure_permuted(run, irl_config, controls.permutation_seed)
+    gamma = shaped.ddpg.gamma
+    scales = scales_for_run(run, controls.rewards, controls.normalisation, gamma, env_config.control_dt)
+    env = to_dict(env_config)
+    jobs = []
+    for trainer in controls.trainers:
+        ddpg = to_dict(trainer_config(trainer, shaped.ddpg, controls.plain_action_scale))
+        for reward in controls.rewards:
+            digest = model_digest(run, reward)
+            for s in controls.seeds:
+                scale = scales[reward]["scale"]
+                jobs.append({"stage": "controls", "run": str(run), "out": str(out), "tag": f"{reward}_{trainer}_seed{s:03d}",
+                             "reuse_tag": f"seed{s:03d}", "reward": reward, "trainer": trainer, "scale": scale,
+                             "ddpg": ddpg, "env": env, "seed": s, "patience": shaped.stop_patience,
+                             "threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure, "progress": progress,
+                             "key": cell_key(reward, scale, ddpg, env, s, shaped.stop_patience, shaped.comfort_threshold_g,
+                                             shaped.measure, digest)})
+    done = run_cells(jobs, controls.workers, log=log, reuse=[run / SHAPED_DIR])
+    result = summarize_controls(jobs, done, scales, controls, shaped)
+    write_json(out / "summary.json", result)
+    return result
+
+
+def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: ShapedConfig) -> dict[str, Any]:
+    """Per (trainer, reward): rates, medians with intervals, and the difference to the learned reward."""
+    from ..analysis.stats import bootstrap_median_diff_ci
+    from .shaped import summarize_cells
+
+    rows = []
+    for trainer in controls.trainers:
+        cells = {r: [done[j["tag"]] for j in jobs if j["trainer"] == trainer and j["reward"] == r] for r in controls.rewards}
+        for reward in controls.rewards:
+            ms = cells[reward]
+            row = {"trainer": trainer, "reward": reward, "n": len(ms), "reward_scale": scales[reward]["scale"],
+                   "reward_rms": scales[reward]["rms"], "summary": summarize_cells(ms),
+                   "seeds": [{k: m.get(k) for k in ("seed", "success", "comfortable", "max_lat_acc_g", "max_lat_acc_proxy_g",
+                                                     "max_lat_jerk_g_s", "distance_m", "selected_env_steps", "train_wall_s")}
+                             for m in ms]}
+            jerk = [m["max_lat_jerk_g_s"] for m in ms if m.get("max_lat_jerk_g_s") is not None]
+            if len(jerk) == len(ms):
+                from ..analysis.stats import summarize
+
+                row["summary"]["max_lat_jerk_g_s"] = summarize(jerk)
+            if reward != "learned":
+                base = cells["learned"]
+                row["vs_learned"] = {k: bootstrap_median_diff_ci([m[k] for m in ms], [m[k] for m in base])
+                                     for k in ("max_lat_acc_g", "max_lat_acc_proxy_g")}
+                if "max_lat_jerk_g_s" in row["summary"] and all(m.get("max_lat_jerk_g_s") is not None for m in base):
+                    row["vs_learned"]["max_lat_jerk_g_s"] = bootstrap_median_diff_ci(jerk, [m["max_lat_jerk_g_s"] for m in base])
+            rows.append(row)
+    return {"conditions": rows, "config": to_dict(controls), "normalisation": controls.normalisation,
+            "stop_patience": shaped.stop_patience, "comfort_threshold_g": shaped.comfort_threshold_g,
+            "measure": shaped.measure, "verdict": verdict(rows, shaped.comfort_threshold_g)}
+
+
+def _ci_above(row: dict[str, Any], key: str) -> bool | None:
+    d = row.get("vs_learned", {}).get(key)
+    return None if d is None else d["ci95"][0] > 0
+
+
+def verdict(rows: list[dict[str, Any]], threshold_g: float) -> list[str]:
+    """One sentence per trainer: does the learned reward beat every control on max physical a_y
+    and max jerk with an interval of the difference above 0, and how many of its seeds are comfortable?"""
+    out = []
+    for trainer in dict.fromkeys(r["trainer"] for r in rows):
+        rs = [r for r in rows if r["trainer"] == trainer]
+        learned = next(r for r in rs if r["reward"] == "learned")
+        others = [r for r in rs if r["reward"] != "learned"]
+        worse = [r["reward"] for r in others if _ci_above(r, "max_lat_acc_g") and _ci_above(r, "max_lat_jerk_g_s") is not False]
+        not_worse = [r["reward"] for r in others if r["reward"] not in worse]
+        sm = learned["summary"]
+        text = (f"{trainer} trainer: the learned reward gave {round(sm['comfort_rate'] * learned['n'])} of {learned['n']} "
+                f"comfortable policies (< {threshold_g} g), median max |a_y| {sm['max_lat_acc_g']['median']:.3f} g physical, "
+                f"{sm['max_lat_acc_proxy_g']['median']:.4f} g proxy. ")
+        if not others:
+            text += "No control was run."
+        elif not not_worse:
+            text += "Every control is clearly worse (the 95 % interval of its difference to the learned reward's median max " \
+                    "|a_y| lies above 0): here the learned reward carries the result."
+        else:
+            text += (f"Not clearly worse than the learned reward: {', '.join(not_worse)}"
+                     + (f"; clearly worse: {', '.join(worse)}" if worse else "")
+                     + ". Here the learned reward does not carry the result on its own.")
+        out.append(text)
+    return out
