@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from comfort_irl.irl.losses import density_ratio_loss, l2_penalty, transition_logit, transition_loss
+from comfort_irl.irl.losses import density_ratio_loss, l2_penalty, shaped_reward, transition_logit, transition_loss
 
 
 def t(*x):
@@ -50,6 +50,21 @@ def test_transition_logit_eq23():
     c, g = 7.0, 0.9
     a = transition_logit(t(0.4), t(1.1), t(-0.3), t(0.8), g)
     b = transition_logit(t(0.4), t(1.1 + c * (1 - g)), t(-0.3 + c), t(0.8 + c), g)
+    assert float(a) == pytest.approx(float(b), abs=1e-12)
+
+
+def test_shaped_reward_eq24():
+    # −(q + γV′ − V) = −(0.5 + 0.9·3 − 2) = −1.2, and elementwise on batches
+    assert float(shaped_reward(t(0.5), t(2.0), t(3.0), 0.9)) == pytest.approx(-1.2, abs=1e-12)
+    got = shaped_reward(t(0.5, -1.0, 0.0), t(2.0, 0.0, 4.0), t(3.0, 1.0, -2.0), 0.5)
+    assert got.tolist() == pytest.approx([-(0.5 + 1.5 - 2.0), -(-1.0 + 0.5 - 0.0), -(0.0 - 1.0 - 4.0)], abs=1e-12)
+    # the eq. 23 logit is F plus this reward
+    F, q, V, V1 = t(0.7), t(0.5), t(2.0), t(3.0)
+    assert float(transition_logit(F, q, V, V1, 0.9)) == pytest.approx(0.7 - 1.2, abs=1e-12)
+    # invariant to q + c(1−γ), V + c
+    c, g = 7.0, 0.9
+    a = shaped_reward(t(1.1), t(-0.3), t(0.8), g)
+    b = shaped_reward(t(1.1 + c * (1 - g)), t(-0.3 + c), t(0.8 + c), g)
     assert float(a) == pytest.approx(float(b), abs=1e-12)
 
 

@@ -56,6 +56,14 @@ def test_outputs_on_hand_built_linear_networks():
     assert m.shaped_reward(s, s1).dtype == np.float32
 
 
+def test_shaped_reward_is_the_eq24_function(monkeypatch):
+    # one implementation of eq. 24: the model's method evaluates losses.shaped_reward
+    import comfort_irl.irl.reward_model as rm
+
+    monkeypatch.setattr(rm, "shaped_reward", lambda q, V, V1, g: q * 0 + 42.0)
+    assert linear_model().shaped_reward(np.ones((2, D)), np.ones((2, D))).tolist() == [42.0, 42.0]
+
+
 def test_batched_shapes_and_errors():
     m = random_model()
     s = np.random.default_rng(0).normal(3, 2, (4, 3, D))

@@ -9,7 +9,7 @@ Typical use::
     env = ShapedRewardWrapper(env, RewardModel.load("run/irl/reward_model", expected_obs_dim=31))
 """
 
-from .losses import density_ratio_loss, l2_penalty, transition_logit, transition_loss
+from .losses import density_ratio_loss, l2_penalty, shaped_reward, transition_logit, transition_loss
 from .networks import density_ratio_net, mlp, state_cost_net, state_value_net
 from .plots import plot_loss_curves
 from .reward_model import RewardModel, TerminalPricing
@@ -24,6 +24,7 @@ __all__ = [
     "density_ratio_loss",
     "transition_logit",
     "transition_loss",
+    "shaped_reward",
     "l2_penalty",
     "IRLConfig",
     "train_logreg_irl",

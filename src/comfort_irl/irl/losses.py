@@ -1,4 +1,4 @@
-"""LogReg-IRL losses as pure functions of network outputs (paper §II-B).
+"""LogReg-IRL losses and the shaped reward as pure functions of network outputs (paper §II-B).
 
 Every log-likelihood is written with softplus, ``-ln σ(x) = softplus(-x)``, which is finite for
 any logit; no ``exp`` of a raw logit appears. Labels: η = +1 expert (D*), η = −1 baseline (D̄).
@@ -16,6 +16,7 @@ __all__ = [
     "density_ratio_loss",
     "transition_logit",
     "transition_loss",
+    "shaped_reward",
     "l2_penalty",
     "logistic_loss",
 ]
@@ -48,6 +49,11 @@ def transition_logit(
     """The exponent of the transition classifier of eq. 23, F(s) − q̃(s) − γṼ(s′) + Ṽ(s), an
     estimate of ln p*(s, s′)/p̄(s, s′) (eq. 22, up to eq. 20's constant)."""
     return F_s - q_s - gamma * V_next + V_s
+
+
+def shaped_reward(q_s: torch.Tensor, V_s: torch.Tensor, V_next: torch.Tensor, gamma: float) -> torch.Tensor:
+    """The shaped reward of eq. 24, r(s, s′) = −(q̃(s) + γṼ(s′) − Ṽ(s)), from q̃(s), Ṽ(s), Ṽ(s′)."""
+    return -(q_s + gamma * V_next - V_s)
 
 
 def transition_loss(logit_expert: torch.Tensor, logit_baseline: torch.Tensor) -> torch.Tensor:

@@ -39,6 +39,7 @@ from torch import nn
 
 from ..agents.normalization import ObsNormalizer
 from ..io import ArtifactError, load_model, save_model
+from .losses import shaped_reward
 from .networks import mlp
 
 __all__ = ["RewardModel", "TerminalPricing", "FORMAT"]
@@ -186,7 +187,7 @@ class RewardModel:
             n = x.shape[0]
             v = self.state_value_net(torch.cat([x, x_next]))[:, 0]
             q = self.state_cost_net(x)[:, 0]
-            out[a : a + n] = (-(q + self.gamma * v[n:] - v[:n])).numpy()
+            out[a : a + n] = shaped_reward(q, v[:n], v[n:], self.gamma).numpy()
         return out.reshape(lead)
 
     def terminal_tails(self) -> tuple[float, float]:
