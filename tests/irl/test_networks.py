@@ -4,7 +4,16 @@ import pytest
 import torch
 from torch import nn
 
-from comfort_irl.irl.networks import FastDropout, density_ratio_net, mlp, state_cost_net, state_value_net
+from comfort_irl.irl.networks import (
+    NETWORK_NAMES,
+    FastDropout,
+    architecture,
+    build_networks,
+    density_ratio_net,
+    mlp,
+    state_cost_net,
+    state_value_net,
+)
 
 
 def test_paper_architecture():
@@ -22,6 +31,21 @@ def test_any_input_dimension_and_shapes():
     for d in (1, 5, 31):
         for make in (density_ratio_net, state_cost_net, state_value_net):
             assert make(d)(torch.randn(7, d)).shape == (7, 1)
+
+
+def test_build_networks_from_the_architecture_record():
+    arch = architecture(31)
+    assert arch == {"in_dim": 31, "hidden": [24, 12, 6], "dropout_in": 0.2, "dropout_hidden": 0.5, "activation": "selu"}
+    nets = build_networks(arch)
+    assert tuple(nets) == NETWORK_NAMES == ("density_ratio_net", "state_cost_net", "state_value_net")
+    for net in nets.values():
+        lin = [m for m in net if isinstance(m, nn.Linear)]
+        assert [(m.in_features, m.out_features) for m in lin] == [(31, 24), (24, 12), (12, 6), (6, 1)]
+        assert [m.p for m in net if isinstance(m, FastDropout)] == [0.2, 0.5, 0.5, 0.5]
+    small = build_networks(architecture(3, hidden=(), dropout_in=0.0))["state_value_net"]
+    assert len(small) == 1 and (small[0].in_features, small[0].out_features) == (3, 1)
+    with pytest.raises(ValueError, match="activation 'relu'"):
+        build_networks(dict(arch, activation="relu"))
 
 
 def test_eval_mode_is_deterministic_train_mode_is_not():

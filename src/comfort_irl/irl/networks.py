@@ -4,16 +4,29 @@ All three are the same kind of MLP: the paper's is 31→24→12→6→1 with SEL
 dropout 0.2 on the input, 0.5 on the hidden layers. The input dimension is an argument, so the
 same code runs on any state vector; ``hidden=()`` gives a linear model (used by the tabular
 known-solution test, where one-hot states make a linear F, q̃, Ṽ exact).
+
+``build_networks(architecture(...))`` is how the trainer makes the three networks and how
+``RewardModel.load`` rebuilds them from the saved architecture record, so both read this file.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 from torch import nn
 
-__all__ = ["mlp", "density_ratio_net", "state_cost_net", "state_value_net", "FastDropout"]
+__all__ = [
+    "mlp",
+    "density_ratio_net",
+    "state_cost_net",
+    "state_value_net",
+    "NETWORK_NAMES",
+    "architecture",
+    "build_networks",
+    "FastDropout",
+]
 
 PAPER_HIDDEN: tuple[int, ...] = (24, 12, 6)  # paper §IV-C: (31, 24), (24, 12), (12, 6), (6, 1)
 
@@ -105,3 +118,33 @@ def state_value_net(in_dim: int, **kwargs) -> nn.Sequential:
     """Ṽ(s) = f_V(s; w_V), the state value (eqs. 22–24). Same args as ``mlp``."""
     return mlp(in_dim, **kwargs)
 
+
+
+# The saved model's tensor prefixes, in the order the networks are built (fixes a seeded init).
+NETWORK_NAMES: tuple[str, ...] = ("density_ratio_net", "state_cost_net", "state_value_net")
+_CONSTRUCTORS = {"density_ratio_net": density_ratio_net, "state_cost_net": state_cost_net, "state_value_net": state_value_net}
+
+
+def architecture(
+    in_dim: int, hidden: tuple[int, ...] = PAPER_HIDDEN, dropout_in: float = 0.2, dropout_hidden: float = 0.5
+) -> dict[str, Any]:
+    """The architecture record saved with a reward model (JSON-ready; ``build_networks`` reads it)."""
+    return {
+        "in_dim": int(in_dim),
+        "hidden": [int(h) for h in hidden],
+        "dropout_in": float(dropout_in),
+        "dropout_hidden": float(dropout_hidden),
+        "activation": "selu",
+    }
+
+
+def build_networks(arch: dict[str, Any]) -> dict[str, nn.Sequential]:
+    """F, q̃ and Ṽ (keyed by ``NETWORK_NAMES``) from an ``architecture`` record, freshly initialised."""
+    if arch.get("activation", "selu") != "selu":
+        raise ValueError(f"build_networks: activation {arch['activation']!r}; these networks are SELU only")
+    kwargs = dict(
+        hidden=tuple(int(h) for h in arch["hidden"]),
+        dropout_in=float(arch["dropout_in"]),
+        dropout_hidden=float(arch["dropout_hidden"]),
+    )
+    return {name: _CONSTRUCTORS[name](int(arch["in_dim"]), **kwargs) for name in NETWORK_NAMES}

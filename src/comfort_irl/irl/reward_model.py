@@ -40,13 +40,12 @@ from torch import nn
 from ..agents.normalization import ObsNormalizer
 from ..io import ArtifactError, load_model, save_model
 from .losses import shaped_reward
-from .networks import mlp
+from .networks import NETWORK_NAMES, build_networks
 
 __all__ = ["RewardModel", "TerminalPricing", "FORMAT"]
 
 FORMAT = "comfort_irl.reward_model"
 FORMAT_VERSION = 1
-_NET_NAMES = ("density_ratio_net", "state_cost_net", "state_value_net")
 _CHUNK = 65536  # rows per forward pass; bounds memory on large arrays
 
 
@@ -84,15 +83,6 @@ class TerminalPricing:
             raise ValueError(f"TerminalPricing.from_dict: {exc}") from exc
 
 
-def _build_net(arch: dict[str, Any]) -> nn.Sequential:
-    return mlp(
-        int(arch["in_dim"]),
-        hidden=tuple(int(h) for h in arch["hidden"]),
-        dropout_in=float(arch["dropout_in"]),
-        dropout_hidden=float(arch["dropout_hidden"]),
-    )
-
-
 class RewardModel:
     """F(s), q̃(s), Ṽ(s) and the shaped reward r(s, s′) = −(q̃(s) + γṼ(s′) − Ṽ(s)) (eq. 24).
 
@@ -100,10 +90,10 @@ class RewardModel:
     pooled-loss F would be this minus ln(N̄/N*). A constant in F only shifts q̃ by a constant.
 
     Args:
-      density_ratio_net, state_cost_net, state_value_net: the three ``mlp`` networks.
+      density_ratio_net, state_cost_net, state_value_net: the three networks (``networks.build_networks``).
       gamma: the discount γ of eqs. 22–24 (recorded; the RL stage should use the same).
       normalizer: maps raw states to network inputs.
-      architecture: dict with in_dim, hidden, dropout_in, dropout_hidden (to rebuild on load).
+      architecture: the ``networks.architecture`` record the networks were built from (rebuilt on load).
       terminal: ``TerminalPricing`` used by ``transition_reward``.
       meta: training provenance (data summary, losses, configuration), saved with the model.
     """
@@ -291,7 +281,7 @@ class RewardModel:
         """Write STEM.safetensors (weights) and STEM.json (architecture, γ, normaliser,
         terminal pricing, training provenance), atomically."""
         tensors = {}
-        for name in _NET_NAMES:
+        for name in NETWORK_NAMES:
             for k, v in getattr(self, name).state_dict().items():
                 tensors[f"{name}.{k}"] = v
         meta = {
@@ -328,7 +318,7 @@ class RewardModel:
             normalizer = ObsNormalizer.from_dict(meta["normalizer"])
             gamma = float(meta["gamma"])
             terminal = TerminalPricing.from_dict(meta["terminal"])
-            nets = {name: _build_net(arch) for name in _NET_NAMES}
+            nets = build_networks(arch)
         except (KeyError, ValueError, TypeError) as exc:
             raise ArtifactError(f"{where}: bad or missing field ({exc})") from exc
         for name, net in nets.items():

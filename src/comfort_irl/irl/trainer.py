@@ -35,7 +35,7 @@ from torch import nn
 from ..agents.normalization import ObsNormalizer
 from ..config import config_hash, field, to_dict
 from .losses import density_ratio_loss, l2_penalty, transition_logit, transition_loss
-from .networks import PAPER_HIDDEN, mlp
+from .networks import PAPER_HIDDEN, architecture, build_networks
 from .reward_model import RewardModel, TerminalPricing
 
 __all__ = ["IRLConfig", "train_logreg_irl", "fit_normalizer", "DDPG_DEFAULT_GAMMA"]
@@ -329,13 +329,7 @@ def train_logreg_irl(
         return torch.from_numpy(normalizer(a))
 
     xe, xe1, xb, xb1 = tens(expert_s), tens(expert_s_next), tens(baseline_s), tens(baseline_s_next)
-    arch = {
-        "in_dim": dim,
-        "hidden": [int(h) for h in cfg.hidden],
-        "dropout_in": cfg.dropout_in,
-        "dropout_hidden": cfg.dropout_hidden,
-        "activation": "selu",
-    }
+    arch = architecture(dim, cfg.hidden, cfg.dropout_in, cfg.dropout_hidden)
 
     prev_threads = torch.get_num_threads()
     if cfg.torch_threads > 0:
@@ -344,8 +338,8 @@ def train_logreg_irl(
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
             gen = torch.Generator().manual_seed(cfg.seed + 1)
-            kw = dict(hidden=tuple(cfg.hidden), dropout_in=cfg.dropout_in, dropout_hidden=cfg.dropout_hidden)
-            f_net, q_net, v_net = mlp(dim, **kw), mlp(dim, **kw), mlp(dim, **kw)
+            nets = build_networks(arch)
+            f_net, q_net, v_net = nets["density_ratio_net"], nets["state_cost_net"], nets["state_value_net"]
             if cfg.zero_init_output:
                 for net in (q_net, v_net):
                     nn.init.zeros_(net[-1].weight)
