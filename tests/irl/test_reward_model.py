@@ -124,6 +124,20 @@ def test_terminal_pricing_modes_hand_computed():
         ab.transition_reward(s, s1, term[:3])
 
 
+def test_one_terminal_pricing_default():
+    from comfort_irl.irl import IRLConfig
+    from comfort_irl.irl.reward_model import DEFAULT_TERMINAL_PRICING
+
+    # the pipeline's measured choice; TerminalPricing, RewardModel and IRLConfig all read it
+    assert DEFAULT_TERMINAL_PRICING == "offset"
+    assert TerminalPricing().mode == IRLConfig().terminal_pricing == linear_model().terminal.mode == "offset"
+    # a model built without a pricing adds nothing to eq. 24, terminal or not
+    s = np.array([[3.0, 1.0, 5.0, -1.0, 1.0]] * 3)
+    s1 = np.array([[1.0, 1.0, 1.0, 1.0, 3.0]] * 3)
+    got = linear_model().transition_reward(s, s1, [False, True, True], [False, False, True])
+    assert got.tolist() == pytest.approx([5.0, 5.0, 5.0])
+
+
 def test_absorbing_pricing_makes_leaving_the_track_dear():
     """Per-step rewards of −1 (baseline-like driving), the worst baseline step −1.5: with eq. 24
     as printed, crashing now (return −1) beats driving on for 50 more steps; with the absorbing
@@ -147,7 +161,7 @@ def test_absorbing_pricing_makes_leaving_the_track_dear():
 def test_absorbing_needs_gamma_below_one():
     with pytest.raises(ValueError, match="gamma < 1"):
         linear_model(TerminalPricing("absorbing", -1.0), gamma=1.0)
-    with pytest.raises(ValueError, match="mode"):
+    with pytest.raises(ValueError, match=r"mode: 'sometimes' is not one of \['absorbing', 'offset', 'none'\]"):
         TerminalPricing("sometimes")
 
 

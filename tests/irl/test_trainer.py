@@ -143,6 +143,8 @@ def test_config_validation_and_round_trip():
         from_dict(IRLConfig, {"gamma": 1.0})
     with pytest.raises(ConfigError, match="dropout_hidden"):
         from_dict(IRLConfig, {"dropout_hidden": 1.0})
+    with pytest.raises(ConfigError, match=r"terminal_pricing: 'end' is not one of \['absorbing', 'offset', 'none'\]"):
+        from_dict(IRLConfig, {"terminal_pricing": "end"})
 
 
 def test_fit_normalizer_guards_constant_features():

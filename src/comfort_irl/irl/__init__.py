@@ -12,7 +12,7 @@ Typical use::
 from .losses import density_ratio_loss, l2_penalty, shaped_reward, transition_logit, transition_loss
 from .networks import density_ratio_net, mlp, state_cost_net, state_value_net
 from .plots import plot_loss_curves
-from .reward_model import RewardModel, TerminalPricing
+from .reward_model import DEFAULT_TERMINAL_PRICING, RewardModel, TerminalPricing
 from .trainer import DDPG_DEFAULT_GAMMA, IRLConfig, fit_normalizer, train_logreg_irl
 from .wrappers import ShapedRewardVectorWrapper, ShapedRewardWrapper
 
@@ -32,6 +32,7 @@ __all__ = [
     "DDPG_DEFAULT_GAMMA",
     "RewardModel",
     "TerminalPricing",
+    "DEFAULT_TERMINAL_PRICING",
     "ShapedRewardWrapper",
     "ShapedRewardVectorWrapper",
     "plot_loss_curves",

@@ -19,8 +19,9 @@ cheaper than driving on. ``TerminalPricing`` fixes this explicitly:
   the absorbing state under zero bootstrapping. A finished course (``success``) is priced as if
   the car drove on like the experts: tail γ/(1−γ)·success_step_reward (a typical expert shaped
   reward), or no tail if ``success_step_reward`` is None.
-* ``"offset"`` (the trainer's default, ``IRLConfig.terminal_pricing``, chosen by measurement on
-  the shaped-reward stage; numbers in that field's help): subtract ``failure_step_reward`` from every transition, so that the absorbing
+* ``"offset"`` (``DEFAULT_TERMINAL_PRICING``, the default of ``TerminalPricing`` and of
+  ``IRLConfig.terminal_pricing``, chosen by measurement on the shaped-reward stage; numbers in
+  that field's help): subtract ``failure_step_reward`` from every transition, so that the absorbing
   failure state's per-step reward is 0, which is what termination gives; the same ordering of
   infinite-horizon returns as "absorbing", with no large terminal reward (success tails priced
   relative to the same offset).
@@ -30,6 +31,7 @@ cheaper than driving on. ``TerminalPricing`` fixes this explicitly:
 from __future__ import annotations
 
 import dataclasses
+import typing
 from pathlib import Path
 from typing import Any, Literal
 
@@ -42,31 +44,38 @@ from ..io import ArtifactError, load_model, save_model
 from .losses import shaped_reward
 from .networks import NETWORK_NAMES, build_networks
 
-__all__ = ["RewardModel", "TerminalPricing", "FORMAT"]
+__all__ = ["RewardModel", "TerminalPricing", "TerminalMode", "TERMINAL_MODES", "DEFAULT_TERMINAL_PRICING", "FORMAT"]
 
 FORMAT = "comfort_irl.reward_model"
 FORMAT_VERSION = 1
 _CHUNK = 65536  # rows per forward pass; bounds memory on large arrays
+
+TerminalMode = Literal["absorbing", "offset", "none"]
+TERMINAL_MODES: tuple[str, ...] = typing.get_args(TerminalMode)
+# The one default terminal pricing, read by TerminalPricing, RewardModel and IRLConfig.terminal_pricing.
+DEFAULT_TERMINAL_PRICING: TerminalMode = "offset"
 
 
 @dataclasses.dataclass(frozen=True)
 class TerminalPricing:
     """How ``transition_reward`` prices episode ends (see the module docstring).
 
-    mode: "absorbing", "offset" or "none".
+    mode: "absorbing", "offset" or "none" (default ``DEFAULT_TERMINAL_PRICING``).
     failure_step_reward: per-step shaped reward of the absorbing failure state.
     success_step_reward: per-step reward a finished course is priced at; None = no tail.
     source: how the two numbers were chosen (recorded with the model).
+
+    With the default numbers (0.0, None) every mode leaves eq. 24 unchanged.
     """
 
-    mode: Literal["absorbing", "offset", "none"] = "absorbing"
+    mode: TerminalMode = DEFAULT_TERMINAL_PRICING
     failure_step_reward: float = 0.0
     success_step_reward: float | None = None
     source: str = "manual"
 
     def __post_init__(self) -> None:
-        if self.mode not in ("absorbing", "offset", "none"):
-            raise ValueError(f"TerminalPricing.mode: {self.mode!r} is not one of ['absorbing', 'offset', 'none']")
+        if self.mode not in TERMINAL_MODES:
+            raise ValueError(f"TerminalPricing.mode: {self.mode!r} is not one of {list(TERMINAL_MODES)}")
         if not np.isfinite(self.failure_step_reward):
             raise ValueError(f"TerminalPricing.failure_step_reward must be finite, got {self.failure_step_reward}")
         if self.success_step_reward is not None and not np.isfinite(self.success_step_reward):
@@ -94,7 +103,8 @@ class RewardModel:
       gamma: the discount γ of eqs. 22–24 (recorded; the RL stage should use the same).
       normalizer: maps raw states to network inputs.
       architecture: the ``networks.architecture`` record the networks were built from (rebuilt on load).
-      terminal: ``TerminalPricing`` used by ``transition_reward``.
+      terminal: ``TerminalPricing`` used by ``transition_reward`` (default: its defaults, which
+        add nothing to eq. 24).
       meta: training provenance (data summary, losses, configuration), saved with the model.
     """
 
@@ -122,7 +132,7 @@ class RewardModel:
         self.gamma = float(gamma)
         self.normalizer = normalizer
         self.architecture = dict(architecture, hidden=list(architecture["hidden"]))
-        self.terminal = terminal or TerminalPricing(mode="none", source="default")
+        self.terminal = terminal or TerminalPricing(source="default")  # zero prices: eq. 24 unchanged
         if self.terminal.mode == "absorbing" and self.gamma >= 1.0:
             raise ValueError("RewardModel: 'absorbing' terminal pricing needs gamma < 1 (its tail is γ/(1−γ))")
         self.meta = dict(meta or {})

@@ -36,7 +36,7 @@ from ..agents.normalization import ObsNormalizer
 from ..config import config_hash, field, to_dict
 from .losses import density_ratio_loss, l2_penalty, transition_logit, transition_loss
 from .networks import PAPER_HIDDEN, architecture, build_networks
-from .reward_model import RewardModel, TerminalPricing
+from .reward_model import DEFAULT_TERMINAL_PRICING, RewardModel, TerminalMode, TerminalPricing
 
 __all__ = ["IRLConfig", "train_logreg_irl", "fit_normalizer", "DDPG_DEFAULT_GAMMA"]
 
@@ -67,8 +67,8 @@ class IRLConfig:
     normalizer: Literal["fit", "torcs", "identity"] = field(
         "fit", "input normalisation: 'fit' standardises on the training states, 'torcs' fixed 31-sensor scales"
     )
-    terminal_pricing: Literal["absorbing", "offset", "none"] = field(
-        "offset", "how transition_reward prices episode ends (see reward_model): absorbing failure state, offset, or none. "
+    terminal_pricing: TerminalMode = field(
+        DEFAULT_TERMINAL_PRICING, "how transition_reward prices episode ends (see reward_model): absorbing failure state, offset, or none. "
                   "Measured on the paper profile's data (shaped DDPG, 5 seeds each, median max |a_y| physical/proxy): "
                   "none 0.228/0.178 g, absorbing 0.183/0.143 g, offset 0.157/0.067 g (and the fastest to pass), "
                   "all 5/5 within 0.3 g"
