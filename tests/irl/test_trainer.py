@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from comfort_irl.config import ConfigError, from_dict, to_dict
-from comfort_irl.irl import IRLConfig, fit_normalizer, train_logreg_irl
+from comfort_irl.agents.normalization import ObsNormalizer
+from comfort_irl.irl import IRLConfig, train_logreg_irl
 from lmdp import make_lmdp, optimal_dynamics, sample_pairs, solve_lmdp, stationary
 
 K, GAMMA = 8, 0.9
@@ -147,12 +148,28 @@ def test_config_validation_and_round_trip():
         from_dict(IRLConfig, {"terminal_pricing": "end"})
 
 
-def test_fit_normalizer_guards_constant_features():
-    x = np.column_stack([np.full(100, 3.0), np.linspace(0, 1, 100)])
-    norm = fit_normalizer(x)
-    assert norm.kind == "fit" and norm.scale[0] == 3.0
-    assert norm.scale[1] == pytest.approx(x[:, 1].std())
-    assert abs(norm(np.array([[2.0, 0.5]]))[0, 0]) < 1.0  # an unseen gear stays O(1)
+def test_fit_rule_guards_constant_features():
+    x = np.column_stack([np.full(100, 3.0), np.linspace(0, 1, 100), np.full(100, 0.25)])
+    norm = ObsNormalizer.fit(x)
+    assert norm.kind == "fit" and norm.offset.tolist() == pytest.approx([3.0, 0.5, 0.25])
+    # constant features get scale max(1, |mean|), the others their std
+    assert norm.scale.tolist() == pytest.approx([3.0, x[:, 1].std(), 1.0])
+    assert abs(norm(np.array([[2.0, 0.5, 0.25]]))[0, 0]) < 1.0  # an unseen gear stays O(1)
+    with pytest.raises(ValueError, match=r"expected \(N >= 2, D\) states, got \(1, 3\)"):
+        ObsNormalizer.fit(x[:1])
+
+
+def test_irl_stage_fits_its_normaliser_with_that_rule():
+    # "fit" standardises on the pooled training states of both classes with ObsNormalizer.fit
+    rng = np.random.default_rng(0)
+    e, b = rng.normal(0, 1, (40, 3)), rng.normal(1, 2, (40, 3))
+    e[:, 2] = b[:, 2] = 3.0  # a constant feature
+    cfg = IRLConfig(hidden=(), max_epochs=1, normalizer="fit")
+    model, hist = train_logreg_irl(e, e, b, b, cfg, progress=False)
+    assert hist["data"]["n_train_expert"] == hist["data"]["n_train_baseline"] == 36
+    assert model.normalizer.kind == "fit" and model.normalizer.scale[2] == 3.0 and model.normalizer.offset[2] == 3.0
+    # the other scales are the std of both classes pooled (36 + 36 of the 80 rows), not of one class
+    assert model.normalizer.scale[:2] == pytest.approx(np.concatenate([e, b])[:, :2].std(0), rel=0.05)
 
 
 def test_paper_mlp_without_dropout_also_recovers_the_cost():

@@ -80,11 +80,20 @@ class ObsNormalizer:
         return cls(np.zeros(dim), np.ones(dim), "identity")
 
     @classmethod
-    def fit(cls, states: np.ndarray, min_scale: float = 1e-6) -> "ObsNormalizer":
+    def fit(cls, states: np.ndarray, rel_tol: float = 1e-6) -> "ObsNormalizer":
+        """Per-feature standardisation on ``states`` (N, D), kind "fit" (the IRL stage's "fit").
+
+        A feature that is (near) constant in the data (std ≤ rel_tol·max(1, |mean|), e.g. a gear
+        that never changes) gets scale max(1, |mean|) instead of its tiny std: standardising it
+        would turn any unseen value in the RL stage into an input of order 1e6.
+        """
         states = np.asarray(states, dtype=np.float64)
         if states.ndim != 2 or states.shape[0] < 2:
             raise ValueError(f"ObsNormalizer.fit: expected (N >= 2, D) states, got {states.shape}")
-        return cls(states.mean(0), np.maximum(states.std(0), min_scale), "fit")
+        mean = states.mean(0)
+        std = states.std(0)
+        floor = rel_tol * np.maximum(1.0, np.abs(mean))
+        return cls(mean, np.where(std > floor, std, np.maximum(1.0, np.abs(mean))), "fit")
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs)

@@ -13,7 +13,7 @@ from .losses import density_ratio_loss, l2_penalty, shaped_reward, transition_lo
 from .networks import density_ratio_net, mlp, state_cost_net, state_value_net
 from .plots import plot_loss_curves
 from .reward_model import DEFAULT_TERMINAL_PRICING, RewardModel, TerminalPricing
-from .trainer import DDPG_DEFAULT_GAMMA, IRLConfig, fit_normalizer, train_logreg_irl
+from .trainer import DDPG_DEFAULT_GAMMA, IRLConfig, train_logreg_irl
 from .wrappers import ShapedRewardVectorWrapper, ShapedRewardWrapper
 
 __all__ = [
@@ -28,7 +28,6 @@ __all__ = [
     "l2_penalty",
     "IRLConfig",
     "train_logreg_irl",
-    "fit_normalizer",
     "DDPG_DEFAULT_GAMMA",
     "RewardModel",
     "TerminalPricing",

@@ -38,7 +38,7 @@ from .losses import density_ratio_loss, l2_penalty, transition_logit, transition
 from .networks import PAPER_HIDDEN, architecture, build_networks
 from .reward_model import DEFAULT_TERMINAL_PRICING, RewardModel, TerminalMode, TerminalPricing
 
-__all__ = ["IRLConfig", "train_logreg_irl", "fit_normalizer", "DDPG_DEFAULT_GAMMA"]
+__all__ = ["IRLConfig", "train_logreg_irl", "DDPG_DEFAULT_GAMMA"]
 
 DDPG_DEFAULT_GAMMA = 0.99  # the DDPG stage's default discount; the paper does not print γ
 
@@ -127,21 +127,6 @@ def _check_pairs(name: str, s: np.ndarray, s_next: np.ndarray, dim: int | None) 
             i, j = np.argwhere(~finite)[0]
             raise ValueError(f"train_logreg_irl: {label}[{i}, {j}] = {arr[i, j]} is not finite")
     return s, s_next
-
-
-def fit_normalizer(states: np.ndarray, rel_tol: float = 1e-6) -> ObsNormalizer:
-    """Per-feature standardisation fitted on ``states`` (N, D), kind "fit".
-
-    A feature that is (near) constant in the data (std ≤ rel_tol·max(1, |mean|), e.g. a gear
-    that never changes) gets scale max(1, |mean|) instead of its tiny std: standardising it
-    would turn any unseen value in the RL stage into an input of order 1e6.
-    """
-    states = np.asarray(states, dtype=np.float64)
-    mean = states.mean(0)
-    std = states.std(0)
-    floor = rel_tol * np.maximum(1.0, np.abs(mean))
-    scale = np.where(std > floor, std, np.maximum(1.0, np.abs(mean)))
-    return ObsNormalizer(mean, scale, "fit")
 
 
 def _split(n: int, groups: np.ndarray | None, frac: float, rng: np.random.Generator, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -290,7 +275,7 @@ def train_logreg_irl(
       baseline_s, baseline_s_next: (N̄, D) the same for the baseline data D̄.
       config: ``IRLConfig`` (default: the paper's architecture and our measured defaults).
       normalizer: input normalisation; default per ``config.normalizer`` ("fit": standardise
-        on the pooled training states s of both classes with ``fit_normalizer``; chosen because
+        on the pooled training states s of both classes with ``ObsNormalizer.fit``; chosen because
         the algorithm must work on any state vector and SELU expects unit-scale inputs).
       progress: tqdm bars per stage.
       expert_groups, baseline_groups: optional (N,) episode ids; the held-out split then takes
@@ -317,7 +302,7 @@ def train_logreg_irl(
 
     if normalizer is None:
         if cfg.normalizer == "fit":
-            normalizer = fit_normalizer(np.concatenate([expert_s[tr_e], baseline_s[tr_b]]))
+            normalizer = ObsNormalizer.fit(np.concatenate([expert_s[tr_e], baseline_s[tr_b]]))
         elif cfg.normalizer == "torcs":
             normalizer = ObsNormalizer.torcs()
         else:
