@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from importlib import resources
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 from ..agents.ddpg import DDPGConfig
 from ..config import ConfigError, apply_overrides, field, from_dict, load_toml, parse_overrides, to_dict
@@ -53,9 +53,22 @@ class PipelineConfig:
     analysis: AnalysisConfig = field(factory=AnalysisConfig, help="stage 5: analyses and report")
 
     def __post_init__(self) -> None:
-        # One driving task for every stage: the expert search's own env section mirrors [env].
+        # One driving task for every stage: experts.env is derived from env. Left at its default
+        # it is filled in; set to anything else that is not env it is an override, refused.
         if self.experts.env != self.env:
+            if self.experts.env != EnvConfig():
+                _refuse_derived_env(self.experts.env, self.env, "PipelineConfig")
             object.__setattr__(self, "experts", dataclasses.replace(self.experts, env=self.env))
+
+
+def _refuse_derived_env(experts_env: EnvConfig, env: EnvConfig, source: str, keys: Sequence[str] | None = None) -> None:
+    """Raise ``ConfigError`` naming each experts.env.KEY (of ``keys``, default all) that differs from env.KEY."""
+    names = keys if keys is not None else [f.name for f in dataclasses.fields(EnvConfig)]
+    bad = [k for k in names if getattr(experts_env, k) != getattr(env, k)]
+    if bad:
+        diffs = "; ".join(f"experts.env.{k} = {getattr(experts_env, k)!r} differs from env.{k} = {getattr(env, k)!r}" for k in bad)
+        raise ConfigError(f"{source}: {diffs}. experts.env is derived from env (one driving task for every stage) "
+                          f"and cannot be set on its own: set {', '.join(f'env.{k}' for k in bad)} instead")
 
 
 def _profile_data(profile: str) -> tuple[dict[str, Any], str]:
@@ -70,14 +83,20 @@ def _profile_data(profile: str) -> tuple[dict[str, Any], str]:
 
 
 def _check_sections(data: dict[str, Any], source: str) -> dict[str, Any]:
-    """The task is configured once, in [env]; an [experts.env] that disagrees is an error."""
+    """The task is configured once, in [env]. Keys given under experts.env must equal env's (as
+    in a saved config.json, which holds the derived copy) and are then dropped; any that differs
+    is a ``ConfigError`` naming it."""
     experts = data.get("experts")
-    if isinstance(experts, dict) and "env" in experts:
-        if "env" in data and experts["env"] != data["env"]:
-            raise ConfigError(f"{source}: experts.env differs from env; configure the driving task once, in [env]")
-        data = dict(data, experts={k: v for k, v in experts.items() if k != "env"})
-        data.setdefault("env", experts["env"])
-    return data
+    if not (isinstance(experts, Mapping) and "env" in experts):
+        return data
+    given, env_data = experts["env"], data.get("env", {})
+    if not isinstance(given, Mapping):
+        raise ConfigError(f"{source}.experts.env: expected a table like [env], got {given!r}")
+    if isinstance(env_data, Mapping):  # anything else: from_dict reports env itself
+        env = from_dict(EnvConfig, apply_overrides(to_dict(EnvConfig()), env_data), source=f"{source}.env")
+        experts_env = from_dict(EnvConfig, apply_overrides(to_dict(env), given), source=f"{source}.experts.env")
+        _refuse_derived_env(experts_env, env, source, keys=list(given))
+    return dict(data, experts={k: v for k, v in experts.items() if k != "env"})
 
 
 def load_pipeline_config(profile: str = "paper", *, config_file: str | Path | None = None, overrides: Sequence[str] = (),

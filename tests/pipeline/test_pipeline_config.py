@@ -1,0 +1,57 @@
+"""experts.env is derived from env: equal copies load, explicit overrides are refused by name."""
+
+import dataclasses
+import json
+
+import pytest
+
+from comfort_irl.config import ConfigError
+from comfort_irl.pipeline.config import PipelineConfig, load_pipeline_config, load_run_config, save_run_config
+from comfort_irl.pipeline.experts import ExpertSearchConfig
+from comfort_irl.sim.env import EnvConfig
+
+
+def test_override_of_experts_env_is_an_error_naming_the_key():
+    with pytest.raises(ConfigError, match=r"\+ --set: experts\.env\.track = 'straight' differs from env\.track = "
+                                          r"'zcourse'\. experts\.env is derived .* set env\.track instead"):
+        load_pipeline_config("quick", overrides=["experts.env.track=straight"])
+    with pytest.raises(ConfigError, match=r"experts\.env\.max_episode_steps = 10 differs.*set env\.max_episode_steps instead"):
+        load_pipeline_config("quick", overrides=["experts.env.max_episode_steps=10"])
+
+
+def test_experts_env_in_a_toml_file_is_checked_against_its_env(tmp_path):
+    f = tmp_path / "mine.toml"
+    f.write_text('[env]\ntrack = "arc"\n[experts.env]\ntrack = "zcourse"\n')
+    with pytest.raises(ConfigError, match=r"mine\.toml: experts\.env\.track = 'zcourse' differs from env\.track = 'arc'"):
+        load_pipeline_config("quick", config_file=f)
+    f.write_text('[env]\ntrack = "arc"\n[experts.env]\ntrack = "arc"\n')  # the same task twice: accepted
+    cfg = load_pipeline_config("quick", config_file=f)
+    assert cfg.env.track == cfg.experts.env.track == "arc"
+
+
+def test_env_overrides_reach_the_expert_search():
+    cfg = load_pipeline_config("quick", overrides=["env.track=straight", "experts.env.track=straight"])
+    assert cfg.env.track == cfg.experts.env.track == "straight"
+
+
+def test_saved_config_with_the_derived_copy_loads(tmp_path):
+    cfg = load_pipeline_config("quick", overrides=["env.track=straight", "env.target_speed_kmh=60"])
+    path = save_run_config(tmp_path, cfg)
+    saved = json.loads(path.read_text())
+    assert saved["experts"]["env"] == saved["env"] and saved["env"]["track"] == "straight"
+    assert load_run_config(tmp_path) == cfg
+    saved["experts"]["env"]["target_speed_kmh"] = 70.0  # an edit of the copy alone is refused
+    path.write_text(json.dumps(saved))
+    with pytest.raises(ConfigError, match=r"config\.json: experts\.env\.target_speed_kmh = 70\.0 differs from "
+                                          r"env\.target_speed_kmh = 60\.0.*set env\.target_speed_kmh instead"):
+        load_run_config(tmp_path)
+
+
+def test_direct_construction_fills_or_refuses_experts_env():
+    straight = EnvConfig(track="straight")
+    assert PipelineConfig(env=straight).experts.env == straight  # left at its default: derived
+    assert PipelineConfig(env=straight, experts=ExpertSearchConfig(env=straight)).experts.env == straight
+    with pytest.raises(ConfigError, match=r"PipelineConfig: experts\.env\.track = 'straight' differs from env\.track = 'zcourse'"):
+        PipelineConfig(experts=ExpertSearchConfig(env=straight))
+    with pytest.raises(ConfigError, match="set env.track instead"):
+        dataclasses.replace(PipelineConfig(), experts=ExpertSearchConfig(env=straight))
