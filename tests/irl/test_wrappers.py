@@ -9,6 +9,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from comfort_irl.agents.normalization import ObsNormalizer
 from comfort_irl.irl import RewardModel, ShapedRewardVectorWrapper, ShapedRewardWrapper, TerminalPricing, mlp
+from comfort_irl.sim import ENV_ID, ZCourseVectorEnv  # importing comfort_irl.sim registers ENV_ID
 
 D = 3
 
@@ -120,13 +121,8 @@ def project_model(dim):
                        architecture=arch, terminal=TerminalPricing("absorbing", -1.0, 0.1))
 
 
-def test_project_env_if_available():
-    try:
-        import comfort_irl.sim  # noqa: F401  (registers the project's envs, once written)
-
-        env = gym.make("comfort_irl/ZCourse-v0")
-    except Exception as exc:  # the env is written concurrently by another engineer
-        pytest.skip(f"comfort_irl/ZCourse-v0 not available: {exc}")
+def test_project_env():
+    env = gym.make(ENV_ID)
     dim = env.observation_space.shape[-1]
     m = project_model(dim)
     wrapped = ShapedRewardWrapper(env, m)
@@ -141,14 +137,9 @@ def test_project_env_if_available():
             break
 
 
-def test_project_vector_env_if_available():
+def test_project_vector_env():
     """Steer hard left so cars leave the track: the failure step is priced from final_obs."""
-    try:
-        from comfort_irl.sim.env import ZCourseVectorEnv
-
-        vec = ZCourseVectorEnv(num_envs=3, max_episode_steps=400)
-    except Exception as exc:
-        pytest.skip(f"ZCourseVectorEnv not available: {exc}")
+    vec = ZCourseVectorEnv(num_envs=3, max_episode_steps=400)
     m = project_model(vec.single_observation_space.shape[-1])
     wrapped = ShapedRewardVectorWrapper(vec, m)
     obs, _ = wrapped.reset(seed=0)
