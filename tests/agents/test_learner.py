@@ -1,6 +1,7 @@
 """The hand-written DDPG update equals the autograd one (same losses, same Adam)."""
 
 import dataclasses
+import os
 import subprocess
 import sys
 import textwrap
@@ -132,7 +133,22 @@ def test_range_sigma_is_per_sensor_and_needs_the_torcs_sensors():
         Learner(DDPGConfig(hidden_sizes=(4,), smooth_sigma_range=0.8), 5, 1)
 
 
-needs_compiled = pytest.mark.skipif(not _numba_update.available(), reason="torch links no usable BLAS sgemm_")
+needs_compiled = pytest.mark.compiled
+
+
+@pytest.fixture(autouse=True)
+def _compiled_update_present(request):
+    """Tests marked ``compiled`` skip where torch links no usable BLAS ``sgemm_``, but fail there
+    when COMFORT_IRL_REQUIRE_COMPILED=1 (CI sets it: the compiled update must be tested there)."""
+    if request.node.get_closest_marker("compiled") is None or _numba_update.available():
+        return
+    flag = os.environ.get("COMFORT_IRL_REQUIRE_COMPILED", "")
+    why = "torch links no usable BLAS sgemm_, so the compiled DDPG update (agents._numba_update) is unavailable"
+    if flag == "1":
+        pytest.fail(f"{why}, and COMFORT_IRL_REQUIRE_COMPILED=1 requires it")
+    if flag not in ("", "0"):
+        pytest.fail(f"COMFORT_IRL_REQUIRE_COMPILED={flag!r}: expected 1 (require the compiled update) or 0/unset")
+    pytest.skip(f"{why} (COMFORT_IRL_REQUIRE_COMPILED=1 makes this a failure)")
 
 
 @pytest.mark.parametrize("compiled", [pytest.param(True, marks=needs_compiled), False])
