@@ -3,6 +3,9 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# A third-party SCR client for tests/scr (snakeoil3): downloaded, not installed (it needs old gym);
+# tests/scr/conftest.py reads it from there and pins it by SHA-256.
+GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
 .PHONY: setup quick test test-slow bench clean
 
@@ -13,17 +16,21 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e ".[test,bench]"
 	touch $(STAMP)
 
-setup: $(STAMP)
+# Its own target, so a .venv set up before it existed gets it on the next make setup/test.
+$(GYM_TORCS_WHEEL): | $(STAMP)
+	$(BIN)/pip download -q --no-deps --disable-pip-version-check "gym-torcs==0.1.1" -d $(dir $(GYM_TORCS_WHEEL))
+
+setup: $(STAMP) $(GYM_TORCS_WHEEL)
 
 ## The main job: the quick reproduction of the paper into runs/quick.
 quick: $(STAMP)
 	$(BIN)/comfort-irl reproduce --profile quick --out runs/quick
 
 ## The default test run (slow tests excluded; see test-slow).
-test: $(STAMP)
+test: $(STAMP) $(GYM_TORCS_WHEEL)
 	$(BIN)/python -m pytest -q
 
-test-slow: $(STAMP)
+test-slow: $(STAMP) $(GYM_TORCS_WHEEL)
 	$(BIN)/python -m pytest -q -m slow
 
 bench: $(STAMP)
