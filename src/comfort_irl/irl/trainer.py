@@ -35,10 +35,10 @@ from torch import nn
 from ..agents.normalization import ObsNormalizer
 from ..config import config_hash, field, to_dict
 from .losses import density_ratio_loss, l2_penalty, transition_logit, transition_loss
-from .networks import PAPER_HIDDEN, mlp
-from .reward_model import RewardModel, TerminalPricing
+from .networks import PAPER_HIDDEN, architecture, build_networks
+from .reward_model import DEFAULT_TERMINAL_PRICING, RewardModel, TerminalMode, TerminalPricing
 
-__all__ = ["IRLConfig", "train_logreg_irl", "fit_normalizer", "DDPG_DEFAULT_GAMMA"]
+__all__ = ["IRLConfig", "train_logreg_irl", "DDPG_DEFAULT_GAMMA"]
 
 DDPG_DEFAULT_GAMMA = 0.99  # the DDPG stage's default discount; the paper does not print γ
 
@@ -67,8 +67,8 @@ class IRLConfig:
     normalizer: Literal["fit", "torcs", "identity"] = field(
         "fit", "input normalisation: 'fit' standardises on the training states, 'torcs' fixed 31-sensor scales"
     )
-    terminal_pricing: Literal["absorbing", "offset", "none"] = field(
-        "offset", "how transition_reward prices episode ends (see reward_model): absorbing failure state, offset, or none. "
+    terminal_pricing: TerminalMode = field(
+        DEFAULT_TERMINAL_PRICING, "how transition_reward prices episode ends (see reward_model): absorbing failure state, offset, or none. "
                   "Measured on the paper profile's data (shaped DDPG, 5 seeds each, median max |a_y| physical/proxy): "
                   "none 0.228/0.178 g, absorbing 0.183/0.143 g, offset 0.157/0.067 g (and the fastest to pass), "
                   "all 5/5 within 0.3 g"
@@ -127,21 +127,6 @@ def _check_pairs(name: str, s: np.ndarray, s_next: np.ndarray, dim: int | None) 
             i, j = np.argwhere(~finite)[0]
             raise ValueError(f"train_logreg_irl: {label}[{i}, {j}] = {arr[i, j]} is not finite")
     return s, s_next
-
-
-def fit_normalizer(states: np.ndarray, rel_tol: float = 1e-6) -> ObsNormalizer:
-    """Per-feature standardisation fitted on ``states`` (N, D), kind "fit".
-
-    A feature that is (near) constant in the data (std ≤ rel_tol·max(1, |mean|), e.g. a gear
-    that never changes) gets scale max(1, |mean|) instead of its tiny std: standardising it
-    would turn any unseen value in the RL stage into an input of order 1e6.
-    """
-    states = np.asarray(states, dtype=np.float64)
-    mean = states.mean(0)
-    std = states.std(0)
-    floor = rel_tol * np.maximum(1.0, np.abs(mean))
-    scale = np.where(std > floor, std, np.maximum(1.0, np.abs(mean)))
-    return ObsNormalizer(mean, scale, "fit")
 
 
 def _split(n: int, groups: np.ndarray | None, frac: float, rng: np.random.Generator, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -290,7 +275,7 @@ def train_logreg_irl(
       baseline_s, baseline_s_next: (N̄, D) the same for the baseline data D̄.
       config: ``IRLConfig`` (default: the paper's architecture and our measured defaults).
       normalizer: input normalisation; default per ``config.normalizer`` ("fit": standardise
-        on the pooled training states s of both classes with ``fit_normalizer``; chosen because
+        on the pooled training states s of both classes with ``ObsNormalizer.fit``; chosen because
         the algorithm must work on any state vector and SELU expects unit-scale inputs).
       progress: tqdm bars per stage.
       expert_groups, baseline_groups: optional (N,) episode ids; the held-out split then takes
@@ -317,7 +302,7 @@ def train_logreg_irl(
 
     if normalizer is None:
         if cfg.normalizer == "fit":
-            normalizer = fit_normalizer(np.concatenate([expert_s[tr_e], baseline_s[tr_b]]))
+            normalizer = ObsNormalizer.fit(np.concatenate([expert_s[tr_e], baseline_s[tr_b]]))
         elif cfg.normalizer == "torcs":
             normalizer = ObsNormalizer.torcs()
         else:
@@ -329,13 +314,7 @@ def train_logreg_irl(
         return torch.from_numpy(normalizer(a))
 
     xe, xe1, xb, xb1 = tens(expert_s), tens(expert_s_next), tens(baseline_s), tens(baseline_s_next)
-    arch = {
-        "in_dim": dim,
-        "hidden": [int(h) for h in cfg.hidden],
-        "dropout_in": cfg.dropout_in,
-        "dropout_hidden": cfg.dropout_hidden,
-        "activation": "selu",
-    }
+    arch = architecture(dim, cfg.hidden, cfg.dropout_in, cfg.dropout_hidden)
 
     prev_threads = torch.get_num_threads()
     if cfg.torch_threads > 0:
@@ -344,8 +323,8 @@ def train_logreg_irl(
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
             gen = torch.Generator().manual_seed(cfg.seed + 1)
-            kw = dict(hidden=tuple(cfg.hidden), dropout_in=cfg.dropout_in, dropout_hidden=cfg.dropout_hidden)
-            f_net, q_net, v_net = mlp(dim, **kw), mlp(dim, **kw), mlp(dim, **kw)
+            nets = build_networks(arch)
+            f_net, q_net, v_net = nets["density_ratio_net"], nets["state_cost_net"], nets["state_value_net"]
             if cfg.zero_init_output:
                 for net in (q_net, v_net):
                     nn.init.zeros_(net[-1].weight)
