@@ -87,6 +87,7 @@ def _resolve(args: argparse.Namespace, run: Path | None):
     if run is not None and (run / "config.json").exists() and profile is None:
         cfg = load_run_config(run)
         data = to_dict(cfg)
+        data["experts"].pop("env", None)  # derived from [env]: an override of env must not clash with the old copy
         if args.config_file:
             data = apply_overrides(data, load_toml(args.config_file))
         if args.overrides:
