@@ -10,7 +10,7 @@ hash each stage's configuration (plus the environment it drives, simulator inclu
 Layout of a run::
 
     RUN/config.json            resolved PipelineConfig
-    RUN/manifest.json          stage keys, status, outputs, wall times
+    RUN/manifest.json          stage keys, status, outputs (size, mtime, sha256 per file), wall times
     RUN/experts/               expert_XX.safetensors + .json, attempts.json, curves, checkpoints
     RUN/datasets/              Minari datasets (expert, baseline), trajectories.csv, summary.json
     RUN/figures/               Figs. 5, 6, 8 and the overlay
@@ -62,7 +62,9 @@ def run_experts(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     from .experts import train_experts
 
     summary = train_experts(run_dir, cfg.experts, progress=progress)
-    outputs = [f"experts/expert_{m['index']:02d}.safetensors" for m in summary["accepted"]] + ["experts/summary.json"]
+    # each expert's JSON sidecar too: generate reads it (acceptance flag, normalisation)
+    outputs = [f"experts/expert_{m['index']:02d}.{ext}" for m in summary["accepted"] for ext in ("safetensors", "json")]
+    outputs.append("experts/summary.json")
     return outputs, {k: summary[k] for k in ("count", "attempts", "k_target", "cap_hit") if k in summary}
 
 
@@ -244,7 +246,7 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
         "analyse": {"analysis": to_dict(cfg.analysis)},
     }
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
-            "analyse": ("generate", "irl", "train-shaped")}
+            "analyse": ("train-experts", "generate", "irl", "train-shaped")}  # it reads experts/summary.json too
     stages = [Stage(name, sections[name], (lambda f: (lambda run: f(run, cfg, progress)))(STAGE_FUNCTIONS[name]), deps[name])
               for name in STAGE_NAMES]
     return [s for s in stages if s.name in only]
