@@ -1,4 +1,8 @@
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -56,7 +60,99 @@ def test_stage_before_its_inputs_is_a_clear_error(tmp_path, capsys):
     assert "stage 'train-experts' must be complete first" in err
 
 
-def test_stage_on_a_run_without_config(tmp_path):
-    with pytest.raises(SystemExit, match="config.json not found"):
-        main(["generate", "--run", str(tmp_path / "nothing")])
+def test_stage_on_a_run_without_config(tmp_path, capsys):
+    assert main(["generate", "--run", str(tmp_path / "nothing")]) == 2
+    assert "argument --run: expected a run directory" in capsys.readouterr().err
     assert not (tmp_path / "nothing").exists()
+    (tmp_path / "empty").mkdir()
+    assert main(["generate", "--run", str(tmp_path / "empty")]) == 2
+    assert "expected a run directory with config.json, found none in" in capsys.readouterr().err
+
+
+# --- every command-line error is one line -------------------------------------------------------
+
+# (subcommand arguments, text the one error line must contain: the option and what was expected)
+BAD_VALUES = [
+    (["reproduce", "--profile", "nosuch", "--out", "{tmp}/r"], "argument --profile: expected paper | quick or the path of a profile .toml file, got 'nosuch'"),
+    (["reproduce", "--profile", "{tmp}/missing.toml", "--out", "{tmp}/r"], "argument --profile: profile file"),
+    (["reproduce", "--out", "{tmp}/a_file"], "argument --out: expected a directory to write into"),
+    (["train-experts", "--profile", "quick", "--set", "experts.kk=3", "--out", "{tmp}/r"], "experts: unknown key(s) ['kk']"),
+    (["train-experts", "--profile", "quick", "--set", "env.track=nosuch", "--out", "{tmp}/r"], "env.track = 'nosuch': expected a track name"),
+    (["train-experts", "--profile", "quick", "--set", "experts.k=-1", "--out", "{tmp}/r"], "ExpertSearchConfig.k = -1: expected >= 1"),
+    (["generate", "--run", "{tmp}/nothing"], "argument --run: expected a run directory, got"),
+    (["irl", "--run", "{run}", "--set", "irl.max_epochs"], "argument --set: expected SECTION.KEY=VALUE"),
+    (["irl", "--run", "{run}", "--set", "irl.nosuch=1"], "irl: unknown key(s) ['nosuch']"),
+    (["train-shaped", "--run", "{run}", "--simulator", "tcp://x"], "argument --simulator: expected builtin or scr://HOST:PORT"),
+    (["analyse", "--run", "{run}", "--config", "{tmp}/missing.toml"], "missing.toml: no such configuration file"),
+    (["analyze", "--run", "{run}", "--set", "env.target_speed_kmh=-5"], "target_speed_kmh"),
+    (["drive", "--out", "{tmp}/a_file"], "argument --out: expected a directory to write into"),
+    (["serve", "--port", "99999"], "argument --port: expected a UDP port, an integer in 0..65535 (0: the OS picks), got '99999'"),
+    (["serve", "--port", "abc"], "argument --port: expected a UDP port"),
+    (["serve", "--port", "65535", "--num-cars", "2"], "argument --port/--num-cars: car i listens on port + i"),
+    (["serve", "--num-cars", "-2"], "argument --num-cars: expected an integer >= 1, got '-2'"),
+    (["serve", "--track", "nosuch"], "argument --track: expected a track name or track TOML file"),
+    (["serve", "--reply-timeout", "0"], "argument --reply-timeout: expected a finite number > 0, got '0'"),
+    (["serve", "--target-speed", "nan"], "argument --target-speed: expected a finite number > 0"),
+    (["serve", "--seed", "-1"], "argument --seed: expected an integer >= 0"),
+    (["serve", "--port"], "argument --port: expected one argument"),
+    (["config", "--profile", "nosuch"], "argument --profile: expected paper | quick"),
+    (["config", "--profile", "quick", "--set", "experts.k=abc"], "experts.k"),
+    (["nosuch"], "argument command: invalid choice: 'nosuch'"),
+]
+
+
+@pytest.fixture
+def cli_dirs(tmp_path):
+    run = tmp_path / "run"
+    save_run_config(run, load_pipeline_config("quick"))
+    (tmp_path / "a_file").write_text("not a directory")
+    return {"tmp": str(tmp_path), "run": str(run)}
+
+
+@pytest.mark.parametrize("argv, expected", BAD_VALUES, ids=[" ".join(a[:2]) + f"-{i}" for i, (a, _) in enumerate(BAD_VALUES)])
+def test_a_bad_value_is_one_error_line(argv, expected, cli_dirs, capsys):
+    argv = [a.format(**cli_dirs) for a in argv]
+    assert main(argv) == 2
+    out = capsys.readouterr()
+    lines = out.err.splitlines()
+    assert len(lines) == 1, out.err
+    assert lines[0].startswith("comfort-irl: error: ") and expected in lines[0], lines[0]
+    assert "Traceback" not in out.err + out.out
+    assert not (Path(cli_dirs["tmp"]) / "r").exists()  # nothing started
+
+
+def test_every_subcommand_has_a_bad_value_test():
+    subcommands = {"reproduce", "train-experts", "generate", "irl", "train-shaped", "analyse", "drive", "serve", "config"}
+    tested = {"analyse" if a[0] == "analyze" else a[0] for a, _ in BAD_VALUES}
+    assert subcommands <= tested
+
+
+def test_serve_with_a_bad_port_from_the_shell(tmp_path):
+    """What a user types: one line on stderr, exit status 2, no traceback, nothing bound."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2] / "src"))
+    res = subprocess.run([sys.executable, "-m", "comfort_irl.pipeline.cli", "serve", "--port", "99999"],
+                         capture_output=True, text=True, timeout=120, env=env)
+    assert res.returncode == 2
+    assert res.stderr.splitlines() == ["comfort-irl: error: argument --port: expected a UDP port, an integer in 0..65535 "
+                                       "(0: the OS picks), got '99999' (see `comfort-irl serve --help`)"]
+    assert res.stdout == ""
+
+
+def test_env_override_on_a_run(tmp_path, capsys):
+    """--set env.KEY=VALUE on a run used to fail with "experts.env differs from env"."""
+    run = tmp_path / "run"
+    save_run_config(run, load_pipeline_config("quick"))
+    assert main(["irl", "--run", str(run), "--set", "env.target_speed_kmh=60", "--no-progress"]) == 2
+    assert "stage 'train-experts' must be complete first (not run yet)" in capsys.readouterr().err
+    cfg = load_run_config(run)
+    assert cfg.env.target_speed_kmh == 60.0 and cfg.experts.env.target_speed_kmh == 60.0
+
+
+def test_errors_from_below_are_one_line_too(tmp_path, capsys):
+    """A stage whose inputs are damaged: the loader's DatasetError, as one line naming the file."""
+    run = tmp_path / "run"
+    save_run_config(run, load_pipeline_config("quick"))
+    (run / "manifest.json").write_text("{not json")
+    assert main(["irl", "--run", str(run), "--no-progress"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("comfort-irl: error: ") and "manifest.json: corrupt JSON" in err[0]

@@ -12,40 +12,137 @@
 
 Every stage command takes ``--set section.key=value`` overrides and ``--simulator
 scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator.
+
+A bad value ends the command with one line ``comfort-irl: error: ...`` on stderr, naming the
+option and what was expected, and exit status 2: the option types below check what is cheap
+to check before anything runs, and ``main`` turns the errors of the layers below (ConfigError,
+ArtifactError, other ValueError/KeyError/OSError) into that line too.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, NoReturn, Sequence
 
 __all__ = ["main", "build_parser"]
+
+PROG = "comfort-irl"
+
+
+def _one_line(message: object) -> str:
+    return "; ".join(part.strip() for part in str(message).splitlines() if part.strip())
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as the one ``comfort-irl: error: ...`` line (no usage block)."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{PROG}: error: {_one_line(message)} (see `{self.prog} --help`)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+# Option types: each returns the parsed value or raises ArgumentTypeError saying what was
+# expected; argparse prefixes the option's name ("argument --port: ...").
+
+def _number(kind: Callable[[str], float | int], what: str, ok: Callable[[float], bool]) -> Callable[[str], float | int]:
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return v
+
+    parse.__name__ = what  # argparse names the type in some messages
+    return parse
+
+
+_port = _number(int, "a UDP port, an integer in 0..65535 (0: the OS picks)", lambda v: 0 <= v <= 65535)
+_positive_int = _number(int, "an integer >= 1", lambda v: v >= 1)
+_nonnegative_int = _number(int, "an integer >= 0", lambda v: v >= 0)
+_positive_float = _number(float, "a finite number > 0", lambda v: math.isfinite(v) and v > 0)
+
+
+def _track(text: str) -> str:
+    from ..sim.track import TrackError, load_track
+
+    try:
+        load_track(text)
+    except TrackError as exc:
+        raise argparse.ArgumentTypeError(f"expected a track name or track TOML file: {exc}") from None
+    return text
+
+
+def _profile(text: str) -> str:
+    from importlib import resources
+
+    shipped = sorted(p.name[:-5] for p in resources.files("comfort_irl.pipeline").joinpath("profiles").iterdir()
+                     if p.name.endswith(".toml"))
+    if text in shipped:
+        return text
+    if text.endswith(".toml"):
+        if not Path(text).is_file():
+            raise argparse.ArgumentTypeError(f"profile file {text!r} does not exist")
+        return text
+    raise argparse.ArgumentTypeError(f"expected {' | '.join(shipped)} or the path of a profile .toml file, got {text!r}")
+
+
+def _override(text: str) -> str:
+    key, eq, _ = text.partition("=")
+    if not eq or not all(key.strip().split(".")):
+        raise argparse.ArgumentTypeError(f"expected SECTION.KEY=VALUE (e.g. experts.k=3), got {text!r}")
+    return text
+
+
+def _simulator(text: str) -> str:
+    if text == "builtin" or (text.startswith("scr://") and text[len("scr://"):].rpartition(":")[2].isdigit()):
+        return text
+    raise argparse.ArgumentTypeError(f"expected builtin or scr://HOST:PORT, got {text!r}")
+
+
+def _out_dir(text: str) -> str:
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        raise argparse.ArgumentTypeError(f"expected a directory to write into, got {text!r}, which is a file")
+    return text
+
+
+def _run_dir(text: str) -> str:
+    p = Path(text)
+    start = "start one with `comfort-irl train-experts --out RUN` or `comfort-irl reproduce --out RUN`"
+    if not p.is_dir():
+        raise argparse.ArgumentTypeError(f"expected a run directory, got {text!r}, which does not exist; {start}")
+    if not (p / "config.json").is_file():
+        raise argparse.ArgumentTypeError(f"expected a run directory with config.json, found none in {text!r}; {start}")
+    return text
 
 
 def _add_config_args(p: argparse.ArgumentParser, *, needs_profile: bool) -> None:
     if needs_profile:
-        p.add_argument("--profile", default="paper", help="paper | quick | path to a profile .toml (default: paper)")
+        p.add_argument("--profile", type=_profile, default="paper", help="paper | quick | path to a profile .toml (default: paper)")
     p.add_argument("--config", dest="config_file", default=None, help="a TOML file of overrides, applied after the profile")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+    p.add_argument("--set", dest="overrides", action="append", default=[], type=_override, metavar="SECTION.KEY=VALUE",
                    help="override one setting, e.g. --set experts.k=3 (repeatable)")
-    p.add_argument("--simulator", default=None, help="builtin (default) or scr://HOST:PORT")
+    p.add_argument("--simulator", type=_simulator, default=None, help="builtin (default) or scr://HOST:PORT")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="comfort-irl", description="Comfortable driving learned with LogReg-IRL, end to end.")
+    ap = _Parser(prog=PROG, description="Comfortable driving learned with LogReg-IRL, end to end.")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("reproduce", help="run every stage of the paper into a run directory (resumable)")
     _add_config_args(p, needs_profile=True)
-    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--out", type=_out_dir, required=True, help="run directory")
 
     p = sub.add_parser("train-experts", help="stage 1: DDPG experts with the hand-written reward")
     _add_config_args(p, needs_profile=True)
-    p.add_argument("--out", "--run", dest="run", required=True, help="run directory")
+    p.add_argument("--out", "--run", dest="run", type=_out_dir, required=True, help="run directory")
 
     for name, text in (("generate", "stage 2: expert and baseline trajectories as Minari datasets"),
                        ("irl", "stage 3: LogReg-IRL networks F, q̃, Ṽ and the shaped reward"),
@@ -53,23 +150,23 @@ def build_parser() -> argparse.ArgumentParser:
                        ("analyse", "stage 5: Tables II–III, Fig. 8, report")):
         p = sub.add_parser(name, help=text, aliases=["analyze"] if name == "analyse" else [])
         _add_config_args(p, needs_profile=False)
-        p.add_argument("--run", required=True, help="run directory written by the stages before")
+        p.add_argument("--run", type=_run_dir, required=True, help="run directory written by the stages before")
 
     p = sub.add_parser("drive", help="drive a course with the built-in lane-keeping controller; write figures")
-    p.add_argument("--out", default="runs/drive", help="output folder (default runs/drive)")
+    p.add_argument("--out", type=_out_dir, default="runs/drive", help="output folder (default runs/drive)")
 
     p = sub.add_parser("serve", help="serve the built-in simulator over the SCR protocol (UDP)")
-    p.add_argument("--track", default="zcourse")
+    p.add_argument("--track", type=_track, default="zcourse", help="track name or track TOML file (default zcourse)")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=3001, help="base UDP port; car i listens on port + i")
-    p.add_argument("--num-cars", type=int, default=1)
-    p.add_argument("--target-speed", type=float, default=None, help="target speed of the built-in env [km/h] (episode start speed)")
-    p.add_argument("--max-steps", type=int, default=None, help="stop after this many control steps per car (default: run until killed)")
-    p.add_argument("--reply-timeout", type=float, default=None,
+    p.add_argument("--port", type=_port, default=3001, help="base UDP port; car i listens on port + i")
+    p.add_argument("--num-cars", type=_positive_int, default=1)
+    p.add_argument("--target-speed", type=_positive_float, default=None, help="target speed of the built-in env [km/h] (episode start speed)")
+    p.add_argument("--max-steps", type=_positive_int, default=None, help="stop after this many control steps per car (default: run until killed)")
+    p.add_argument("--reply-timeout", type=_positive_float, default=None,
                    help="seconds the server waits for a client's reply before stepping with the last controls "
                         "(default 0.01 as TORCS's scr_server; use ~1 when a learning client pauses for updates)")
-    p.add_argument("--client-timeout", type=float, default=None, help="seconds of silence after which a car is parked (default 5)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the episode starts (car i uses seed + i)")
+    p.add_argument("--client-timeout", type=_positive_float, default=None, help="seconds of silence after which a car is parked (default 5)")
+    p.add_argument("--seed", type=_nonnegative_int, default=None, help="seed of the episode starts (car i uses seed + i)")
 
     p = sub.add_parser("config", help="print the resolved configuration of a profile (JSON) or the field reference")
     _add_config_args(p, needs_profile=True)
@@ -78,13 +175,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _resolve(args: argparse.Namespace, run: Path | None):
-    from ..config import apply_overrides, load_toml, parse_overrides, to_dict
+    from ..config import ConfigError, apply_overrides, load_toml, parse_overrides, to_dict
+    from ..sim.track import TrackError, load_track
     from .config import load_pipeline_config, load_run_config, pipeline_config_from_data, save_run_config
 
     profile = getattr(args, "profile", None)
     if run is not None and (run / "config.json").exists() and profile is None:
         cfg = load_run_config(run)
         data = to_dict(cfg)
+        # experts.env is a copy of env (PipelineConfig mirrors it); without dropping it here a
+        # --set env.KEY=VALUE on a run would be refused as "experts.env differs from env"
+        data["experts"] = {k: v for k, v in data["experts"].items() if k != "env"}
         if args.config_file:
             data = apply_overrides(data, load_toml(args.config_file))
         if args.overrides:
@@ -93,10 +194,14 @@ def _resolve(args: argparse.Namespace, run: Path | None):
             data = apply_overrides(data, {"env": {"simulator": args.simulator}})
         cfg = pipeline_config_from_data(data, source=f"{run / 'config.json'} + overrides")
     elif profile is None:
-        raise SystemExit(f"comfort-irl: {run}/config.json not found: start the run with `comfort-irl train-experts --out {run}` "
-                         "or `comfort-irl reproduce --out RUN`")
+        raise ConfigError(f"--run {run}: config.json not found: start the run with `comfort-irl train-experts --out {run}` "
+                          "or `comfort-irl reproduce --out RUN`")
     else:
         cfg = load_pipeline_config(profile, config_file=args.config_file, overrides=args.overrides, simulator=args.simulator)
+    try:  # a misspelt env.track fails here, not minutes into a stage
+        load_track(cfg.env.track)
+    except TrackError as exc:
+        raise ConfigError(f"env.track = {cfg.env.track!r}: expected a track name or track TOML file: {exc}") from None
     if run is not None:
         save_run_config(run, cfg)
     return cfg
@@ -115,12 +220,18 @@ def _stage(args: argparse.Namespace, name: str) -> int:
     return 0
 
 
+def _error(message: object) -> int:
+    print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr)
+    return 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # a bad option (the one line is printed) or --help
+        return exc.code if isinstance(exc.code, int) else 2
     if args.command == "analyze":
         args.command = "analyse"
-    from ..config import ConfigError
-    from ..io import ArtifactError
     from .manifest import StageNotComplete
 
     try:
@@ -145,6 +256,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             from ..scr.server import serve
 
+            if args.port and args.port + args.num_cars - 1 > 65535:
+                return _error(f"argument --port/--num-cars: car i listens on port + i, so port + num-cars - 1 must be "
+                              f"<= 65535; got --port {args.port} with --num-cars {args.num_cars}")
             logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
             kwargs = {"track": args.track, "port": args.port, "host": args.host, "num_cars": args.num_cars}
             for arg, key in (("max_steps", "max_steps"), ("reply_timeout", "reply_timeout_s"),
@@ -166,9 +280,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             else:
                 print(json.dumps(to_dict(_resolve(args, None)), indent=2))
             return 0
-    except (ConfigError, ArtifactError, StageNotComplete) as exc:
-        print(f"comfort-irl: error: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, StageNotComplete, OSError) as exc:
+        # ConfigError, ArtifactError, DatasetError, TrackError and the configs' own checks are
+        # ValueErrors whose message names the file, field or value; OSError: a path or a port
+        return _error(exc)
+    except KeyError as exc:
+        return _error(f"unknown key {exc.args[0]!r}" if exc.args else "unknown key")
     except KeyboardInterrupt:
         print("comfort-irl: interrupted; completed stages are kept, run the same command again to resume", file=sys.stderr)
         return 130
