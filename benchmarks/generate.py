@@ -57,7 +57,8 @@ def write_only(n: int, steps: int) -> dict:
     try:
         t0 = time.perf_counter()
         write_datasets(tmp, {"expert": [(t, "m", 0) for t in trajs[:half]],
-                             "baseline": [(t, "m", 0) for t in trajs[half:]] or [(trajs[0], "m", 0)]}, models=["m"])
+                             "baseline": [(t, "m", 0) for t in trajs[half:]] or [(trajs[0], "m", 0)]},
+                       track="synthetic", models=["m"])
         dt = time.perf_counter() - t0
         size = sum(p.stat().st_size for p in tmp.rglob("*") if p.is_file())
     finally:

@@ -19,7 +19,7 @@ from toy_data_env import ToyVectorEnv
 
 def test_toy_datasets_train_a_separating_classifier(tmp_path, toy_policies):
     cfg = GenerateConfig(episodes_per_model=4, baseline_noise=0.5, figures=False, seed=3)
-    generate_trajectories(tmp_path, cfg, ToyVectorEnv(8), progress=False, policies=toy_policies)
+    generate_trajectories(tmp_path, cfg, ToyVectorEnv(8), progress=False, policies=toy_policies, track="toy")
     a = load_irl_arrays(tmp_path)
     model, hist = train_logreg_irl(
         a.expert_s, a.expert_s_next, a.baseline_s, a.baseline_s_next,

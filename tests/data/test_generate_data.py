@@ -14,16 +14,16 @@ import pytest
 from comfort_irl.config import ConfigError, from_dict
 from comfort_irl.data.generate import GenerateConfig, find_expert_models, generate_trajectories
 from comfort_irl.data.loader import DatasetError, load_irl_arrays, read_trajectories
-from comfort_irl.data.minari_io import DATASET_IDS, minari_datasets_path, write_datasets
+from comfort_irl.data.minari_io import dataset_id, minari_datasets_path, write_datasets
 from comfort_irl.analysis.comfort import rollout_course
 
 from toy_data_env import ToyVectorEnv, lane_keeper
 
 
-def _generate(run, policies, M=2, seed=0, **kw):
+def _generate(run, policies, M=2, seed=0, track="toy", **kw):
     cfg = GenerateConfig(episodes_per_model=M, seed=seed, **kw)
     env = ToyVectorEnv(len(policies) * M)
-    return generate_trajectories(run, cfg, env, progress=False, policies=policies)
+    return generate_trajectories(run, cfg, env, progress=False, policies=policies, track=track)
 
 
 def test_generate_outputs_and_totals(tmp_path, toy_policies):
@@ -53,7 +53,7 @@ def test_generate_outputs_and_totals(tmp_path, toy_policies):
     import minari
     before = os.environ.get("MINARI_DATASETS_PATH")
     with minari_datasets_path(tmp_path / "datasets"):
-        ds = minari.load_dataset(DATASET_IDS["expert"])
+        ds = minari.load_dataset("comfort-irl/toy/expert-v0")
         assert ds.total_episodes == 4 and ds.total_steps == s["transitions"]["expert"]
     assert os.environ.get("MINARI_DATASETS_PATH") == before
 
@@ -85,7 +85,7 @@ def _toy_trajs(w, n=4, seed=0, dist="uniform"):
 def test_write_then_read_gives_the_same_arrays(tmp_path):
     exp, base = _toy_trajs(0.01), _toy_trajs(0.2, n=3, seed=1)
     write_datasets(tmp_path, {"expert": [(t, "m0", 0) for t in exp], "baseline": [(t, "m0", 0) for t in base]},
-                   models=["m0"])
+                   track="toy", models=["m0"])
     for cls, orig in (("expert", exp), ("baseline", base)):
         back = read_trajectories(tmp_path, cls)
         assert len(back) == len(orig)
@@ -131,12 +131,12 @@ def written(tmp_path, toy_policies):
 
 
 def _h5(run, cls):
-    return run / "datasets" / DATASET_IDS[cls] / "data" / "main_data.hdf5"
+    return run / "datasets" / dataset_id(cls, "toy") / "data" / "main_data.hdf5"
 
 
 def test_missing_dataset_error(written):
-    shutil.rmtree(written / "datasets" / DATASET_IDS["baseline"])
-    with pytest.raises(DatasetError, match=r"dataset comfort-irl/baseline-v0 .*missing"):
+    shutil.rmtree(written / "datasets" / "comfort-irl" / "toy" / "baseline-v0")
+    with pytest.raises(DatasetError, match=r"dataset comfort-irl/toy/baseline-v0 \(.*/datasets/comfort-irl/toy/baseline-v0\): missing"):
         load_irl_arrays(written)
     with pytest.raises(DatasetError, match="no datasets found"):
         load_irl_arrays(written / "nowhere")
@@ -146,7 +146,7 @@ def test_truncated_dataset_error(written):
     f = _h5(written, "expert")
     data = f.read_bytes()
     f.write_bytes(data[: len(data) // 2])
-    with pytest.raises(DatasetError, match=r"dataset comfort-irl/expert-v0.*(cannot be opened|episode 0: cannot be read)"):
+    with pytest.raises(DatasetError, match=r"dataset comfort-irl/toy/expert-v0.*(cannot be opened|episode 0: cannot be read)"):
         load_irl_arrays(written)
 
 
@@ -155,7 +155,7 @@ def test_wrong_shaped_observations_error(written):
         obs = h["episode_1/observations"][:]
         del h["episode_1/observations"]
         h["episode_1/observations"] = obs[:, :30]
-    with pytest.raises(DatasetError, match=r"comfort-irl/baseline-v0, episode 1, field observations: expected shape \(T\+1, 31\)"):
+    with pytest.raises(DatasetError, match=r"comfort-irl/toy/baseline-v0, episode 1, field observations: expected shape \(T\+1, 31\)"):
         load_irl_arrays(written)
 
 
@@ -225,7 +225,7 @@ def test_experts_loaded_from_run_and_routed_per_car(tmp_path):
         Policy(actor, ObsNormalizer.identity(31), {"seed": i}).save(
             tmp_path / "experts" / f"expert_{i:02d}", extra_meta={"accepted": i != 1})
     cfg = GenerateConfig(episodes_per_model=2, figures=False)
-    s = generate_trajectories(tmp_path, cfg, ToyVectorEnv(4), progress=False)
+    s = generate_trajectories(tmp_path, cfg, ToyVectorEnv(4), progress=False, track="toy")
     assert s["models"] == ["expert_00", "expert_02"]
     for cls in ("expert", "baseline"):
         trajs = read_trajectories(tmp_path, cls)
@@ -233,3 +233,47 @@ def test_experts_loaded_from_run_and_routed_per_car(tmp_path):
         for t in trajs:
             pol = Policy.load(tmp_path / "experts" / t.meta["model"])
             np.testing.assert_allclose(t.actions_policy, pol(t.observations[:-1]), atol=1e-6)
+
+
+def test_dataset_ids_name_the_course(tmp_path, toy_policies):
+    s = _generate(tmp_path, toy_policies, M=1, figures=False)
+    assert s["datasets"] == {"expert": {"id": "comfort-irl/toy/expert-v0", "path": "datasets/comfort-irl/toy/expert-v0"},
+                             "baseline": {"id": "comfort-irl/toy/baseline-v0", "path": "datasets/comfort-irl/toy/baseline-v0"}}
+    with open(tmp_path / "datasets" / "trajectories.csv") as fh:
+        assert {r["dataset"] for r in csv.DictReader(fh)} == {"comfort-irl/toy/expert-v0", "comfort-irl/toy/baseline-v0"}
+    assert dataset_id("expert", "src/comfort_irl/sim/tracks/zcourse.toml") == "comfort-irl/zcourse/expert-v0"
+    with pytest.raises(ValueError, match=r"track 'my course': the course name 'my course' in the dataset id must be"):
+        dataset_id("expert", "my course")
+    with pytest.raises(ValueError, match="no track to name the datasets by: pass track= or an env_config with a .track"):
+        generate_trajectories(tmp_path, GenerateConfig(), ToyVectorEnv(2), progress=False, policies=toy_policies)
+    # a new course replaces the run's datasets: one course per run
+    _generate(tmp_path, toy_policies, M=1, figures=False, track="other")
+    assert sorted(p.name for p in (tmp_path / "datasets" / "comfort-irl").iterdir() if p.is_dir()) == ["other"]
+
+
+def test_datasets_of_an_older_run_still_load(tmp_path, toy_policies):
+    """Runs written before the course was in the id hold comfort-irl/expert-v0: still read."""
+    import json
+
+    _generate(tmp_path, toy_policies, M=2, figures=False)
+    before = load_irl_arrays(tmp_path)
+    ns = tmp_path / "datasets" / "comfort-irl"
+    for cls in ("expert", "baseline"):  # the old layout, ids included
+        os.replace(ns / "toy" / f"{cls}-v0", ns / f"{cls}-v0")
+        meta = ns / f"{cls}-v0" / "data" / "metadata.json"
+        meta.write_text(json.dumps(dict(json.loads(meta.read_text()), dataset_id=f"comfort-irl/{cls}-v0")))
+    shutil.rmtree(ns / "toy")
+    after = load_irl_arrays(tmp_path)
+    np.testing.assert_array_equal(after.expert_s, before.expert_s)
+    np.testing.assert_array_equal(after.baseline_s_next, before.baseline_s_next)
+    assert len(read_trajectories(tmp_path, "baseline")) == 4
+    shutil.rmtree(ns / "baseline-v0")
+    with pytest.raises(DatasetError, match=r"dataset comfort-irl/baseline-v0 \(.*comfort-irl/baseline-v0\): missing"):
+        load_irl_arrays(tmp_path)
+
+
+def test_datasets_of_two_courses_are_an_error(written):
+    ns = written / "datasets" / "comfort-irl"
+    shutil.copytree(ns / "toy", ns / "other")
+    with pytest.raises(DatasetError, match=r"datasets of several courses \['other', 'toy'\]; expected those of one"):
+        load_irl_arrays(written)

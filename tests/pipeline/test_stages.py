@@ -88,3 +88,27 @@ def test_second_run_skips_and_a_changed_setting_reruns_downstream(finished_run):
     st2[0] = stages[0]
     rep = run_stages(run, st2, log=lambda s: None)
     assert [k for k, v in rep.items() if not v["skipped"]] == ["analyse"]
+
+
+def test_irl_command_after_truncating_the_expert_dataset(finished_run, tmp_path, capsys):
+    """As a user found it: `comfort-irl irl --run RUN` after truncating the expert dataset
+    reported irl complete. Now it says which file changed and what to run."""
+    import shutil
+
+    from comfort_irl.pipeline.cli import main
+
+    src, _, _, _ = finished_run
+    run = tmp_path / "run"
+    shutil.copytree(src, run)
+    assert main(["irl", "--run", str(run), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "[irl] complete with the same configuration: skipped (outputs and inputs unchanged)" in out
+    assert json.loads(out[out.index("{"):])["irl"]["skipped"] is True
+    rel = "datasets/comfort-irl/zcourse/expert-v0/data/main_data.hdf5"
+    assert rel in Manifest.open(run).entry("generate")["files"]
+    data = (run / rel).read_bytes()
+    (run / rel).write_bytes(data[: len(data) // 2])
+    assert main(["irl", "--run", str(run), "--no-progress"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"comfort-irl: error: {run}: stage 'generate' must be complete first (its output {rel}: size "
+                   f"{len(data)} → {len(data) // 2} bytes); run `comfort-irl generate --run {run}` or `comfort-irl reproduce`"]

@@ -8,8 +8,9 @@ each car's rows to its model), so generation costs two vector rollouts whatever 
 
 Outputs (all written atomically; a re-run replaces them):
 
-- ``RUN/datasets/comfort-irl/{expert,baseline}-v0``: Minari datasets (``minari_io`` documents
-  the layout, including the ``episodes.json`` sidecar).
+- ``RUN/datasets/comfort-irl/<track>/{expert,baseline}-v0``: Minari datasets, ids
+  ``comfort-irl/<track>/expert-v0`` and ``.../baseline-v0`` (``minari_io`` documents the layout,
+  including the ``episodes.json`` sidecar).
 - ``RUN/datasets/trajectories.csv``: one row per trajectory (model, class, noise, steps,
   distance, success, max |a_y| both measures, comfort satisfied).
 - ``RUN/datasets/summary.json``: totals (transitions per class, comfort rates per class) and
@@ -33,7 +34,7 @@ import numpy as np
 
 from ..config import field, to_dict
 from ..io import atomic_write_text, read_json, write_json
-from .minari_io import CLASS_LABELS, DATASET_IDS, datasets_root, write_datasets
+from .minari_io import CLASS_LABELS, dataset_id, datasets_root, write_datasets
 from .schema import Trajectory
 
 __all__ = [
@@ -165,7 +166,7 @@ def _rollout_class(cls, policies, names, config, env_config):
     return out
 
 
-def _table_rows(episodes, config) -> list[dict[str, Any]]:
+def _table_rows(episodes, config, track) -> list[dict[str, Any]]:
     from ..analysis.comfort import comfort_test
 
     rows = []
@@ -173,7 +174,7 @@ def _table_rows(episodes, config) -> list[dict[str, Any]]:
         for eid, (t, name, k) in enumerate(items):
             res = comfort_test(t, threshold_g=config.comfort_threshold_g, measure=config.comfort_measure)
             rows.append({
-                "dataset": DATASET_IDS[cls], "episode_id": eid, "model": name, "model_index": k, "class": cls,
+                "dataset": dataset_id(cls, track), "episode_id": eid, "model": name, "model_index": k, "class": cls,
                 "noise_width": config.noise_for(cls), "noise_distribution": config.noise_distribution,
                 "seed": t.meta.get("seed"), "car": t.meta.get("car"), "steps": t.num_steps,
                 "distance_m": round(t.distance_m, 4), "success": bool(t.success),
@@ -248,6 +249,7 @@ def generate_trajectories(
     *,
     progress: bool = True,
     policies: Mapping[str, Callable[[np.ndarray], np.ndarray]] | None = None,
+    track: str | None = None,
 ) -> dict[str, Any]:
     """Roll out every accepted expert model M times per class and write datasets, table, figures.
 
@@ -255,6 +257,8 @@ def generate_trajectories(
     env_config: the ``comfort_irl.sim.EnvConfig`` of the course (passed to ``rollout_course``).
     policies: ``{model name: callable obs (N, 31) → steering (N, 1)}`` to use instead of the
       models in ``RUN/experts`` (tests, or policies already in memory).
+    track: the course name in the dataset ids (default ``env_config.track``; required when
+      ``env_config`` is a vector env without one).
 
     Returns the summary (also ``RUN/datasets/summary.json``): ``"totals"`` per class
     (transitions, episodes, success rate, comfort-satisfied rate, the premise rates; the same
@@ -264,6 +268,11 @@ def generate_trajectories(
     from tqdm.auto import tqdm
 
     run_dir = Path(run_dir)
+    track = track if track is not None else getattr(env_config, "track", None)
+    if not isinstance(track, (str, Path)):
+        raise ValueError(f"generate_trajectories: no track to name the datasets by: pass track= or an env_config "
+                         f"with a .track (got a {type(env_config).__name__})")
+    dataset_id("expert", track)  # a course name Minari cannot take fails now, not after the rollouts
     if policies is None:
         policies = load_expert_policies(find_expert_models(run_dir))
     if not policies:
@@ -280,13 +289,13 @@ def generate_trajectories(
             timings[f"rollout_{cls}_s"] = time.perf_counter() - t0
             bar.update()
         t0 = time.perf_counter()
-        rows = _table_rows(episodes, config)
+        rows = _table_rows(episodes, config, track)
         timings["table_s"] = time.perf_counter() - t0
         bar.set_postfix_str("writing Minari datasets")
         t0 = time.perf_counter()
         root = datasets_root(run_dir)
         env_dict = to_dict(env_config) if dataclasses.is_dataclass(env_config) else repr(env_config)
-        dirs = write_datasets(root, episodes, models=names,
+        dirs = write_datasets(root, episodes, track=track, models=names,
                               extra={"generate_config": to_dict(config), "env_config": env_dict})
         csv_path = atomic_write_text(root / "trajectories.csv", _csv_text(rows))
         timings["write_s"] = time.perf_counter() - t0
@@ -308,7 +317,7 @@ def generate_trajectories(
         **totals,
         "models": names,
         "config": to_dict(config),
-        "datasets": {cls: {"id": DATASET_IDS[cls], "path": rel(d)} for cls, d in dirs.items()},
+        "datasets": {cls: {"id": dataset_id(cls, track), "path": rel(d)} for cls, d in dirs.items()},
         "minari_datasets_path": rel(root),
         "table_csv": rel(csv_path),
         "figures": [rel(p) for p in fig_paths],

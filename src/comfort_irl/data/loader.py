@@ -16,7 +16,7 @@ import numpy as np
 
 from ..io import ArtifactError, read_json
 from ..sim.observation import OBS_DIM
-from .minari_io import CLASS_LABELS, DATASET_IDS, EPISODES_SIDECAR, NAMESPACE, SIDECAR_FORMAT, dataset_dir
+from .minari_io import CLASS_LABELS, EPISODES_SIDECAR, NAMESPACE, SIDECAR_FORMAT, find_datasets
 from .schema import SchemaError, Trajectory
 
 __all__ = ["DatasetError", "IRLArrays", "load_irl_arrays", "read_trajectories", "resolve_datasets_root"]
@@ -103,7 +103,7 @@ def resolve_datasets_root(path: str | Path) -> Path:
     if p.name == NAMESPACE and p.is_dir():
         return p.parent
     raise DatasetError(
-        f"{p}: no datasets found (expected {p}/datasets/{NAMESPACE}/ or {p}/{NAMESPACE}/); "
+        f"{p}: no datasets found (expected {p}/datasets/{NAMESPACE}/<track>/ or {p}/{NAMESPACE}/<track>/); "
         "run `comfort-irl generate --run RUN` first"
     )
 
@@ -111,8 +111,15 @@ def resolve_datasets_root(path: str | Path) -> Path:
 def _open(root: Path, cls: str):
     import minari
 
-    ddir = dataset_dir(root, cls)
-    name = DATASET_IDS[cls]
+    try:
+        found = find_datasets(root)
+    except ValueError as exc:
+        raise DatasetError(str(exc)) from None
+    if cls in found:
+        name, ddir = found[cls]
+    else:  # name the id and folder it would have: beside the other class's, else on "<track>"
+        other_id, other_dir = next(iter(found.values()), (f"{NAMESPACE}/<track>/-", root / NAMESPACE / "<track>" / "-"))
+        name, ddir = f"{other_id.rsplit('/', 1)[0]}/{cls}-v0", other_dir.parent / f"{cls}-v0"
     if not (ddir / "data").is_dir():
         raise DatasetError(f"dataset {name} ({ddir}): missing (no data folder)")
     try:

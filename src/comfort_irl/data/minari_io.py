@@ -1,14 +1,18 @@
 """Expert and baseline trajectories as Minari datasets (Farama's offline-RL format).
 
+Dataset ids name the course: ``comfort-irl/<track>/expert-v0`` and
+``comfort-irl/<track>/baseline-v0`` (``<track>`` = ``EnvConfig.track``, a file path by its stem).
 Layout of a run's datasets (``MINARI_DATASETS_PATH`` = ``RUN/datasets`` while writing)::
 
-    RUN/datasets/comfort-irl/expert-v0/data/main_data.hdf5     Minari (hdf5)
-    RUN/datasets/comfort-irl/expert-v0/data/metadata.json      Minari
-    RUN/datasets/comfort-irl/expert-v0/episodes.json           comfort-irl sidecar (below)
-    RUN/datasets/comfort-irl/baseline-v0/...                   the same for baseline
+    RUN/datasets/comfort-irl/zcourse/expert-v0/data/main_data.hdf5    Minari (hdf5)
+    RUN/datasets/comfort-irl/zcourse/expert-v0/data/metadata.json     Minari
+    RUN/datasets/comfort-irl/zcourse/expert-v0/episodes.json          comfort-irl sidecar (below)
+    RUN/datasets/comfort-irl/zcourse/baseline-v0/...                  the same for baseline
 
 so ``MINARI_DATASETS_PATH=RUN/datasets python -c "import minari;
-minari.load_dataset('comfort-irl/expert-v0')"`` loads them.
+minari.load_dataset('comfort-irl/zcourse/expert-v0')"`` loads them. Runs written before the
+course was part of the id hold ``comfort-irl/expert-v0`` (no ``<track>``); the loader reads those
+too (``find_datasets``).
 
 Each Minari episode is one ``Trajectory`` (T steps):
 
@@ -38,14 +42,16 @@ and the trajectory's full ``meta``; plus the dataset's class and the list of mod
 plain JSON (format tag ``comfort-irl/episodes-v1``).
 
 Writing is all-or-nothing: both datasets are built in a staging folder inside
-``RUN/datasets`` and swapped in at the end, so a crash leaves the previous datasets (or none),
-never a half-written one, and a re-run replaces them cleanly.
+``RUN/datasets`` and swapped in at the end (the whole ``comfort-irl`` folder), so a crash leaves
+the previous datasets (or none), never a half-written one, and a re-run replaces them cleanly;
+a run therefore holds the datasets of one course.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import tempfile
 import warnings
@@ -60,7 +66,11 @@ from .schema import Trajectory
 
 __all__ = [
     "NAMESPACE",
-    "DATASET_IDS",
+    "CLASSES",
+    "course_name",
+    "dataset_id",
+    "LEGACY_DATASET_IDS",
+    "find_datasets",
     "CLASS_LABELS",
     "EPISODES_SIDECAR",
     "SIDECAR_FORMAT",
@@ -72,7 +82,10 @@ __all__ = [
 ]
 
 NAMESPACE = "comfort-irl"
-DATASET_IDS: dict[str, str] = {"expert": f"{NAMESPACE}/expert-v0", "baseline": f"{NAMESPACE}/baseline-v0"}
+CLASSES = ("expert", "baseline")
+# The ids of runs written before the course was part of them; read, never written.
+LEGACY_DATASET_IDS: dict[str, str] = {cls: f"{NAMESPACE}/{cls}-v0" for cls in CLASSES}
+_COURSE_RE = re.compile(r"[-_\w]+")  # one Minari namespace part
 CLASS_LABELS: dict[str, int] = {"expert": 1, "baseline": -1}  # η of the paper
 EPISODES_SIDECAR = "episodes.json"
 SIDECAR_FORMAT = "comfort-irl/episodes-v1"
@@ -99,11 +112,39 @@ def datasets_root(run_dir: str | Path) -> Path:
     return Path(run_dir) / "datasets"
 
 
-def dataset_dir(root: str | Path, cls: str) -> Path:
-    """Folder of one class's Minari dataset under a ``MINARI_DATASETS_PATH`` root."""
-    if cls not in DATASET_IDS:
-        raise ValueError(f"dataset class {cls!r} is not one of {list(DATASET_IDS)}")
-    return Path(root) / DATASET_IDS[cls]
+def course_name(track: str | Path) -> str:
+    """The ``<track>`` part of the dataset ids: a track name as is, a track file by its stem."""
+    name = Path(str(track)).stem if (str(track).endswith(".toml") or len(Path(str(track)).parts) > 1) else str(track)
+    if not _COURSE_RE.fullmatch(name):
+        raise ValueError(f"track {str(track)!r}: the course name {name!r} in the dataset id must be letters, digits, '-' or '_'")
+    return name
+
+
+def dataset_id(cls: str, track: str | Path) -> str:
+    """``comfort-irl/<track>/<cls>-v0``, the Minari id of one class's dataset on one course."""
+    if cls not in CLASSES:
+        raise ValueError(f"dataset class {cls!r} is not one of {list(CLASSES)}")
+    return f"{NAMESPACE}/{course_name(track)}/{cls}-v0"
+
+
+def dataset_dir(root: str | Path, cls: str, track: str | Path) -> Path:
+    """Folder of one class's Minari dataset on ``track`` under a ``MINARI_DATASETS_PATH`` root."""
+    return Path(root) / dataset_id(cls, track)
+
+
+def find_datasets(root: str | Path) -> dict[str, tuple[str, Path]]:
+    """``{class: (dataset id, folder)}`` of the datasets under ``root`` (a ``MINARI_DATASETS_PATH``):
+    those of the one course in ``root/comfort-irl/<track>/``, else those with the older ids
+    (``comfort-irl/expert-v0``). A class without a dataset is left out; datasets of more than
+    one course raise ValueError naming them."""
+    ns = Path(root) / NAMESPACE
+    courses = sorted(p.name for p in ns.iterdir() if p.is_dir() and any((p / f"{c}-v0").is_dir() for c in CLASSES)) if ns.is_dir() else []
+    if len(courses) > 1:
+        raise ValueError(f"{ns}: datasets of several courses {courses}; expected those of one run's course")
+    if courses:
+        return {c: (dataset_id(c, courses[0]), ns / courses[0] / f"{c}-v0") for c in CLASSES if (ns / courses[0] / f"{c}-v0").is_dir()}
+    return {c: (LEGACY_DATASET_IDS[c], Path(root) / LEGACY_DATASET_IDS[c]) for c in CLASSES
+            if (Path(root) / LEGACY_DATASET_IDS[c]).is_dir()}
 
 
 def _shift_after_step(x: np.ndarray) -> np.ndarray:
@@ -189,6 +230,7 @@ def write_datasets(
     root: str | Path,
     episodes: Mapping[str, Sequence[tuple[Trajectory, str, int]]],
     *,
+    track: str | Path,
     models: Sequence[str],
     description: str = "",
     extra: Mapping[str, Any] | None = None,
@@ -197,19 +239,21 @@ def write_datasets(
 
     episodes: ``{"expert": [(trajectory, model name, model index), ...], "baseline": [...]}``;
       episode ids are the positions in each list.
+    track: the course the episodes were driven on; it names the ids (``comfort-irl/<track>/...``).
     models: the model names, indexed by ``model_index``.
     extra: JSON-ready data stored in each sidecar under ``"generation"`` (configuration, env).
 
-    Replaces earlier datasets of the same ids atomically (staging folder, then swap). Returns
-    ``{class: dataset folder}``.
+    Replaces the earlier datasets under ``root/comfort-irl`` (any course, older ids included)
+    atomically (staging folder, then swap). Returns ``{class: dataset folder}``.
     """
     import minari
 
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    unknown = sorted(set(episodes) - set(DATASET_IDS))
+    unknown = sorted(set(episodes) - set(CLASSES))
     if unknown:
-        raise ValueError(f"write_datasets: unknown class(es) {unknown}; expected {list(DATASET_IDS)}")
+        raise ValueError(f"write_datasets: unknown class(es) {unknown}; expected {list(CLASSES)}")
+    ids = {cls: dataset_id(cls, track) for cls in episodes}
     staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=root))
     try:
         obs_space, act_space = _spaces()
@@ -224,7 +268,7 @@ def write_datasets(
                     for i, (t, _, mi) in enumerate(items)
                 ]
                 minari.create_dataset_from_buffers(
-                    DATASET_IDS[cls],
+                    ids[cls],
                     buffers,
                     observation_space=obs_space,
                     action_space=act_space,
@@ -235,7 +279,8 @@ def write_datasets(
                 )
                 sidecar = {
                     "format": SIDECAR_FORMAT,
-                    "dataset_id": DATASET_IDS[cls],
+                    "dataset_id": ids[cls],
+                    "track": str(track),
                     "class": cls,
                     "label": CLASS_LABELS[cls],
                     "models": list(models),
@@ -243,11 +288,11 @@ def write_datasets(
                     "generation": _plain(dict(extra or {})),
                     "episodes": [episode_record(t, i, cls, name, mi) for i, (t, name, mi) in enumerate(items)],
                 }
-                write_json(dataset_dir(staging, cls) / EPISODES_SIDECAR, sidecar)
+                write_json(dataset_dir(staging, cls, track) / EPISODES_SIDECAR, sidecar)
         _swap_in(staging, root)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    return {cls: dataset_dir(root, cls) for cls in episodes}
+    return {cls: dataset_dir(root, cls, track) for cls in episodes}
 
 
 def _swap_in(staging: Path, root: Path) -> None:
