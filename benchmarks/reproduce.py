@@ -2,8 +2,8 @@
 
     python benchmarks/reproduce.py --profile paper --out runs/bench-paper
 
-Targets on the 2-core reference machine (issue 6): the paper profile (K = 10 experts, S >= 5
-shaped seeds) in <= 15 minutes; shaped policies finishing with max |a_y| <= 0.3 g in >= 90 % of
+Targets on the 2-core reference machine (issues 6, 12): the paper profile (K = 10 experts, S >= 5
+shaped seeds) with its controls in <= 20 minutes (quick profile <= 5); shaped policies finishing with max |a_y| <= 0.3 g in >= 90 % of
 seeds; median max proxy a_y <= 0.01 g (the paper's number); median max physical a_y within
 1.5x the course's centripetal floor. The output sets each measured value beside its target.
 A fresh run directory is used unless --resume is given (then completed stages are skipped and
@@ -59,8 +59,18 @@ def main() -> int:
             "centripetal_floor_g": floor,
             "physical_over_floor": sm["max_lat_acc_g"]["median"] / floor if floor else None,
         },
+        "controls": {f"{c['trainer']}/{c['reward']}": {
+            "finished": f"{round(c['summary']['success_rate'] * c['n'])}/{c['n']}",
+            "comfortable": f"{round(c['summary']['comfort_rate'] * c['n'])}/{c['n']}",
+            "median_max_lat_acc_g": c["summary"]["max_lat_acc_g"]["median"],
+            "ci95_max_lat_acc_g": c["summary"]["max_lat_acc_g"]["ci95"],
+            "median_max_lat_acc_proxy_g": c["summary"]["max_lat_acc_proxy_g"]["median"],
+            "median_train_wall_s": c["summary"]["train_wall_s"]["median"]}
+            for c in res.get("controls", {}).get("conditions", [])},
+        "controls_verdict": res.get("controls", {}).get("verdict"),
         "targets": {
-            "total_wall_s<=900": wall <= 900 if args.profile == "paper" else None,
+            "total_wall_s<=1200": wall <= 1200 if args.profile == "paper" else None,
+            "total_wall_s<=300": wall <= 300 if args.profile == "quick" else None,
             "comfort_rate>=0.9": sm["comfort_rate"] >= 0.9,
             "median_proxy<=0.01g": sm["max_lat_acc_proxy_g"]["median"] <= 0.01,
             "median_physical<=1.5*floor": sm["max_lat_acc_g"]["median"] <= 1.5 * floor,

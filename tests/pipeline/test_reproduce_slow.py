@@ -50,10 +50,11 @@ def test_quick_reproduce_survives_a_kill_and_reports(tmp_path):
     assert "[train-experts] complete with the same configuration: skipped" in out.stdout
     m = Manifest.open(run)
     assert m.entry("train-experts")["finished"] == experts_done["finished"]  # not redone
-    for name in ("generate", "irl", "train-shaped", "analyse"):
+    for name in ("generate", "irl", "train-shaped", "controls", "analyse"):
         assert m.entry(name)["status"] == "complete"
     res = json.loads((run / "results.json").read_text())
     validate_results(res)
     assert res["profile"] == "quick"
+    assert {c["reward"] for c in res["controls"]["conditions"]} == {"learned", "kai", "survival", "permuted"}
     assert (run / "report.html").stat().st_size > 10_000  # figures embedded
     print(f"resumed quick reproduce finished in {time.time() - t0:.0f} s")

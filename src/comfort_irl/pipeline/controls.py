@@ -44,8 +44,8 @@ class ControlsConfig:
                                                                "so its learned-reward cells are reused)")
     rewards: tuple[str, ...] = field(REWARDS, f"reward conditions, any of {list(REWARDS)}")
     trainers: tuple[str, ...] = field(TRAINERS, f"trainers, any of {list(TRAINERS)}")
-    plain_action_scale: float = field(0.25, "actor bound of the plain trainer [fraction of the steering lock]; 0.25 "
-                                            "lets the car exceed the threshold by far")
+    plain_action_scale: float = field(0.1, "actor bound of the plain trainer [fraction of the steering lock]; 0.1 allows "
+                                           "about 0.7 g at 80 km/h, past the threshold (docs/decisions.md)")
     normalisation: str = field("learned_rms", f"reward normalisation, one of {list(NORMALISATIONS)} (see pipeline/rewards.py)")
     permutation_seed: int = field(0, "seed of the episode-label shuffle of the permutation control")
     workers: int = field(0, "parallel processes; 0 = one per core")

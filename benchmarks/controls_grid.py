@@ -1,0 +1,95 @@
+"""Train-and-judge cells on one run's reward model, outside the pipeline: the measurements behind
+the shaped stage's and the controls' settings (docs/decisions.md).
+
+Each cell is what ``comfort-irl controls`` runs — ``pipeline.shaped.train_and_select`` (no oracle)
+then the comfort test — for one reward, trainer, stop patience and seed, with optional DDPG
+overrides. Use seeds you will not report (the pipeline reports 100–104; the decisions used
+900–904). Prints one JSON object with per-cell metrics and per-condition summaries.
+
+    python benchmarks/controls_grid.py --run runs/paper --rewards learned,kai --trainers plain \\
+        --seeds 900,901,902,903,904 --patience 0 --set action_scale=0.1
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import time
+from pathlib import Path
+
+
+def _value(text: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", required=True, help="a run directory with a trained reward model")
+    ap.add_argument("--rewards", default="learned", help="comma-separated conditions (pipeline/rewards.py REWARDS)")
+    ap.add_argument("--trainers", default="constrained", help="comma-separated: constrained, plain")
+    ap.add_argument("--seeds", default="900,901,902,903,904")
+    ap.add_argument("--patience", type=int, default=0, help="evaluations after the first finish (-1: whole budget)")
+    ap.add_argument("--normalisation", default="learned_rms")
+    ap.add_argument("--plain-action-scale", type=float, default=None, help="default: the controls config's")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="DDPGConfig override applied to every trainer, e.g. total_env_steps=40000")
+    ap.add_argument("--out", default=None, help="cell folder (default RUN/bench_cells/TAG)")
+    ap.add_argument("--tag", default="grid")
+    ap.add_argument("--workers", type=int, default=0)
+    args = ap.parse_args()
+
+    from comfort_irl.config import to_dict
+    from comfort_irl.pipeline.config import load_run_config
+    from comfort_irl.pipeline.controls import trainer_config
+    from comfort_irl.pipeline.rewards import scales_for_run
+    from comfort_irl.pipeline.shaped import cell_key, model_digest, run_cells
+
+    run = Path(args.run)
+    cfg = load_run_config(run)
+    rewards, trainers = args.rewards.split(","), args.trainers.split(",")
+    seeds = [int(s) for s in args.seeds.split(",")]
+    extra = dict(kv.split("=", 1) for kv in args.overrides)
+    extra = {k: _value(v) for k, v in extra.items()}
+    plain_scale = args.plain_action_scale if args.plain_action_scale is not None else cfg.controls.plain_action_scale
+    out = Path(args.out) if args.out else run / "bench_cells" / args.tag
+    out.mkdir(parents=True, exist_ok=True)
+    scales = scales_for_run(run, tuple(rewards), args.normalisation, cfg.shaped.ddpg.gamma, cfg.env.control_dt)
+    env = to_dict(cfg.env)
+    jobs = []
+    for trainer in trainers:
+        ddpg = to_dict(dataclasses.replace(trainer_config(trainer, cfg.shaped.ddpg, plain_scale), **extra))
+        for reward in rewards:
+            for s in seeds:
+                scale = scales[reward]["scale"]
+                key = cell_key(reward, scale, ddpg, env, s, args.patience, cfg.shaped.comfort_threshold_g,
+                               cfg.shaped.measure, model_digest(run, reward))
+                jobs.append({"stage": "grid", "run": str(run), "out": str(out), "tag": f"{reward}_{trainer}_{key[:8]}_seed{s:03d}",
+                             "reuse_tag": "-", "reward": reward, "trainer": trainer, "scale": scale, "ddpg": ddpg, "env": env,
+                             "seed": s, "patience": args.patience, "threshold_g": cfg.shaped.comfort_threshold_g,
+                             "measure": cfg.shaped.measure, "progress": False, "key": key})
+    t0 = time.perf_counter()
+    done = run_cells(jobs, args.workers)
+    result = {"run": str(run), "patience": args.patience, "overrides": extra, "plain_action_scale": plain_scale,
+              "normalisation": args.normalisation, "wall_s": round(time.perf_counter() - t0, 1), "conditions": []}
+    for trainer in trainers:
+        for reward in rewards:
+            ms = [done[j["tag"]] for j in jobs if j["trainer"] == trainer and j["reward"] == reward]
+            result["conditions"].append({
+                "trainer": trainer, "reward": reward, "scale": scales[reward]["scale"],
+                "finished": sum(m["success"] for m in ms), "comfortable": sum(m["comfortable"] for m in ms), "n": len(ms),
+                "median_max_lat_acc_g": statistics.median(m["max_lat_acc_g"] for m in ms),
+                "median_max_lat_acc_proxy_g": statistics.median(m["max_lat_acc_proxy_g"] for m in ms),
+                "median_selected_env_steps": statistics.median(m["selected_env_steps"] for m in ms),
+                "cells": [{k: m.get(k) for k in ("seed", "success", "comfortable", "max_lat_acc_g", "max_lat_acc_proxy_g",
+                                                  "max_lat_jerk_g_s", "selected_env_steps", "env_steps", "train_wall_s")}
+                          for m in ms]})
+    print(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
