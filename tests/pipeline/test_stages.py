@@ -79,7 +79,7 @@ def test_results_carry_the_measured_numbers(finished_run):
     assert len(res["gradients"]["sensors"]) == 31
     assert res["shaped"]["seeds"][0]["seed"] == 5
     conds = {(c["trainer"], c["reward"]): c for c in res["controls"]["conditions"]}
-    assert set(conds) == {(t, r) for t in ("constrained", "plain") for r in ("learned", "kai", "tutorial", "survival", "permuted")}
+    assert set(conds) == {(t, r) for t in ("constrained", "plain") for r in ("learned", "kai", "survival", "permuted")}
     # the learned x constrained cell is the shaped stage's seed, copied, not retrained
     assert conds[("constrained", "learned")]["seeds"][0]["max_lat_acc_g"] == res["shaped"]["seeds"][0]["max_lat_acc_g"]
     assert conds[("constrained", "learned")]["reward_scale"] == 1.0
