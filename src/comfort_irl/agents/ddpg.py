@@ -436,9 +436,10 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     obs_dim = int(np.prod(obs_space.shape))
     act_dim = int(np.prod(act_space.shape))
     if cfg.obs_normalization == "torcs":
-        normalizer = ObsNormalizer.torcs()
-        if normalizer.dim != obs_dim:
-            raise ValueError(f"train_ddpg: obs_normalization 'torcs' needs the 31 sensors, the env has {obs_dim} features")
+        base = ObsNormalizer.torcs().dim
+        if obs_dim < base:
+            raise ValueError(f"train_ddpg: obs_normalization 'torcs' needs the 31 sensors first, the env has {obs_dim} features")
+        normalizer = ObsNormalizer.torcs(extra=obs_dim - base)
     else:
         normalizer = ObsNormalizer.identity(obs_dim)
     if evaluator is None:

@@ -71,9 +71,11 @@ class ObsNormalizer:
         return int(self.offset.shape[0])
 
     @classmethod
-    def torcs(cls) -> "ObsNormalizer":
+    def torcs(cls, extra: int = 0) -> "ObsNormalizer":
+        """The fixed TORCS scales of the 31 sensors; ``extra`` features appended after them (e.g.
+        the last steering command, already in [-1, 1]) pass unscaled."""
         off, sc = _torcs_offset_scale()
-        return cls(off, sc, "torcs")
+        return cls(np.r_[off, np.zeros(extra)], np.r_[sc, np.ones(extra)], "torcs")
 
     @classmethod
     def identity(cls, dim: int) -> "ObsNormalizer":

@@ -9,7 +9,7 @@ The confusion matrix follows the paper's Table II: rows are the *predicted* clas
 
 "Positive" is expert. Accuracy, recall, precision and F-score in Table III follow their
 printed (textbook) formulas. The other three were computed over the predicted rows
-(SPEC.md, "Table II and III of the paper"): the paper's "specificity" 73.01 % is
+(the paper's Tables II and III): the paper's "specificity" 73.01 % is
 TN/(TN+FN) (the negative predictive value), its "false baseline rate" 27.00 % is FN/(FN+TN)
 and its "false expert rate" 0.55 % is FP/(TP+FP). ``classifier_indices`` reports both
 conventions, each under a name that says what it is.

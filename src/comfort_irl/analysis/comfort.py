@@ -7,7 +7,7 @@ Each car is recorded up to its FIRST episode end only; what the SAME_STEP autore
 afterwards is never mixed into its data. The true final observation comes from
 ``info["final_obs"]``.
 
-``comfort_test`` is the paper's acceptance rule for an expert (SPEC "Expert policies"): the
+``comfort_test`` is the paper's acceptance rule for an expert (§IV-A): the
 car reached the end of the course and max |a_y| over the run stayed below the threshold
 (0.3 g by default). It is a pure function of a ``Trajectory``.
 

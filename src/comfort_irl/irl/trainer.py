@@ -68,10 +68,8 @@ class IRLConfig:
         "fit", "input normalisation: 'fit' standardises on the training states, 'torcs' fixed 31-sensor scales"
     )
     terminal_pricing: TerminalMode = field(
-        DEFAULT_TERMINAL_PRICING, "how transition_reward prices episode ends (see reward_model): absorbing failure state, offset, or none. "
-                  "Measured on the paper profile's data (shaped DDPG, 5 seeds each, median max |a_y| physical/proxy): "
-                  "none 0.228/0.178 g, absorbing 0.183/0.143 g, offset 0.157/0.067 g (and the fastest to pass), "
-                  "all 5/5 within 0.3 g"
+        DEFAULT_TERMINAL_PRICING, "how transition_reward prices episode ends (see irl/reward_model.py): absorbing failure state, "
+                  "offset, or none; offset made the shaped policies smoothest (docs/decisions.md)"
     )
     failure_quantile: float = field(0.01, "quantile of baseline shaped rewards that prices each step of the absorbing failure state")
     success_quantile: float | None = field(0.5, "quantile of expert shaped rewards that prices each step after a finished course; None = no tail")

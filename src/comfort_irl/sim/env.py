@@ -49,7 +49,7 @@ ENV_ID = "comfort_irl/ZCourse-v0"
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    """Configuration of the driving task (SPEC "The driving task")."""
+    """Configuration of the driving task (the paper's §IV: a straight course with a Z bend at 80 km/h)."""
 
     track: str = field("zcourse", "track name (sim/tracks/NAME.toml) or path to a track TOML file")
     reward: Literal["kai", "tutorial"] = field("kai", "hand-written expert reward: kai (gym_torcs_kai) or tutorial")

@@ -120,8 +120,7 @@ _CACHE = numba_cache_ok(__file__)
 if _CACHE:
     _invalidate_stale_cache()
 # The parallel drivers are short calls (a few ms) made thousands of times: Numba's "workqueue"
-# layer starts them cheaply, its OpenMP layer measured far slower here (SPEC, "Notes that save
-# time"). An explicit NUMBA_THREADING_LAYER still wins.
+# layer starts them cheaply, its OpenMP layer measured far slower here. An explicit NUMBA_THREADING_LAYER still wins.
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
 
