@@ -284,3 +284,22 @@ def test_mirror_actor_rejects_asymmetric_range_finders():
     cfg = dataclasses.replace(DDPGConfig(), mirror_actor=True, total_env_steps=10)
     with pytest.raises(ConfigError, match="mirror_actor.*track_angles_deg.*-80"):
         train_ddpg(EnvConfig(track_angles_deg=angles), cfg, progress=False)
+
+
+def test_divergence_stops_training_instead_of_stepping_with_nan():
+    """A reward that blows the critic up to NaN ends the run with stop_reason "diverged"; the env
+    never receives a NaN action."""
+    cfg = dataclasses.replace(TOY, total_env_steps=4_000)
+    env = PointToTargetVectorEnv(8)
+    real_step = env.step
+    seen = []
+
+    def step(action):
+        seen.append(bool(np.all(np.isfinite(action))))
+        return real_step(action)
+
+    env.step = step
+    nan_reward = lambda s, s2, term, succ: np.full(len(s), np.nan)  # noqa: E731
+    _, hist = train_ddpg(env, cfg, reward=nan_reward, seed=0, progress=False)
+    assert hist.summary["stop_reason"] == "diverged"
+    assert hist.summary["env_steps"] < 4_000 and all(seen)

@@ -502,6 +502,9 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                 act = rng.uniform(-1.0, 1.0, (n, act_dim))
             else:
                 act = learner.act(obs_n)
+                if not np.all(np.isfinite(act)):  # the networks diverged: stop, say so, never step the env with NaN
+                    stop_reason = "diverged"
+                    break
                 act = act + noise.sample(rng, cfg.noise_scale(counters["env_steps"]))
             act = np.clip(act, -1.0, 1.0)
             env_act = (low + (cfg.action_scale * act + 1.0) * 0.5 * (high - low)).astype(np.float32)
@@ -608,8 +611,8 @@ class _EpisodeStats:
         self.ret = np.zeros(n)
         self.env_ret = np.zeros(n)
         self.length = np.zeros(n, dtype=np.int64)
-        self.max_lat = np.zeros(n)
-        self.max_proxy = np.zeros(n)
+        self.max_lat = np.full(n, np.nan)  # np.fmax keeps NaN only while every value read is NaN
+        self.max_proxy = np.full(n, np.nan)
         self.dist = np.zeros(n)
 
     def step(self, r, r_env, lat, proxy, dist) -> None:
@@ -630,8 +633,10 @@ class _EpisodeStats:
                 "max_abs_lat_acc_g": float(self.max_lat[i]), "max_abs_lat_acc_proxy_g": float(self.max_proxy[i]),
                 "distance_m": float(self.dist[i]),
             })
-        for arr in (self.ret, self.env_ret, self.length, self.max_lat, self.max_proxy, self.dist):
+        for arr in (self.ret, self.env_ret, self.length, self.dist):
             arr[ended] = 0
+        self.max_lat[ended] = np.nan
+        self.max_proxy[ended] = np.nan
         return rows
 
 

@@ -101,10 +101,12 @@ class _Selector:
         returns = [e["course_return"] for e in earlier if e.get("success")]
         self.best_return = max(returns) if returns else None
         self.best_policy = None
+        self.last_policy = None
 
     def __call__(self, policy) -> dict[str, Any]:
         from ..analysis.comfort import rollout_course
 
+        self.last_policy = policy
         traj = rollout_course(policy, self.env_config, num_cars=1, seed=self.seed, comfort_info=False)[0]
         self.count += 1
         ret = self.reward.course_return(traj)
@@ -120,11 +122,16 @@ class _Selector:
         m["passed"] = self.patience >= 0 and self.first_finish is not None and self.count - self.first_finish >= self.patience
         return m
 
-    def selected(self, final_policy):
-        """(policy, how): the best finished evaluation's policy, or the final one if none finished."""
+    def selected(self, final_policy, diverged: bool = False):
+        """(policy, how): the best finished evaluation's policy, or the final one if none finished
+        (the last evaluated one if training diverged)."""
         from ..agents.ddpg import Policy
 
         if self.best_return is None:
+            if diverged:
+                if self.last_policy is None:
+                    raise ArtifactError("training diverged before its first evaluation: no policy to report")
+                return self.last_policy, "last evaluated policy (training diverged; no evaluation finished the course)"
             return final_policy, "final policy (no evaluation finished the course)"
         if self.best_policy is None:  # found before a resume: its snapshot holds it
             policy = Policy.load(self.snapshot)
@@ -152,7 +159,7 @@ def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: i
     policy, history = train_ddpg(env, reward.ddpg_config(ddpg), reward=reward.fn, seed=seed, checkpoint=ckpt,
                                  progress=progress, evaluator=selector, comfort_info=False)
     wall = time.perf_counter() - t0
-    policy, how = selector.selected(policy)
+    policy, how = selector.selected(policy, diverged=history.summary["stop_reason"] == "diverged")
     evals = history.evals
     finished = [e for e in evals if e.get("success")]
     pick = max(finished, key=lambda e: e["course_return"]) if finished else (evals[-1] if evals else {})
@@ -238,7 +245,11 @@ def _run_cell(job: dict[str, Any]) -> dict[str, Any]:
     return metrics
 
 
-def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = print,
+def _print(line: str) -> None:
+    print(line, flush=True)
+
+
+def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = _print,
               reuse: Iterable[Path] = ()) -> dict[str, dict[str, Any]]:
     """Run every job whose ``OUT/TAG.json`` is missing or has another key (a finished cell is kept:
     resume after a kill); a cell found under one of the ``reuse`` folders with the same key is
