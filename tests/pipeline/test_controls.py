@@ -246,3 +246,34 @@ def test_plain_trainer_drops_the_constraints_only():
                                                                 "mirror_actor", "action_scale"}
     assert all(getattr(plain, k) == getattr(shaped, k) for k in same)
     assert trainer_config("constrained", shaped, 0.25) is shaped
+
+
+def test_fisher_exact_known_answers():
+    from comfort_irl.analysis.stats import fisher_exact_greater
+
+    assert fisher_exact_greater(5, 5, 0, 5) == pytest.approx(1 / 252)  # C(10,5) = 252 tables, one as extreme
+    assert fisher_exact_greater(5, 5, 1, 5) == pytest.approx(5 / 210)  # C(10,6) = 210; a has all 5 in 5 of them
+    assert fisher_exact_greater(3, 5, 3, 5) == pytest.approx((10 * 10 + 5 * 10 + 1 * 5) / 210)  # a has 3, 4 or 5 of 6
+    assert fisher_exact_greater(0, 5, 5, 5) == 1.0
+    with pytest.raises(ValueError, match="group b"):
+        fisher_exact_greater(1, 5, 6, 5)
+
+
+def test_verdict_counts_rates_before_maxima():
+    """A control whose runs left the road early has a low max a_y; it is still clearly worse."""
+    from comfort_irl.pipeline.controls import clearly_worse, verdict
+
+    def row(reward, comfortable, finished, ay, p=None, ci=None):
+        r = {"trainer": "plain", "reward": reward, "n": 5,
+             "summary": {"comfort_rate": comfortable / 5, "success_rate": finished / 5,
+                         "max_lat_acc_g": {"median": ay}, "max_lat_acc_proxy_g": {"median": ay}}}
+        if p is not None:
+            r["comfort_p_learned_better"] = p
+            r["vs_learned"] = {"max_lat_acc_g": {"diff": 0.0, "ci95": ci}}
+        return r
+
+    crashed = row("survival", 0, 0, 0.05, p=1 / 252, ci=[-0.1, -0.05])
+    close = row("kai", 4, 5, 0.14, p=0.5, ci=[-0.02, 0.03])
+    assert clearly_worse(crashed) and not clearly_worse(close)
+    text = verdict([row("learned", 5, 5, 0.13), crashed, close], 0.3)[0]
+    assert "Clearly worse: survival (0/5 comfortable, 0/5 finished" in text and "Not clearly worse: kai" in text

@@ -6,7 +6,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["bootstrap_median_ci", "bootstrap_median_diff_ci", "summarize"]
+__all__ = ["bootstrap_median_ci", "bootstrap_median_diff_ci", "fisher_exact_greater", "summarize"]
 
 
 def bootstrap_median_ci(values: Sequence[float], *, confidence: float = 0.95, n_resamples: int = 10_000, seed: int = 0) -> tuple[float, float]:
@@ -55,3 +55,16 @@ def bootstrap_median_diff_ci(a: Sequence[float], b: Sequence[float], *, confiden
     my = np.median(y[rng.integers(0, y.size, size=(n_resamples, y.size))], axis=1)
     lo, hi = np.quantile(mx - my, [(1 - confidence) / 2, (1 + confidence) / 2])
     return {"diff": float(np.median(x) - np.median(y)), "ci95": [float(lo), float(hi)]}
+
+
+def fisher_exact_greater(k_a: int, n_a: int, k_b: int, n_b: int) -> float:
+    """One-sided Fisher exact p-value that group a's success rate exceeds group b's: the
+    probability, with both margins fixed, of a having ≥ k_a of the k_a + k_b successes."""
+    from math import comb
+
+    for name, k, n in (("a", k_a, n_a), ("b", k_b, n_b)):
+        if not (0 <= k <= n and n >= 1):
+            raise ValueError(f"fisher_exact_greater: group {name} needs 0 <= k <= n, n >= 1; got k={k}, n={n}")
+    total, hits = n_a + n_b, k_a + k_b
+    denom = comb(total, hits)
+    return float(sum(comb(n_a, i) * comb(n_b, hits - i) for i in range(k_a, min(n_a, hits) + 1)) / denom)

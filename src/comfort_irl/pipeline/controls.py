@@ -135,7 +135,7 @@ def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: Sha
             row = {"trainer": trainer, "reward": reward, "n": len(ms), "reward_scale": scales[reward]["scale"],
                    "reward_rms": scales[reward]["rms"], "summary": summarize_cells(ms),
                    "seeds": [{k: m.get(k) for k in ("seed", "success", "comfortable", "max_lat_acc_g", "max_lat_acc_proxy_g",
-                                                     "max_lat_jerk_g_s", "distance_m", "selected_env_steps", "train_wall_s")}
+                                                     "max_lat_jerk_g_s", "distance_m", "selected_env_steps", "train_wall_s", "stop_reason")}
                              for m in ms]}
             jerk = [m["max_lat_jerk_g_s"] for m in ms if m.get("max_lat_jerk_g_s") is not None]
             if len(jerk) == len(ms):
@@ -143,7 +143,11 @@ def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: Sha
 
                 row["summary"]["max_lat_jerk_g_s"] = summarize(jerk)
             if reward != "learned":
+                from ..analysis.stats import fisher_exact_greater
+
                 base = cells["learned"]
+                row["comfort_p_learned_better"] = fisher_exact_greater(
+                    sum(m["comfortable"] for m in base), len(base), sum(m["comfortable"] for m in ms), len(ms))
                 row["vs_learned"] = {k: bootstrap_median_diff_ci([m[k] for m in ms], [m[k] for m in base])
                                      for k in ("max_lat_acc_g", "max_lat_acc_proxy_g")}
                 if "max_lat_jerk_g_s" in row["summary"] and all(m.get("max_lat_jerk_g_s") is not None for m in base):
@@ -159,28 +163,43 @@ def _ci_above(row: dict[str, Any], key: str) -> bool | None:
     return None if d is None else d["ci95"][0] > 0
 
 
+def clearly_worse(row: dict[str, Any]) -> bool:
+    """A control is clearly worse than the learned reward when it gave fewer comfortable policies
+    (one-sided Fisher exact p < 0.05) or the 95 % interval of its median max physical a_y minus the
+    learned reward's lies above 0. The a_y of a run that left the road early is low, so the rate
+    comes first."""
+    return bool(row.get("comfort_p_learned_better", 1.0) < 0.05 or _ci_above(row, "max_lat_acc_g"))
+
+
 def verdict(rows: list[dict[str, Any]], threshold_g: float) -> list[str]:
-    """One sentence per trainer: does the learned reward beat every control on max physical a_y
-    and max jerk with an interval of the difference above 0, and how many of its seeds are comfortable?"""
+    """One sentence per trainer: how comfortable the learned reward's policies are, and which
+    controls are clearly worse (``clearly_worse``)."""
     out = []
     for trainer in dict.fromkeys(r["trainer"] for r in rows):
         rs = [r for r in rows if r["trainer"] == trainer]
         learned = next(r for r in rs if r["reward"] == "learned")
         others = [r for r in rs if r["reward"] != "learned"]
-        worse = [r["reward"] for r in others if _ci_above(r, "max_lat_acc_g") and _ci_above(r, "max_lat_jerk_g_s") is not False]
-        not_worse = [r["reward"] for r in others if r["reward"] not in worse]
         sm = learned["summary"]
-        text = (f"{trainer} trainer: the learned reward gave {round(sm['comfort_rate'] * learned['n'])} of {learned['n']} "
-                f"comfortable policies (< {threshold_g} g), median max |a_y| {sm['max_lat_acc_g']['median']:.3f} g physical, "
+
+        def count(r, k):
+            return f"{round(r['summary'][k] * r['n'])}/{r['n']}"
+
+        text = (f"**{trainer} trainer**: the learned reward gave {count(learned, 'comfort_rate')} comfortable policies "
+                f"(< {threshold_g} g), median max |a_y| {sm['max_lat_acc_g']['median']:.3f} g physical, "
                 f"{sm['max_lat_acc_proxy_g']['median']:.4f} g proxy. ")
+        worse = [r for r in others if clearly_worse(r)]
+        not_worse = [r for r in others if not clearly_worse(r)]
+        desc = lambda r: (f"{r['reward']} ({count(r, 'comfort_rate')} comfortable, {count(r, 'success_rate')} finished, "  # noqa: E731
+                          f"{r['summary']['max_lat_acc_g']['median']:.3f} g)")
         if not others:
             text += "No control was run."
-        elif not not_worse:
-            text += "Every control is clearly worse (the 95 % interval of its difference to the learned reward's median max " \
-                    "|a_y| lies above 0): here the learned reward carries the result."
         else:
-            text += (f"Not clearly worse than the learned reward: {', '.join(not_worse)}"
-                     + (f"; clearly worse: {', '.join(worse)}" if worse else "")
-                     + ". Here the learned reward does not carry the result on its own.")
+            if worse:
+                text += "Clearly worse: " + ", ".join(desc(r) for r in worse) + ". "
+            if not_worse:
+                text += ("Not clearly worse: " + ", ".join(desc(r) for r in not_worse)
+                         + ". Against these the learned reward does not carry the result on its own.")
+            else:
+                text += "Every control is clearly worse: under this trainer the learned reward carries the result."
         out.append(text)
     return out

@@ -122,7 +122,7 @@ def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True
               for t in cfg.controls.trainers}
     fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.shaped.comfort_threshold_g,
                                 floor_g=centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh), seed=seed)
-    return ["controls/summary.json", _rel(Path(run_dir), [fig])[0]], {"verdict": res["verdict"]}
+    return ["controls/summary.json", str(fig.relative_to(run))], {"verdict": res["verdict"]}
 
 
 def centripetal_floor_g(track_name: str, speed_kmh: float) -> float:
