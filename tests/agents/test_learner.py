@@ -1,6 +1,6 @@
-"""The hand-written DDPG update equals the autograd one (same losses, same Adam)."""
+"""The compiled DDPG update equals the autograd reference (same losses, same Adam)."""
 
-import dataclasses
+import os
 import subprocess
 import sys
 import textwrap
@@ -14,55 +14,106 @@ from comfort_irl.agents.ddpg import DDPGConfig
 from comfort_irl.agents.learner import Adam, Learner
 from comfort_irl.sim.observation import OBS_DIM, SENSOR_INDEX
 
+# the compiled-path tests skip only where torch links no usable sgemm_ and CI does not insist on it
+needs_compiled = pytest.mark.skipif(
+    not _numba_update.available() and os.environ.get("COMFORT_IRL_REQUIRE_COMPILED") != "1",
+    reason="torch links no usable BLAS sgemm_")
 
-def batch(B=64, D=5, seed=0):
+SHAPED = dict(smooth_temporal=300.0, smooth_spatial=1000.0, smooth_sigma_range=1.0, mirror_actor=True)
+
+
+def batch(B=64, D=5, seed=0, A=1):
     g = torch.Generator().manual_seed(seed)
     s = torch.randn(B, D, generator=g)
-    a = torch.rand(B, 1, generator=g) * 2 - 1
+    a = torch.rand(B, A, generator=g) * 2 - 1
     r = torch.randn(B, 1, generator=g)
     s2 = torch.randn(B, D, generator=g)
     d = (torch.rand(B, 1, generator=g) < 0.2).float()
     return s, a, r, s2, d
 
 
-def _updates_match_autograd(cfg, steps=4):
-    """Four updates of the hand-written path and of the autograd path from the same weights on
-    31-feature batches (the spatial term's draws seeded alike): the same numbers. Returns the
-    hand-written learner."""
+def _pair(cfg, D, A=1):
+    """A compiled learner and an autograd one with the same weights."""
     torch.manual_seed(0)
-    manual = Learner(cfg, OBS_DIM, 1)
-    auto = Learner(cfg, OBS_DIM, 1)
-    auto.load_tensors({k: v.numpy().copy() for k, v in manual.tensors().items()}, "test")
-    auto.manual = False
+    comp = Learner(cfg, D, A)
+    comp.compiled = True  # whatever COMFORT_IRL_COMPILED_UPDATE says: these tests are about this path
+    ref = Learner(cfg, D, A)
+    ref.load_tensors({k: v.numpy().copy() for k, v in comp.tensors().items()}, "test")
+    ref.compiled = False
+    return comp, ref
+
+
+def _tensors_close(x: Learner, y: Learner, rtol=1e-4, atol=1e-6) -> None:
+    for (k, v), w in zip(x.tensors().items(), y.tensors().values()):
+        torch.testing.assert_close(v, w, rtol=rtol, atol=atol, msg=k)
+
+
+def _updates_match_autograd(cfg, D=OBS_DIM, A=1, steps=4, B=64):
+    """``steps`` updates of the compiled path and of the autograd path from the same weights
+    (the spatial term's draws seeded alike; the batches not modified): the same numbers.
+    Returns the compiled learner."""
+    comp, ref = _pair(cfg, D, A)
     for k in range(steps):
-        b = batch(D=OBS_DIM, seed=k)
+        b = batch(B=B, D=D, seed=k, A=A)
+        kept = [t.clone() for t in b]
+        torch.manual_seed(100 + k)  # the spatial-smoothness perturbation draws from torch's RNG
+        comp.update(b)
         torch.manual_seed(100 + k)
-        manual.update(b)
-        torch.manual_seed(100 + k)
-        auto.update(b)
-    for (k, v), w in zip(manual.tensors().items(), auto.tensors().values()):
-        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
-    return manual
+        ref.update(b)
+        assert all(torch.equal(t, u) for t, u in zip(b, kept))
+    _tensors_close(comp, ref)
+    assert float(comp.actor_opt.steps[0]) == float(comp.critic_opt.steps[0]) == steps
+    assert not torch.equal(comp.flat[0], comp.flat[1])  # the targets trail the online networks
+    return comp
 
 
+@needs_compiled
 @pytest.mark.parametrize("activation,smooth", [("relu", 0.0), ("tanh", 0.0), ("relu", 0.7), ("tanh", 0.7)])
-def test_manual_update_matches_autograd(activation, smooth):
+def test_compiled_update_matches_autograd(activation, smooth):
     cfg = DDPGConfig(hidden_sizes=(16, 8), activation=activation, critic_weight_decay=0.01, tau=0.1, gamma=0.9,
                      smooth_temporal=smooth, smooth_spatial=smooth)
-    torch.manual_seed(0)
-    manual = Learner(cfg, 5, 1)
-    auto = Learner(cfg, 5, 1)
-    auto.load_tensors({k: v.numpy().copy() for k, v in manual.tensors().items()}, "test")
-    auto.manual = False
-    for k in range(5):
-        b = batch(seed=k)
-        torch.manual_seed(100 + k)  # the spatial-smoothness perturbation draws from torch's RNG
-        manual.update(b)
-        torch.manual_seed(100 + k)
-        auto.update(b)
-    for (k, v), w in zip(manual.tensors().items(), auto.tensors().values()):
-        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
-    assert not torch.equal(manual.actor.net[0].weight, Learner(cfg, 5, 1).actor.net[0].weight)
+    comp = _updates_match_autograd(cfg, D=5, steps=5)
+    assert not torch.equal(comp.actor.net[0].weight, Learner(cfg, 5, 1).actor.net[0].weight)
+
+
+@needs_compiled
+@pytest.mark.parametrize("hidden,act_dim,activation,clip,wd", [((12,), 1, "relu", 0.0, 0.0), ((16, 8, 8), 2, "relu", 0.05, 0.0),
+                                                               ((16, 8), 2, "tanh", 0.0, 0.01), ((16, 8), 1, "tanh", 0.05, 0.0),
+                                                               ((16, 8), 1, "relu", 0.05, 0.01)])
+def test_compiled_update_matches_autograd_other_shapes(hidden, act_dim, activation, clip, wd):
+    """1 and 3 hidden layers, a 2-D action (the slot is wider than one column), gradient clipping."""
+    cfg = DDPGConfig(hidden_sizes=hidden, activation=activation, critic_weight_decay=wd, tau=0.1, gamma=0.9,
+                     grad_clip=clip, actor_lr=1e-3)
+    _updates_match_autograd(cfg, D=5, A=act_dim, steps=5)
+
+
+@needs_compiled
+@pytest.mark.parametrize("terms", [dict(smooth_temporal=0.3), dict(smooth_spatial=0.7, smooth_sigma_range=0.5),
+                                   dict(smooth_temporal=0.3, smooth_spatial=0.7), dict(mirror_actor=True),
+                                   dict(mirror_actor=True, smooth_spatial=0.7, smooth_sigma_range=0.5),
+                                   dict(mirror_actor=True, smooth_temporal=0.3, smooth_spatial=0.7, smooth_sigma_range=0.5,
+                                        activation="tanh", grad_clip=0.05, critic_weight_decay=0.01)])
+def test_compiled_caps_and_mirror_match_autograd(terms):
+    """Each CAPS term alone and together, the per-sensor spatial σ on the 31 TORCS features, the
+    mirror actor alone and with them."""
+    _updates_match_autograd(DDPGConfig(hidden_sizes=(16, 8), tau=0.1, **terms))
+
+
+@needs_compiled
+def test_shaped_stage_update_matches_autograd():
+    """The shaped stage's own settings (64x64, batch 256, λ 300/1000, σ_range 1.0, mirror)."""
+    _updates_match_autograd(DDPGConfig(**SHAPED), B=256, steps=3)
+
+
+def test_reference_without_compiled_update(monkeypatch):
+    """COMFORT_IRL_COMPILED_UPDATE=0 and ELU/SELU networks take the autograd reference."""
+    assert not Learner(DDPGConfig(hidden_sizes=(4,), activation="elu"), 5, 1).compiled
+    monkeypatch.setenv("COMFORT_IRL_COMPILED_UPDATE", "0")
+    lrn = Learner(DDPGConfig(hidden_sizes=(4,)), 5, 1)
+    assert not lrn.compiled
+    before = lrn.flat.clone()
+    lrn.update(batch())
+    assert not torch.equal(before, lrn.flat)
 
 
 def test_adam_matches_torch_adam_both_paths():
@@ -82,6 +133,28 @@ def test_adam_matches_torch_adam_both_paths():
             mine.step([g.clone()])
         torch.testing.assert_close(p, ref.detach(), rtol=1e-5, atol=1e-7)
         assert float(mine.steps[0]) == 6
+
+
+def test_adam_over_a_flat_tensor_keeps_flat_state():
+    """Adam on consecutive views of one tensor: the same steps as on separate tensors, its state
+    in one flat tensor each (what the compiled update steps)."""
+    torch.manual_seed(0)
+    flat_a = torch.randn(20)
+    flat_b = flat_a.clone()
+    pa = [flat_a[:12].view(4, 3), flat_a[12:]]
+    pb = [flat_b[:12].view(4, 3), flat_b[12:]]
+    A = Adam(pa, lr=1e-2, weight_decay=0.1, flat=flat_a)
+    Bo = Adam(pb, lr=1e-2, weight_decay=0.1)
+    for _ in range(4):
+        g = torch.randn(20)
+        A.step([g[:12].view(4, 3), g[12:]])
+        Bo.step([g[:12].view(4, 3), g[12:]])
+    torch.testing.assert_close(flat_a, flat_b, rtol=1e-6, atol=1e-8)
+    assert torch.equal(A.flat_exp_avg[:12].view(4, 3), A.exp_avg[0]) and torch.equal(A.flat_exp_avg_sq[12:], A.exp_avg_sq[1])
+    torch.testing.assert_close(A.flat_exp_avg_sq[12:], Bo.exp_avg_sq[1])
+    assert float(A.steps[0]) == 4
+    with pytest.raises(ValueError, match="consecutive views"):
+        Adam([flat_a[12:], flat_a[:12]], lr=1e-2, flat=flat_a)
 
 
 def test_grad_clip_bounds_the_step():
@@ -113,13 +186,6 @@ def test_temporal_smoothness_pulls_consecutive_actions_together():
         assert gap() < 0.2 * before
 
 
-def test_range_sigma_matches_autograd():
-    """With the per-sensor spatial σ (31 TORCS features, the range finders perturbed with their
-    own σ) the hand-written update gives the autograd update's numbers."""
-    cfg = DDPGConfig(hidden_sizes=(16, 8), smooth_temporal=0.3, smooth_spatial=0.7, smooth_sigma_range=0.5)
-    _updates_match_autograd(cfg)
-
-
 def test_range_sigma_is_per_sensor_and_needs_the_torcs_sensors():
     lrn = Learner(DDPGConfig(hidden_sizes=(4,), smooth_spatial=1.0, smooth_sigma=0.05, smooth_sigma_range=0.8), OBS_DIM, 1)
     sigma = lrn.spatial_sigma
@@ -130,37 +196,6 @@ def test_range_sigma_is_per_sensor_and_needs_the_torcs_sensors():
     assert Learner(DDPGConfig(hidden_sizes=(4,), smooth_sigma=0.05), OBS_DIM, 1).spatial_sigma == 0.05
     with pytest.raises(ValueError, match="smooth_sigma_range.*31"):
         Learner(DDPGConfig(hidden_sizes=(4,), smooth_sigma_range=0.8), 5, 1)
-
-
-needs_compiled = pytest.mark.skipif(not _numba_update.available(), reason="torch links no usable BLAS sgemm_")
-
-
-@pytest.mark.parametrize("compiled", [pytest.param(True, marks=needs_compiled), False])
-@pytest.mark.parametrize("hidden,act_dim,activation,clip", [((12,), 1, "relu", 0.0), ((16, 8, 8), 2, "relu", 0.0),
-                                                            ((16, 8), 2, "tanh", 0.05), ((16, 8), 1, "relu", 0.05)])
-def test_fused_update_matches_autograd_other_shapes(hidden, act_dim, activation, clip, compiled):
-    """The fused path (batched online/target passes on views of one row tensor; ``compiled``:
-    the same update as one Numba call) for 1 and 3 hidden layers, a 2-D action (the slot is
-    wider than one column) and gradient clipping."""
-    cfg = DDPGConfig(hidden_sizes=hidden, activation=activation, critic_weight_decay=0.01, tau=0.1, gamma=0.9,
-                     grad_clip=clip)
-    torch.manual_seed(0)
-    fused = Learner(cfg, 5, act_dim)
-    fused.use_numba = compiled
-    auto = Learner(cfg, 5, act_dim)
-    auto.load_tensors({k: v.numpy().copy() for k, v in fused.tensors().items()}, "test")
-    auto.manual = False
-    assert fused.fast and not auto.fast
-    for k in range(5):
-        s, _, r, s2, d = batch(seed=k)
-        a = torch.rand(s.shape[0], act_dim, generator=torch.Generator().manual_seed(50 + k)) * 2 - 1
-        b = (s, a, r, s2, d)
-        kept = [t.clone() for t in b]
-        fused.update(b)
-        auto.update(b)
-        assert all(torch.equal(t, u) for t, u in zip(b, kept))  # the batch is not modified
-    for (k, v), w in zip(fused.tensors().items(), auto.tensors().values()):
-        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
 
 
 def _buffer(n=300, D=5, A=1, seed=0):
@@ -174,21 +209,29 @@ def _buffer(n=300, D=5, A=1, seed=0):
 
 
 @pytest.mark.parametrize("compiled", [pytest.param(True, marks=needs_compiled), False])
-def test_update_sampled_equals_update_on_sample_and_act_equals_actor(compiled):
-    cfg = DDPGConfig(hidden_sizes=(16, 8), tau=0.1)
-    buf, rng = _buffer()
+@pytest.mark.parametrize("terms", [{}, dict(SHAPED, hidden_sizes=(16, 8))])
+def test_update_sampled_equals_update_on_sample_and_act_equals_actor(compiled, terms):
+    """update_sampled(count) draws the same batches (and spatial-term noise) as count calls of
+    update(buffer.sample(...)), and gives the same weights bit for bit."""
+    cfg = DDPGConfig(**{"hidden_sizes": (16, 8), "tau": 0.1, **terms})
+    D = OBS_DIM if terms else 5
+    buf, rng = _buffer(D=D)
     torch.manual_seed(0)
-    one, two = Learner(cfg, 5, 1), Learner(cfg, 5, 1)
-    one.use_numba = two.use_numba = compiled
+    one, two = Learner(cfg, D, 1), Learner(cfg, D, 1)
+    one.compiled = two.compiled = compiled
     two.load_tensors({k: v.numpy().copy() for k, v in one.tensors().items()}, "test")
     g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
-    for _ in range(4):
+    for k in range(4):
+        torch.manual_seed(10 + k)
         one.update_sampled(buf, g1, 64)
+        torch.manual_seed(10 + k)
         two.update(buf.sample(64, g2))
     for (k, v), w in zip(one.tensors().items(), two.tensors().values()):
         assert torch.equal(v, w), k
     assert torch.equal(g1.get_state(), g2.get_state())
+    torch.manual_seed(20)
     one.update_sampled(buf, g1, 64, count=3)  # three batches from one draw
+    torch.manual_seed(20)
     for _ in range(3):
         two.update_sampled(buf, g2, 64)
     for (k, v), w in zip(one.tensors().items(), two.tensors().values()):
@@ -196,10 +239,10 @@ def test_update_sampled_equals_update_on_sample_and_act_equals_actor(compiled):
     assert torch.equal(g1.get_state(), g2.get_state())
     one.update_sampled(buf, g1, 64, count=0)
     assert torch.equal(g1.get_state(), g2.get_state())
-    obs = rng.standard_normal((7, 5)).astype(np.float32)
+    obs = rng.standard_normal((7, D)).astype(np.float32)
     with torch.no_grad():
         ref = one.actor.unit(torch.from_numpy(obs)).numpy().astype(np.float64)
-    np.testing.assert_allclose(one.act(obs), ref, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(one.act(obs), ref, rtol=1e-5, atol=1e-7)
     assert one.act(obs).dtype == np.float64
 
 
@@ -216,65 +259,27 @@ def test_parameters_live_in_one_flat_tensor_and_soft_update_is_lerp():
     torch.testing.assert_close(lrn.actor_target.net[0].weight, before + 0.25)
 
 
-def test_adam_flat_step_equals_list_step():
-    torch.manual_seed(0)
-    flat_a, flat_b = torch.randn(20), None
-    flat_b = flat_a.clone()
-    pa = [flat_a[:12].view(4, 3), flat_a[12:]]
-    pb = [flat_b[:12].view(4, 3), flat_b[12:]]
-    A = Adam(pa, lr=1e-2, weight_decay=0.1, flat=flat_a)
-    Bo = Adam(pb, lr=1e-2, weight_decay=0.1)
-    for _ in range(4):
-        g = torch.randn(20)
-        A.step_flat(g)
-        Bo.step([g[:12].view(4, 3), g[12:]])
-    torch.testing.assert_close(flat_a, flat_b, rtol=1e-6, atol=1e-8)
-    assert float(A.steps[0]) == 4
-    with pytest.raises(ValueError, match="consecutive views"):
-        Adam([flat_a[12:], flat_a[:12]], lr=1e-2, flat=flat_a)
-
-
-def test_update_leaves_denormals_on():
+@pytest.mark.parametrize("compiled", [pytest.param(True, marks=needs_compiled), False])
+def test_update_leaves_denormals_on(compiled):
     """Updates flush denormals to zero internally and switch the flag off again."""
     cfg = DDPGConfig(hidden_sizes=(8,))
     torch.manual_seed(0)
     lrn = Learner(cfg, 5, 1)
+    lrn.compiled = compiled
     lrn.update(batch())
     assert float(torch.tensor([1e-39]) * 1.0) > 0.0
 
 
-@pytest.mark.parametrize("fused", [True, False])
-def test_adam_flat_grad_scale_and_external_count(fused):
-    """step_flat(grad, count=False, grad_scale=s) after the caller's own increment is a step on grad / s."""
-    torch.manual_seed(0)
-    flat_a = torch.randn(10)
-    flat_b = flat_a.clone()
-    A = Adam([flat_a], lr=1e-2, weight_decay=0.1, flat=flat_a)
-    Bo = Adam([flat_b], lr=1e-2, weight_decay=0.1)
-    A._fused = fused and A._fused
-    for _ in range(3):
-        g = torch.randn(10)
-        A._step.add_(1.0)
-        A.step_flat(g * 3.0, count=False, grad_scale=torch.tensor(3.0))
-        Bo.step([g])
-    torch.testing.assert_close(flat_a, flat_b, rtol=1e-6, atol=1e-7)
-    assert float(A.steps[0]) == 3
-
-
-def test_fused_update_with_unfused_adam_matches_autograd():
+@needs_compiled
+def test_compiled_update_matches_autograd_with_unfused_adam():
+    """The reference with Adam's ``_foreach`` fallback (torch builds without ``_fused_adam_``)."""
     cfg = DDPGConfig(hidden_sizes=(16, 8), critic_weight_decay=0.01, tau=0.1, gamma=0.9)
-    torch.manual_seed(0)
-    fused = Learner(cfg, 5, 1)
-    auto = Learner(cfg, 5, 1)
-    auto.load_tensors({k: v.numpy().copy() for k, v in fused.tensors().items()}, "test")
-    auto.manual = False
-    fused.actor_opt._fused = fused.critic_opt._fused = False  # the _foreach fallback
-    fused.use_numba = False  # (the compiled update has its own Adam)
+    comp, ref = _pair(cfg, 5)
+    ref.actor_opt._fused = ref.critic_opt._fused = False
     for k in range(3):
-        fused.update(batch(seed=k))
-        auto.update(batch(seed=k))
-    for (k, v), w in zip(fused.tensors().items(), auto.tensors().values()):
-        torch.testing.assert_close(v, w, rtol=1e-4, atol=1e-6, msg=k)
+        comp.update(batch(seed=k))
+        ref.update(batch(seed=k))
+    _tensors_close(comp, ref)
 
 
 def _mirror_of(x: torch.Tensor) -> torch.Tensor:
@@ -284,22 +289,27 @@ def _mirror_of(x: torch.Tensor) -> torch.Tensor:
     return x[:, list(perm)] * torch.tensor(sign)
 
 
-def test_mirror_actor_update_matches_autograd_and_stays_equivariant():
-    """With ``mirror_actor`` the hand-written update (the actor's MLP on [s; M s]) gives the
-    autograd update's numbers, CAPS terms included, and after the updates μ(M s) = −μ(s)."""
+@pytest.mark.parametrize("compiled", [pytest.param(True, marks=needs_compiled), False])
+def test_mirror_actor_stays_equivariant_after_updates(compiled):
+    """With ``mirror_actor`` and the CAPS terms, after updates (of either path) μ(M s) = −μ(s)
+    for the actor and its target, and the NumPy acting path is the same function."""
     cfg = DDPGConfig(hidden_sizes=(16, 8), smooth_temporal=0.3, smooth_spatial=0.7, smooth_sigma_range=0.5,
                      mirror_actor=True, tau=0.1)
-    manual = _updates_match_autograd(cfg)
-    assert not manual.fast
+    torch.manual_seed(0)
+    lrn = Learner(cfg, OBS_DIM, 1)
+    lrn.compiled = compiled
+    before = lrn.flat.clone()
+    for k in range(4):
+        lrn.update(batch(D=OBS_DIM, seed=k))
+    assert not torch.equal(before, lrn.flat)
     s = batch(D=OBS_DIM, seed=9)[0]
     with torch.no_grad():
-        u, u_m = manual.actor.unit(s), manual.actor.unit(_mirror_of(s))
+        u, u_m = lrn.actor.unit(s), lrn.actor.unit(_mirror_of(s))
         torch.testing.assert_close(u_m, -u, rtol=0, atol=1e-6)
         assert u.abs().max() > 1e-4  # not trivially zero
         # the target actor is mirrored too (it gives the TD target its μ'(s'))
-        torch.testing.assert_close(manual.actor_target.unit(_mirror_of(s)), -manual.actor_target.unit(s), rtol=0, atol=1e-6)
-    # the NumPy acting path is the same function
-    np.testing.assert_allclose(manual.act(s.numpy()), u.numpy(), rtol=1e-5, atol=1e-7)
+        torch.testing.assert_close(lrn.actor_target.unit(_mirror_of(s)), -lrn.actor_target.unit(s), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(lrn.act(s.numpy()), u.numpy(), rtol=1e-5, atol=1e-7)
 
 
 def test_mirror_actor_steers_exactly_zero_on_a_symmetric_state():
@@ -327,83 +337,49 @@ def test_mirror_actor_needs_the_torcs_sensors_and_one_action():
         Learner(DDPGConfig(hidden_sizes=(4,), mirror_actor=True), OBS_DIM, 2)
 
 
-def _tensors_close(x: Learner, y: Learner, rtol=1e-4, atol=1e-6) -> None:
-    for (k, v), w in zip(x.tensors().items(), y.tensors().values()):
-        torch.testing.assert_close(v, w, rtol=rtol, atol=atol, msg=k)
-
-
-@needs_compiled
-@pytest.mark.parametrize("hidden,act_dim,activation,clip,wd", [((16, 8), 1, "relu", 0.0, 0.01), ((12,), 1, "relu", 0.0, 0.0),
-                                                               ((16, 8, 8), 2, "relu", 0.05, 0.0),
-                                                               ((16, 8), 2, "tanh", 0.0, 0.01),
-                                                               ((16, 8), 1, "tanh", 0.05, 0.0)])
-def test_compiled_update_matches_torch_fused_path(hidden, act_dim, activation, clip, wd):
-    """The compiled update (``_numba_update``) and the torch fused path: the same gradients from
-    the same weights, and the same weights, targets and Adam state after several updates, through
-    ``update`` and ``update_sampled`` (several batches per call)."""
-    cfg = DDPGConfig(hidden_sizes=hidden, activation=activation, critic_weight_decay=wd, tau=0.1, gamma=0.9,
-                     grad_clip=clip, actor_lr=1e-3)
-    buf, _ = _buffer(A=act_dim)
-    torch.manual_seed(0)
-    comp, ref = Learner(cfg, 5, act_dim), Learner(cfg, 5, act_dim)
-    ref.load_tensors({k: v.numpy().copy() for k, v in comp.tensors().items()}, "test")
-    ref.use_numba = False
-    assert comp.use_numba and comp.fast
-    g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
-    comp.update_sampled(buf, g1, 64)
-    ref.update_sampled(buf, g2, 64)
-    # both leave the gradients of the update in _grad (the critic's divided by B/2, as Adam saw it)
-    torch.testing.assert_close(comp._grad, ref._grad, rtol=1e-4, atol=1e-7)
-    assert comp._grad.abs().max() > 0
-    _tensors_close(comp, ref)
-    for k in range(3):
-        b = buf.sample(64, torch.Generator().manual_seed(10 + k))
-        kept = [t.clone() for t in b]
-        comp.update(b)
-        ref.update(b)
-        assert all(torch.equal(t, u) for t, u in zip(b, kept))  # the batch is not modified
-    comp.update_sampled(buf, g1, 64, count=4)
-    ref.update_sampled(buf, g2, 64, count=4)
-    assert float(comp.actor_opt.steps[0]) == float(comp.critic_opt.steps[0]) == 8
-    _tensors_close(comp, ref)
-    assert not torch.equal(comp.flat[0], comp.flat[1])  # the targets trail the online networks
-
-
 _SEEDED_RUN = textwrap.dedent("""
-    import hashlib, numpy as np, torch
+    import hashlib, sys, numpy as np, torch
     from comfort_irl.agents.ddpg import DDPGConfig
     from comfort_irl.agents.learner import Learner
     from comfort_irl.agents.replay import ReplayBuffer
     torch.set_num_threads(1)
-    torch.manual_seed(0)
-    rng = np.random.default_rng(0)
     n, D = 2000, 31
-    buf = ReplayBuffer(n, D, 1)
-    buf.add(rng.standard_normal((n, D)), rng.uniform(-1, 1, (n, 1)), rng.standard_normal(n),
-            rng.standard_normal((n, D)), (rng.random(n) < 0.05).astype(np.float32))
-    lrn = Learner(DDPGConfig(), D, 1)  # the default 64x64 networks, batch 256
-    gen = torch.Generator().manual_seed(1)
-    for count in (1, 4, 1, 2):
-        lrn.update_sampled(buf, gen, 256, count)
-    h = hashlib.sha256()
-    for k, v in lrn.tensors().items():
-        h.update(k.encode() + v.numpy().tobytes())
-    print(lrn.use_numba, h.hexdigest())
+    out = []
+    for terms in ({}, dict(smooth_temporal=300.0, smooth_spatial=1000.0, smooth_sigma_range=1.0, mirror_actor=True)):
+        torch.manual_seed(0)
+        rng = np.random.default_rng(0)
+        buf = ReplayBuffer(n, D, 1)
+        buf.add(rng.standard_normal((n, D)), rng.uniform(-1, 1, (n, 1)), rng.standard_normal(n),
+                rng.standard_normal((n, D)), (rng.random(n) < 0.05).astype(np.float32))
+        lrn = Learner(DDPGConfig(**terms), D, 1)  # the default 64x64 networks, batch 256
+        gen = torch.Generator().manual_seed(1)
+        for count in (1, 4, 1, 2):
+            lrn.update_sampled(buf, gen, 256, count)
+        h = hashlib.sha256()
+        for k, v in lrn.tensors().items():
+            h.update(k.encode() + v.numpy().tobytes())
+        out += [str(lrn.compiled), h.hexdigest()]
+    print(*out)
 """)
 
 
 def test_seeded_runs_give_bit_identical_weights():
     """Two processes with the same seed end with the same bits in every weight, target and
-    Adam state (the compiled update where available)."""
-    out = [subprocess.run([sys.executable, "-c", _SEEDED_RUN], capture_output=True, text=True, check=True).stdout
+    Adam state, plain and with the shaped stage's CAPS terms and mirror (the compiled update
+    where available)."""
+    env = {k: v for k, v in os.environ.items() if k != "COMFORT_IRL_COMPILED_UPDATE"}
+    out = [subprocess.run([sys.executable, "-c", _SEEDED_RUN], capture_output=True, text=True, check=True, env=env).stdout
            for _ in range(2)]
-    assert out[0] == out[1] and out[0].split()[0] == str(_numba_update.available())
+    words = out[0].split()
+    assert out[0] == out[1] and words[0] == words[2] == str(_numba_update.available())
+    assert words[1] != words[3]
 
 
 @needs_compiled
 def test_compiled_hidden_tanh_is_float32_accurate():
-    """The compiled update's vectorisable tanh (hidden layers of tanh networks): within 8 ulp of
-    float64 tanh, never beyond ±1, odd, and the identity for tiny inputs."""
+    """The compiled update's vectorisable tanh (hidden layers of tanh networks, the actor's
+    output on a stacked batch): within 8 ulp of float64 tanh, never beyond ±1, odd, and the
+    identity for tiny inputs."""
     pos = np.concatenate([np.linspace(0, 12, 400_001), np.geomspace(1e-9, 12, 100_000)]).astype(np.float32)
 
     def tanh(x):

@@ -1,39 +1,23 @@
-"""DDPG's gradient update, written for small MLPs on one CPU thread.
+"""DDPG's gradient update, in two implementations of the same arithmetic.
 
-Updates are the bottleneck of DDPG here (SPEC, "Notes that save time"). For MLPs this small
-the cost is per-operation overhead, not arithmetic: autograd's graph bookkeeping and
-``torch.optim.Adam.step``'s Python wrapper (profiled: ~0.4 ms per step, of which the fused
-kernel is 17 µs). So for ReLU and tanh MLPs the forward and backward passes are written out
-(``addmm``/``mm`` per layer, the activation derivative from the saved activations), and Adam is
-one fused kernel call per network. ELU/SELU fall back to autograd.
-``tests/agents/test_learner.py`` checks the hand-written gradients against autograd.
+The update is Lillicrap et al.'s: critic on the TD target y = r + γ (1 − done) Q'(s', μ'(s'));
+actor on −mean Q(s, μ(s)) with the freshly updated critic, plus the CAPS smoothness terms
+(Mysore et al. 2021) λ_T mean‖μ(s) − μ(s')‖² and λ_S mean‖μ(s) − μ(s + σε)‖², ε ~ N(0, 1)
+drawn from torch's global generator (so ``torch.manual_seed`` and a checkpoint's
+``rng.torch_global`` govern it); soft target updates θ' ← θ' + τ (θ − θ').
 
-Without the CAPS smoothness terms the update takes a fused path (``Learner._update_fast``) that
-cuts the operation count further (~50 tensor calls per update, all into preallocated buffers):
-weights live in one (2, P) tensor, online row and target row, so each (online, target) layer
-pair is one ``baddbmm`` over strided views of the sampled replay rows, the soft update is one
-``lerp_`` and each Adam step one fused call on a contiguous slice; the actor's forward on s rides
-along with the target actor's on s' (same weights as when the actor loss needs it); the critic
-never sees a ``torch.cat`` (μ'(s') and later μ(s) are written into the batch rows beside s' and
-s); all batches of a vector step come from one draw.
-
-Where torch links a usable BLAS ``sgemm_`` (MKL in the x86-64 wheels) the fused path runs as one
-compiled Numba call instead (``_numba_update``: the same update, its products through that same
-BLAS, everything else in vectorised loops, on the same memory; ~1.7x the updates per CPU-second
-of the torch fused path at 64x64 networks and batch 256). ``Learner.use_numba`` chooses (default:
-``_numba_update.enabled()``); the torch fused path stays as the fallback and the reference its
-tests compare with.
+* ``_update_autograd``: the reference, plain torch modules and autograd; it also serves ELU/SELU
+  networks, torch builds without a usable BLAS ``sgemm_`` and COMFORT_IRL_COMPILED_UPDATE=0.
+* the compiled update (``_numba_update``): the whole update — forward and backward passes, both
+  Adam steps, the soft update — as one Numba call on the memory of ``Learner.flat``, the Adam
+  states and the sampled replay rows, for ReLU and tanh MLPs, CAPS terms and mirror actor
+  included. ``tests/agents/test_learner.py`` checks it against the reference.
 
 Updates run with denormal floats flushed to zero (``torch.set_flush_denormal``), switched off
 again afterwards (torch's default), so the simulator and the rest never see the flag: Adam's
 first moments of gradients that stay zero (inactive ReLU units) decay by β₁ per step into the
-denormal range, where every multiply takes a slow microcode path (measured: the critic's Adam
-step 56 µs instead of 14 µs, the whole update 12 % slower). Values below 1.2e-38 becoming 0
-changes nothing the weights can resolve.
-
-The update is Lillicrap et al.'s: critic on the TD target
-y = r + γ (1 − done) Q'(s', μ'(s')); actor on −mean Q(s, μ(s)) with the freshly updated critic;
-soft target updates θ' ← θ' + τ (θ − θ').
+denormal range, where every multiply takes a slow microcode path. Values below 1.2e-38 becoming
+0 changes nothing the weights can resolve.
 """
 
 from __future__ import annotations
@@ -66,7 +50,7 @@ class Adam:
         self.params = list(params)
         self.lr, self.beta1, self.beta2, self.eps, self.weight_decay = float(lr), betas[0], betas[1], float(eps), float(weight_decay)
         # flat: one contiguous 1-D tensor whose elements are ``params`` in order (each a view of
-        # it); then the state is flat too and ``step_flat`` updates everything in one kernel call
+        # it); then the state is flat too (``flat_exp_avg``/``_sq``), which the compiled update steps
         self.flat = flat
         if flat is not None:
             off = 0
@@ -87,24 +71,6 @@ class Adam:
         self._step = torch.zeros((), dtype=torch.float32)
         self.steps = [self._step] * len(self.params)
         self._fused = hasattr(torch, "_fused_adam_")
-
-    def step_flat(self, grad: torch.Tensor, count: bool = True, grad_scale: torch.Tensor | None = None) -> None:
-        """One step given the gradient of the whole ``flat`` tensor (same numbers as ``step``).
-        ``count=False``: the caller has already incremented the step counter (``_step``).
-        ``grad_scale``: the gradient is ``grad / grad_scale`` (the fused kernel divides before
-        anything else; ``grad`` may be overwritten)."""
-        if not self._fused:
-            if grad_scale is not None:
-                grad = grad / grad_scale
-            if not count:
-                self._step.sub_(1.0)  # step() increments it again
-            self.step(_views(grad, self.params))
-            return
-        if count:
-            self._step.add_(1.0)
-        torch._fused_adam_([self.flat], [grad], [self.flat_exp_avg], [self.flat_exp_avg_sq], [], [self._step],
-                           lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=self.weight_decay,
-                           eps=self.eps, amsgrad=False, maximize=False, grad_scale=grad_scale, found_inf=None)
 
     def step(self, grads: list[torch.Tensor]) -> None:
         self._step.add_(1.0)
@@ -168,53 +134,6 @@ def _views(flat: torch.Tensor, like: list[torch.Tensor]) -> list[torch.Tensor]:
     return out
 
 
-class _MLPView:
-    """The Linear layers of an ``nn.Sequential`` MLP with a hand-written forward and backward."""
-
-    def __init__(self, seq: nn.Sequential, activation: str):
-        lin = [m for m in seq if isinstance(m, nn.Linear)]
-        self.W = [m.weight for m in lin]
-        self.b = [m.bias for m in lin]
-        self.activation = activation
-        self.params = [t for pair in zip(self.W, self.b) for t in pair]  # W0, b0, W1, b1, ...
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """Output (no final activation) and the inputs of every layer (for backward)."""
-        ins = []
-        h = x
-        last = len(self.W) - 1
-        for i, (W, b) in enumerate(zip(self.W, self.b)):
-            ins.append(h)
-            z = torch.addmm(b, h, W.t())
-            if i < last:
-                h = torch.relu(z) if self.activation == "relu" else torch.tanh(z)
-            else:
-                h = z
-        return h, ins
-
-    def backward(self, g: torch.Tensor, ins: list[torch.Tensor], weight_grads: bool = True,
-                 input_cols: slice | None = None) -> tuple[list[torch.Tensor], torch.Tensor | None]:
-        """Gradients [gW0, gb0, gW1, gb1, ...] (if ``weight_grads``) and, if ``input_cols`` is
-        given, the gradient with respect to those input columns."""
-        n = len(self.W)
-        grads: list[torch.Tensor] = [None] * (2 * n)  # type: ignore[list-item]
-        g_in = None
-        for i in range(n - 1, -1, -1):
-            h_in = ins[i]
-            if weight_grads:
-                grads[2 * i] = g.t().mm(h_in)
-                grads[2 * i + 1] = g.sum(0)
-            if i > 0:
-                g = g.mm(self.W[i])
-                if self.activation == "relu":
-                    g = torch.ops.aten.threshold_backward(g, h_in, 0.0)
-                else:
-                    g = g * (1.0 - h_in * h_in)
-            elif input_cols is not None:
-                g_in = g.mm(self.W[0][:, input_cols])
-        return grads, g_in
-
-
 def _spatial_sigma(cfg, obs_dim: int) -> float | torch.Tensor:
     """σ of the spatial-smoothness perturbation: ``smooth_sigma`` on every feature, or, with
     ``smooth_sigma_range`` > 0, a per-feature vector with that σ on the 19 range finders."""
@@ -231,31 +150,6 @@ def _spatial_sigma(cfg, obs_dim: int) -> float | torch.Tensor:
     return sigma
 
 
-class _MirroredView:
-    """The ``_MLPView`` of an ``Actor`` with a mirror, made equivariant like the actor: the
-    forward pass runs the MLP once on the stacked batch [s; M s] and returns
-    ½ (f(s) + act_sign · f(M s)); the backward pass sends ½ g and ½ act_sign · g back down the two
-    halves, so the weight gradients are the sum over both."""
-
-    def __init__(self, view: _MLPView, actor: Actor):
-        self.view = view
-        self.params = view.params
-        self.mirror_obs = actor.mirror_obs
-        self.half_act_sign = 0.5 * actor.mirror_act_sign
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        B = x.shape[0]
-        both = torch.cat([x, self.mirror_obs(x)], 0)
-        out, ins = self.view.forward(both)
-        return torch.addcmul(out[:B] * 0.5, out[B:], self.half_act_sign), ins
-
-    def backward(self, g: torch.Tensor, ins: list[torch.Tensor], weight_grads: bool = True,
-                 input_cols: slice | None = None) -> tuple[list[torch.Tensor], torch.Tensor | None]:
-        if input_cols is not None:
-            raise NotImplementedError("_MirroredView.backward: input gradients are not needed for the actor")
-        return self.view.backward(torch.cat([g * 0.5, g * self.half_act_sign], 0), ins, weight_grads)
-
-
 def _actor_mirror(cfg, obs_dim: int, act_dim: int):
     """The actor's mirror (``DDPGConfig.mirror_actor``): the sensors' left-right mirror and a
     sign flip of the one steering action; None when off."""
@@ -270,56 +164,17 @@ def _actor_mirror(cfg, obs_dim: int, act_dim: int):
     return perm, sign, (-1.0,)
 
 
-class _Workspace:
-    """The batch tensor and every intermediate of ``Learner._update_fast`` for batch size B,
-    allocated once, with the views the update reads (so it allocates nothing)."""
-
-    def __init__(self, lrn: "Learner", B: int, rows: torch.Tensor | None = None):
-        D, A, c = lrn.obs_dim, lrn.act_dim, lrn._cols
-        self.B = B
-        W = lrn.row_width
-        self.rows = rows = torch.zeros((B, W)) if rows is None else rows
-        assert rows.shape == (B, W) and rows.is_contiguous()
-        so = rows.storage_offset()
-        self.r = rows[:, c["r"]:c["r"] + 1]
-        self.not_done = rows[:, c["nd"]:c["nd"] + 1]
-        self.slot = rows[:, c["slot"]:c["slot"] + A]
-        self.u = rows[:, D:D + A]  # the action columns, overwritten by μ(s) for the actor loss
-        self.su = rows[:, :D + A]
-        a_sizes = [W_.shape[1] for W_, _ in lrn._a_pair]  # Wᵀ pairs: (2, in, out)
-        c_sizes = [W_.shape[1] for W_, _ in lrn._c_pair]
-        a_out = [W_.shape[2] for W_, _ in lrn._a_pair]
-        c_out = [W_.shape[2] for W_, _ in lrn._c_pair]
-        self.a_out = [torch.zeros((2, B, k)) for k in a_out]
-        self.c_out = [torch.zeros((2, B, k)) for k in c_out]
-        self.a_in = [rows.as_strided((2, B, D), (c["s2"], W, 1), so)] + self.a_out[:-1]
-        self.c_in = [rows.as_strided((2, B, D + A), (c["s2"], W, 1), so)] + self.c_out[:-1]
-        self.a_in0 = [x[0] for x in self.a_in]
-        self.c_in0 = [x[0] for x in self.c_in]
-        assert a_sizes[0] == D and c_sizes[0] == D + A
-        self.pre = self.a_out[-1].unbind(0)  # (online, target) pre-tanh actor outputs
-        self.q = self.c_out[-1].unbind(0)  # Q(s, a), Q'(s', μ'(s'))
-        self.last_w = lrn._c_W[-1].expand(B, -1)  # dQ/d(last hidden) per row (a view: stays current)
-        self.half_b = torch.tensor(B / 2.0)
-        self.y = torch.zeros((B, 1))
-        self.c_g = [torch.zeros((B, k)) for k in c_out]  # dL/d(output of layer i)
-        self.a_g = [torch.zeros((B, k)) for k in a_out]
-        self.c_g_t = [g.t() for g in self.c_g]
-        self.a_g_t = [g.t() for g in self.a_g]
-        self.s_h = [torch.zeros((B, k)) for k in c_out[:-1]]  # critic hidden on (s, μ(s))
-        self.s_g = [torch.zeros((B, k)) for k in c_out[:-1]]
-        self.tanh_grad = torch.zeros((B, A))
-        self.neg_inv_b = torch.tensor(-1.0 / B)
-
-
 class Learner:
     """Actor, critic, their targets and optimisers, and one DDPG update per ``update`` call.
 
     Storage: every weight and bias lives in one (2, P) tensor ``flat``, row 0 the online
     networks (actor then critic, each layer's weight then bias), row 1 their targets in the
-    same places; the modules' parameters are views of it. So a soft target update is one
-    ``lerp_``, each Adam step one fused call on a contiguous slice, and each layer's
-    (online, target) weight pair is a (2, out, in) view that one ``baddbmm`` applies to two inputs.
+    same places; the modules' parameters are views of it, and so are the Adam states' of theirs
+    (``Adam(flat=...)``). So a soft target update is one ``lerp_``, and the compiled update works
+    on NumPy views of the same memory.
+
+    ``compiled``: whether updates take the compiled path (ReLU/tanh networks and
+    ``_numba_update.enabled()``); False takes the autograd reference.
     """
 
     def __init__(self, cfg, obs_dim: int, act_dim: int):
@@ -335,95 +190,50 @@ class Learner:
         self.critic_target.load_state_dict(self.critic.state_dict())
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
             p.requires_grad_(False)
-        self.manual = cfg.activation in ("relu", "tanh")
-        self._pair_views = self._make_flat()
-        self.actor_view = _MLPView(self.actor.net, cfg.activation)
-        self.critic_view = _MLPView(self.critic.net, cfg.activation)
-        self.actor_t_view = _MLPView(self.actor_target.net, cfg.activation)
-        self._mirror_np = None  # the actor's mirror for ``act``: (perm, obs_sign, ½ act_sign) as arrays
-        if mirror is not None:
-            self.actor_view = _MirroredView(self.actor_view, self.actor)
-            self.actor_t_view = _MirroredView(self.actor_t_view, self.actor_target)
-            a = self.actor
-            self._mirror_np = (a.mirror_perm.numpy(), a.mirror_obs_sign.numpy(), 0.5 * a.mirror_act_sign.numpy())
-        self.critic_t_view = _MLPView(self.critic_target.net, cfg.activation)
-        n_actor = sum(p.numel() for p in self.actor_view.params)
-        self.actor_opt = Adam(self.actor_view.params, cfg.actor_lr, flat=self.flat[0, :n_actor])
-        self.critic_opt = Adam(self.critic_view.params, cfg.critic_lr, weight_decay=cfg.critic_weight_decay,
+        self._make_flat()
+        actor_params, critic_params = list(self.actor.parameters()), list(self.critic.parameters())
+        n_actor = sum(p.numel() for p in actor_params)
+        self.actor_opt = Adam(actor_params, cfg.actor_lr, flat=self.flat[0, :n_actor])
+        self.critic_opt = Adam(critic_params, cfg.critic_lr, weight_decay=cfg.critic_weight_decay,
                                flat=self.flat[0, n_actor:])
         self.spatial_sigma = _spatial_sigma(cfg, obs_dim)
-        self._setup_fast(n_actor)
-        self._steps = [self.critic_opt._step, self.actor_opt._step]
-        # the fused path as one compiled call (_numba_update) where torch's BLAS is reachable;
-        # False: the torch fused path (the same update). COMFORT_IRL_COMPILED_UPDATE=0 turns it off.
-        self.use_numba = self.manual and _nbu.enabled()
+        # the replay buffer's row layout: [s | a | r | s' | slot | 1 - done]
+        self._cols = row_columns(obs_dim, act_dim)
+        self.row_width = self._cols["width"]
+        self._relu = cfg.activation == "relu"
+        lin = [m for m in self.actor.net if isinstance(m, nn.Linear)]
+        self._a_np = [(m.weight.detach().t().numpy(), m.bias.detach().numpy()) for m in lin]  # views of flat
+        self._mirror_np = None  # the actor's mirror for ``act``: (perm, obs_sign, ½ act_sign) as arrays
+        if mirror is not None:
+            a = self.actor
+            self._mirror_np = (a.mirror_perm.numpy(), a.mirror_obs_sign.numpy(), 0.5 * a.mirror_act_sign.numpy())
+        self._grad = torch.zeros(self.flat.shape[1])  # the compiled update's gradients, laid out as flat
+        self.compiled = cfg.activation in ("relu", "tanh") and _nbu.enabled()
         self._nb_spaces: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._nb_rows: dict[int, np.ndarray] = {}
         self._nb_multi: dict[tuple[int, int], torch.Tensor] = {}
-        if self.fast and self.use_numba:  # compile (or load from Numba's cache) now, in the setup
+        self._nb_noise: dict[int, torch.Tensor] = {}
+        if self.compiled:  # compile (or load from Numba's cache) now, in the setup
             meta, ws = self._nb_spaces[cfg.batch_size] = self._numba_workspace(cfg.batch_size)
-            _nbu.fused_updates(*self._nb_args, np.zeros(0, np.float32), 0, ws, meta, self._nb_hp)
+            _nbu.fused_updates(*self._nb_args, np.zeros(0, np.float32), 0, ws, meta, self._nb_hp, self._nb_vec,
+                               np.zeros(0, np.float32))
 
-    def _make_flat(self) -> list[list[tuple[torch.Tensor, torch.Tensor]]]:
-        """Move every parameter into ``self.flat`` (values unchanged); return, per network
-        (actor, critic), the (2, out, in) weight and (2, 1, out) bias pair views per layer."""
+    def _make_flat(self) -> None:
+        """Move every parameter into ``self.flat`` (values unchanged): online networks in row 0,
+        targets in row 1, actor then critic, each layer's weight then bias."""
         nets = ((self.actor, self.actor_target), (self.critic, self.critic_target))
-        linears = lambda m: [l for l in m.net if isinstance(l, nn.Linear)]  # noqa: E731
         total = sum(p.numel() for net, _ in nets for p in net.parameters())
         self.flat = torch.zeros((2, total), dtype=torch.float32)
-        pairs: list[list[tuple[torch.Tensor, torch.Tensor]]] = []
         off = 0
         with torch.no_grad():
             for online, target in nets:
-                layers = []
-                for lo, lt in zip(linears(online), linears(target)):
-                    views = []
-                    for name in ("weight", "bias"):
-                        po, pt = getattr(lo, name), getattr(lt, name)
-                        k = po.numel()
-                        self.flat[0, off:off + k].copy_(po.reshape(-1))
-                        self.flat[1, off:off + k].copy_(pt.reshape(-1))
-                        po.data = self.flat[0, off:off + k].view(po.shape)
-                        pt.data = self.flat[1, off:off + k].view(pt.shape)
-                        views.append(self.flat[:, off:off + k].unflatten(1, tuple(po.shape)))
-                        off += k
-                    layers.append((views[0], views[1].unsqueeze(1)))
-                pairs.append(layers)
-        return pairs
-
-    def _setup_fast(self, n_actor: int) -> None:
-        """Views and buffers of the fused update (``_update_fast``), made once: they stay valid
-        because ``flat`` is only ever written in place."""
-        D, A = self.obs_dim, self.act_dim
-        # the replay buffer's row layout: [s | a | r | s' | slot | 1 - done]
-        self._cols = row_columns(D, A)
-        self.row_width = self._cols["width"]
-        (a_pairs, c_pairs) = self._pair_views
-        self._a_pair = [(W.transpose(1, 2), b) for W, b in a_pairs]  # baddbmm(b, x, Wᵀ)
-        self._c_pair = [(W.transpose(1, 2), b) for W, b in c_pairs]
-        # online weights as views of flat (plain tensors: no autograd bookkeeping, usable with out=)
-        self._a_W = [W[0] for W, _ in a_pairs]
-        self._a_Wt_b = [(W[0].t(), b[0, 0]) for W, b in a_pairs]
-        self._c_W = [W[0] for W, _ in c_pairs]
-        self._c_Wt_b = [(W[0].t(), b[0, 0]) for W, b in c_pairs]
-        self._c_W0a = c_pairs[0][0][0][:, D:]  # first critic layer, action columns (H, A)
-        self._a_np = [(Wt.numpy(), b.numpy()) for Wt, b in self._a_Wt_b]  # the same memory
-        self._grad = torch.zeros(self.flat.shape[1])  # actor then critic, as in flat
-        self._grad_a = self._grad[:n_actor]
-        self._grad_c = self._grad[n_actor:]
-        self._ga = _views(self._grad_a, self.actor_view.params)
-        self._gc = _views(self._grad_c, self.critic_view.params)
-        self._ws: dict[int, _Workspace] = {}
-        self._multi: dict[tuple[int, int], tuple[torch.Tensor, list[_Workspace]]] = {}
-        self._one = torch.ones(())
-        self._relu = self.cfg.activation == "relu"
-        self._act_ = torch.relu_ if self._relu else torch.tanh_
-
-    @property
-    def fast(self) -> bool:
-        """Whether ``update`` takes the fused path (ReLU/tanh, no CAPS smoothness terms, no mirror)."""
-        return (self.manual and self.cfg.smooth_temporal == 0 and self.cfg.smooth_spatial == 0
-                and self.actor.mirror is None)
+                for po, pt in zip(online.parameters(), target.parameters()):
+                    k = po.numel()
+                    self.flat[0, off:off + k].copy_(po.reshape(-1))
+                    self.flat[1, off:off + k].copy_(pt.reshape(-1))
+                    po.data = self.flat[0, off:off + k].view(po.shape)
+                    pt.data = self.flat[1, off:off + k].view(pt.shape)
+                    off += k
 
     # -- acting
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -451,40 +261,33 @@ class Learner:
 
     # -- the update
     def update(self, batch) -> None:
-        """One DDPG update on ``batch`` = (s, a, r, s', done) tensors (not modified)."""
+        """One DDPG update on ``batch`` = (s, a, r, s', done) tensors (not modified), then the
+        soft target update."""
+        if not self.compiled:
+            with _denormals_flushed():
+                self._update_autograd(batch)
+            self.soft_update()
+            return
+        s, a, r, s2, d = batch
+        B = s.shape[0]
+        rows = self._numba_rows(B, 1)
+        D, A, c = self.obs_dim, self.act_dim, self._cols
+        rows[:, :D].copy_(s)
+        rows[:, D:D + A].copy_(a)
+        rows[:, c["r"]:c["r"] + 1].copy_(r)
+        rows[:, c["s2"]:c["s2"] + D].copy_(s2)
+        rows[:, c["nd"]:c["nd"] + 1].copy_(1.0 - d)
         with _denormals_flushed():
-            self._update(batch)
-
-    def _update(self, batch) -> None:
-        if self.fast:
-            s, a, r, s2, d = batch
-            B = s.shape[0]
-            rows = self._numba_rows(B, 1) if self.use_numba else self._workspace(B).rows
-            D, A, c = self.obs_dim, self.act_dim, self._cols
-            rows[:, :D].copy_(s)
-            rows[:, D:D + A].copy_(a)
-            rows[:, c["r"]:c["r"] + 1].copy_(r)
-            rows[:, c["s2"]:c["s2"] + D].copy_(s2)
-            rows[:, c["nd"]:c["nd"] + 1].copy_(1.0 - d)
-            if self.use_numba:
-                self._update_numba(rows, B, 1)  # soft update included
-                return
-            self._update_fast(self._ws[B])
-        elif self.manual:
-            with torch.no_grad():
-                self._update_manual(batch)
-        else:
-            self._update_autograd(batch)
-        self.soft_update()
+            self._update_numba(rows, B, 1)
 
     def update_sampled(self, buffer, generator: torch.Generator, batch_size: int, count: int = 1) -> None:
         """``count`` DDPG updates, one after the other, each on a batch drawn from ``buffer`` (a
         ``replay.ReplayBuffer``): the same draws and the same updates as ``count`` calls of
-        ``update(buffer.sample(batch_size, generator))``. On the fused path the rows of all
+        ``update(buffer.sample(batch_size, generator))``. On the compiled path the rows of all
         ``count`` batches are drawn with one ``randint`` (torch draws a long index vector
         element by element from the generator, so it equals ``count`` short ones in a row; a
-        test checks this) and one ``index_select``, straight into the learner's batch tensors."""
-        if not self.fast:
+        test checks this) and one ``index_select``, straight into the learner's batch rows."""
+        if not self.compiled:
             for _ in range(count):
                 self.update(buffer.sample(batch_size, generator))
             return
@@ -492,36 +295,37 @@ class Learner:
             return
         if buffer.row_width != self.row_width or buffer.slot_col != self._cols["slot"]:
             raise ValueError("Learner.update_sampled: the buffer's row layout is not the learner's")
-        key = (batch_size, count)
-        if self.use_numba:
-            rows = self._numba_rows(batch_size, count)
-            buffer.sample_rows(count * batch_size, generator, out=rows)
-            with _denormals_flushed():
-                self._update_numba(rows, batch_size, count)
-            return
-        if key not in self._multi:
-            rows = torch.zeros((count * batch_size, self.row_width))
-            self._multi[key] = (rows, [_Workspace(self, batch_size, rows[k * batch_size:(k + 1) * batch_size])
-                                       for k in range(count)])
-        rows, spaces = self._multi[key]
+        rows = self._numba_rows(batch_size, count)
         buffer.sample_rows(count * batch_size, generator, out=rows)
         with _denormals_flushed():
-            for ws in spaces:
-                self._update_fast(ws)
-                self.soft_update()
+            self._update_numba(rows, batch_size, count)
 
     def _update_numba(self, rows: torch.Tensor, B: int, count: int) -> None:
-        """``count`` fused updates with soft updates (``_numba_update.fused_updates``) on the
+        """``count`` updates with soft updates (``_numba_update.fused_updates``) on the
         consecutive B-row batches of ``rows`` (a contiguous tensor kept by the caller: its NumPy
-        view is cached by address)."""
+        view is cached by address). The spatial term's ε of each update is drawn here, from
+        torch's global generator, in the order and shape of the reference's ``randn_like(s)``."""
         space = self._nb_spaces.get(B)
         if space is None:
             space = self._nb_spaces[B] = self._numba_workspace(B)
         rows_np = self._nb_rows.get(rows.data_ptr())
         if rows_np is None or rows_np.shape[0] != rows.numel():
             rows_np = self._nb_rows[rows.data_ptr()] = rows.numpy().reshape(-1)
+        noise = self._numba_noise(B, count)
         meta, ws = space
-        _nbu.fused_updates(*self._nb_args, rows_np, count, ws, meta, self._nb_hp)
+        _nbu.fused_updates(*self._nb_args, rows_np, count, ws, meta, self._nb_hp, self._nb_vec, noise)
+
+    def _numba_noise(self, B: int, count: int) -> np.ndarray:
+        """N(0, 1) draws for ``count`` updates' spatial terms, (B, D) each (empty without the term)."""
+        if self.cfg.smooth_spatial <= 0:
+            return self._nb_vec[:0]
+        n = count * B * self.obs_dim
+        buf = self._nb_noise.get(n)
+        if buf is None:
+            buf = self._nb_noise[n] = torch.zeros((count, B, self.obs_dim))
+        for k in range(count):
+            buf[k].normal_()  # = torch.randn_like(s) of the reference, update by update
+        return buf.numpy().reshape(-1)
 
     def _numba_workspace(self, B: int) -> tuple[np.ndarray, np.ndarray]:
         if not hasattr(self, "_nb_args"):
@@ -532,16 +336,20 @@ class Learner:
             if a.beta1 != c.beta1 or a.beta2 != c.beta2 or a.eps != c.eps or a.weight_decay != 0.0:
                 raise ValueError("Learner: the compiled update assumes the optimisers' default betas/eps")
             self._nb_hp = np.array([cfg.gamma, cfg.tau, a.lr, c.lr, a.beta1, a.beta2, a.eps, c.weight_decay,
-                                    cfg.grad_clip, 1.0 if self._relu else 2.0], dtype=np.float64)
-        sizes = lambda view: [view.W[0].shape[1]] + [W.shape[0] for W in view.W]  # noqa: E731
-        meta, n = _nbu.layout(B, self.obs_dim, self.act_dim, self._cols, sizes(self.actor_view),
-                              sizes(self.critic_view))
-        assert meta[11] == self.flat.shape[1] and meta[10] == self._grad_a.numel()
+                                    cfg.grad_clip, 1.0 if self._relu else 2.0, cfg.smooth_temporal,
+                                    cfg.smooth_spatial], dtype=np.float64)
+            D, A = self.obs_dim, self.act_dim
+            vec = np.zeros(2 * D + A, np.float32)  # spatial σ per feature | mirror obs signs | ½ act signs
+            vec[:D] = self.spatial_sigma.numpy() if torch.is_tensor(self.spatial_sigma) else self.spatial_sigma
+            if self._mirror_np is not None:
+                vec[D:2 * D], vec[2 * D:] = self._mirror_np[1], self._mirror_np[2]
+            self._nb_vec = vec
+        sizes = lambda net: [net[0].in_features] + [m.out_features for m in net if isinstance(m, nn.Linear)]  # noqa: E731
+        perm = None if self._mirror_np is None else self._mirror_np[0]
+        meta, n = _nbu.layout(B, self.obs_dim, self.act_dim, self._cols, sizes(self.actor.net), sizes(self.critic.net),
+                              perm=perm, temporal=self.cfg.smooth_temporal > 0, spatial=self.cfg.smooth_spatial > 0)
+        assert meta[11] == self.flat.shape[1] and meta[10] == self.actor_opt.flat.numel()
         return meta, torch.zeros(max(n, 1)).numpy()  # torch's allocator: 64-byte aligned
-
-    def soft_update(self) -> None:
-        """θ' ← θ' + τ (θ − θ') for all four networks at once."""
-        self.flat[1].lerp_(self.flat[0], self.cfg.tau)
 
     def _numba_rows(self, B: int, count: int) -> torch.Tensor:
         """The compiled path's batch rows for ``count`` batches of B (kept: cached by address)."""
@@ -550,94 +358,9 @@ class Learner:
             rows = self._nb_multi[(B, count)] = torch.zeros((count * B, self.row_width))
         return rows
 
-    def _workspace(self, B: int) -> "_Workspace":
-        ws = self._ws.get(B)
-        if ws is None:
-            ws = self._ws[B] = _Workspace(self, B)
-        return ws
-
-    def _act_grad_(self, g: torch.Tensor, h: torch.Tensor, out: torch.Tensor) -> None:
-        """out ← g · act'(pre-activation), from the activation's output h (out may be g)."""
-        if self._relu:
-            torch.ops.aten.threshold_backward.grad_input(g, h, 0.0, grad_input=out)
-        else:
-            torch.mul(g, torch.addcmul(self._one, h, h, value=-1.0), out=out)
-
-    def _backward(self, gouts: list[torch.Tensor], gouts_t: list[torch.Tensor], ins: list[torch.Tensor],
-                  Ws: list[torch.Tensor], grads: list[torch.Tensor]) -> None:
-        """Weight and bias gradients of an MLP, written into ``grads`` (views of a flat
-        gradient): gouts[-1] holds dL/d(output) on entry, gouts[i] receives dL/d(output of
-        layer i) (gouts_t: their transposes), ins[i] is layer i's input."""
-        for i in range(len(Ws) - 1, -1, -1):
-            torch.mm(gouts_t[i], ins[i], out=grads[2 * i])
-            torch.sum(gouts[i], 0, out=grads[2 * i + 1])
-            if i > 0:
-                torch.mm(gouts[i], Ws[i], out=gouts[i - 1])
-                self._act_grad_(gouts[i - 1], ins[i], gouts[i - 1])
-
-    @staticmethod
-    def _pair_forward(act_, ins: list[torch.Tensor], outs: list[torch.Tensor],
-                      pairs: list[tuple[torch.Tensor, torch.Tensor]]) -> None:
-        """Online and target MLP at once: ins[0] is (2, B, in), row 0 for the online network;
-        layer i reads ins[i] and writes outs[i] (ins[i + 1] is outs[i])."""
-        last = len(pairs) - 1
-        for i, (Wt, b) in enumerate(pairs):
-            torch.baddbmm(b, ins[i], Wt, out=outs[i])
-            if i < last:
-                act_(outs[i])
-
-    def _clip_flat(self, grad: torch.Tensor) -> None:
-        if self.cfg.grad_clip > 0:
-            norm = torch.linalg.vector_norm(grad)
-            grad.mul_(torch.clamp(self.cfg.grad_clip / (norm + 1e-6), max=1.0))
-
-    def _update_fast(self, ws: "_Workspace") -> None:
-        """The update of ``_update_manual`` (no smoothness terms) on the rows ``ws.rows`` in the
-        replay layout, with few tensor operations and no
-        allocations: the online and target networks' forward passes on s and s' are batched
-        (``baddbmm`` on (2, B, ·) strided views of ``rows``: the critic's inputs (s, a) and
-        (s', μ'(s')) are the column windows at 0 and at s' once μ'(s') is written into the slot
-        after s'), and so is the actor's forward on s, which the actor loss needs later with
-        the same (not yet updated) actor weights; the actor loss then reuses ``rows`` with
-        μ(s) written over a, after the critic's backward is done with a. Q of the actor loss is
-        not evaluated, only its gradient. Every intermediate goes into a preallocated buffer
-        (``_Workspace``), gradients into one flat tensor per network, Adam steps once per
-        network. The rows are overwritten (a and the slot)."""
-        act_ = self._act_
-        # actor and actor target on (s, s'), then critic and critic target on ((s, a), (s', μ'(s')))
-        self._pair_forward(act_, ws.a_in, ws.a_out, self._a_pair)
-        torch.tanh(ws.pre[1], out=ws.slot)  # μ'(s') into the slot after s'
-        self._pair_forward(act_, ws.c_in, ws.c_out, self._c_pair)
-        # critic: d mean((q - y)^2) / dq with y = r + γ (1 - done) Q'(s', μ'(s'))
-        torch.addcmul(ws.r, ws.not_done, ws.q[1], value=self.cfg.gamma, out=ws.y)
-        torch.sub(ws.q[0], ws.y, out=ws.c_g[-1])  # (B/2) d mean((q - y)^2) / dq: Adam divides by B/2
-        self._backward(ws.c_g, ws.c_g_t, ws.c_in0, self._c_W, self._gc)
-        torch._foreach_add_(self._steps, 1.0)  # both optimisers' step counters at once
-        if self.cfg.grad_clip > 0:
-            self._grad_c.div_(ws.half_b)
-            self._clip_flat(self._grad_c)
-            self.critic_opt.step_flat(self._grad_c, count=False)
-        else:
-            self.critic_opt.step_flat(self._grad_c, count=False, grad_scale=ws.half_b)
-        # actor: -mean Q(s, μ(s)) with the updated critic, through u = μ(s) = tanh(pre)
-        torch.tanh(ws.pre[0], out=ws.u)  # μ(s) over a
-        h = ws.su
-        for (Wt, b), out in zip(self._c_Wt_b[:-1], ws.s_h):
-            if self._relu:
-                h = torch._addmm_activation(b, h, Wt, out=out)  # relu(addmm) in one call
-            else:
-                h = act_(torch.addmm(b, h, Wt, out=out))
-        # dQ/d(last hidden) is the last weight row; the factor -1/B comes in at the end
-        self._act_grad_(ws.last_w, ws.s_h[-1], ws.s_g[-1])
-        for i in range(len(ws.s_h) - 1, 0, -1):
-            torch.mm(ws.s_g[i], self._c_W[i], out=ws.s_g[i - 1])
-            self._act_grad_(ws.s_g[i - 1], ws.s_h[i - 1], ws.s_g[i - 1])
-        gpre = ws.a_g[-1]
-        torch.mm(ws.s_g[0], self._c_W0a, out=gpre)
-        gpre.mul_(torch.addcmul(ws.neg_inv_b, ws.u, ws.u, value=1.0 / ws.B, out=ws.tanh_grad))  # × -(1 - u²)/B
-        self._backward(ws.a_g, ws.a_g_t, ws.a_in0, self._a_W, self._ga)
-        self._clip_flat(self._grad_a)
-        self.actor_opt.step_flat(self._grad_a, count=False)
+    def soft_update(self) -> None:
+        """θ' ← θ' + τ (θ − θ') for all four networks at once."""
+        self.flat[1].lerp_(self.flat[0], self.cfg.tau)
 
     def _clip(self, grads: list[torch.Tensor]) -> list[torch.Tensor]:
         if self.cfg.grad_clip <= 0:
@@ -645,33 +368,6 @@ class Learner:
         norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
         factor = torch.clamp(self.cfg.grad_clip / (norm + 1e-6), max=1.0)
         return torch._foreach_mul(grads, factor)
-
-    def _update_manual(self, batch) -> None:
-        s, a, r, s2, d = batch
-        cfg, D = self.cfg, self.obs_dim
-        B = s.shape[0]
-        a2 = torch.tanh(self.actor_t_view.forward(s2)[0])
-        q2 = self.critic_t_view.forward(torch.cat([s2, a2], 1))[0]
-        y = torch.addcmul(r, 1.0 - d, q2, value=cfg.gamma)
-        q, ins = self.critic_view.forward(torch.cat([s, a], 1))
-        g = (q - y).mul_(2.0 / B)  # d mean((q - y)^2) / dq
-        grads, _ = self.critic_view.backward(g, ins)
-        self.critic_opt.step(self._clip(grads))
-        pre, a_ins = self.actor_view.forward(s)
-        u = torch.tanh(pre)
-        _, c_ins = self.critic_view.forward(torch.cat([s, u], 1))
-        gq = torch.full((B, 1), -1.0 / B)  # d(-mean Q)/dQ
-        _, gu = self.critic_view.backward(gq, c_ins, weight_grads=False, input_cols=slice(D, None))
-        gpre = gu * (1.0 - u * u)
-        agrads, _ = self.actor_view.backward(gpre, a_ins)
-        for lam, other in self._smoothness_partners(s, s2):
-            # λ·mean‖u − u′‖²: d/du = 2λ(u − u′)/B, and the opposite for u′ (both through tanh)
-            pre_o, o_ins = self.actor_view.forward(other)
-            u_o = torch.tanh(pre_o)
-            g = (u - u_o).mul_(2.0 * lam / B)
-            agrads = torch._foreach_add(agrads, self.actor_view.backward(g * (1.0 - u * u), a_ins)[0])
-            agrads = torch._foreach_add(agrads, self.actor_view.backward(-g * (1.0 - u_o * u_o), o_ins)[0])
-        self.actor_opt.step(self._clip(agrads))
 
     def _smoothness_partners(self, s: torch.Tensor, s2: torch.Tensor) -> list[tuple[float, torch.Tensor]]:
         """The CAPS smoothness terms' partner states: s′ (temporal) and s + σε (spatial)."""
@@ -688,13 +384,13 @@ class Learner:
         with torch.no_grad():
             y = r + cfg.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target.unit(s2))
         critic_loss = torch.nn.functional.mse_loss(self.critic(s, a), y)
-        grads = list(torch.autograd.grad(critic_loss, self.critic_view.params))
+        grads = list(torch.autograd.grad(critic_loss, self.critic_opt.params))
         self.critic_opt.step(self._clip(grads))
         u = self.actor.unit(s)
         actor_loss = -self.critic(s, u).mean()
         for lam, other in self._smoothness_partners(s, s2):
             actor_loss = actor_loss + lam * (u - self.actor.unit(other)).pow(2).sum(1).mean()
-        agrads = list(torch.autograd.grad(actor_loss, self.actor_view.params))
+        agrads = list(torch.autograd.grad(actor_loss, self.actor_opt.params))
         self.actor_opt.step(self._clip(agrads))
 
     # -- checkpoint state
