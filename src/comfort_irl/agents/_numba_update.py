@@ -238,8 +238,18 @@ def layout(B: int, D: int, A: int, cols: dict[str, int], actor_sizes: list[int],
         return off
 
     widest = max(max(actor_sizes[1:]), max(critic_sizes[1:]))
-    target = (block(Bt * widest), block(Bt * widest))
-    grads = (block(Ba * widest), block(Ba * widest))
+    # the gradient of the last hidden layer takes that layer's outputs' block where the next
+    # layer has one output (``_outer_mask_col_sum``); the others alternate between two blocks
+    in_place = {"a": actor_sizes[-1] == 1, "c": critic_sizes[-1] == 1}
+    need = [B * widest, B * widest]
+    for i in range(nA - 1):
+        if not (in_place["a"] and i == nA - 2):
+            need[i % 2] = max(need[i % 2], Ba * widest)
+    # the target passes' outputs live in grads[0] behind the critic's gradients (dead before
+    # either is needed: the critic loss reads Q' before the critic's backward pass)
+    need[0] = max(need[0], (B + 2 * Bt) * widest)
+    grads = (block(need[0]), block(need[1]))
+    target = (grads[0] + B * widest, grads[0] + (B + Bt) * widest)
     p = 0
     for net, sizes, base in (("a", actor_sizes, HEADER), ("c", critic_sizes, HEADER + FIELDS * nA)):
         n = len(sizes) - 1
@@ -249,6 +259,8 @@ def layout(B: int, D: int, A: int, cols: dict[str, int], actor_sizes: list[int],
             row[_IN], row[_OUT], row[_W], row[_B] = k_in, k_out, p, p + k_out * k_in
             p += k_out * k_in + k_out
             row[_HO], row[_HT], row[_G] = block((Ba if net == "a" else B) * k_out), target[i % 2], grads[i % 2]
+            if in_place[net] and i == n - 2:
+                row[_G] = row[_HO]
             if net == "a" and i == n - 1:
                 row[_G] = block(Ba * k_out)
             if net == "c":
@@ -369,12 +381,12 @@ def _mask_col_sum(ws, go, ho, rows_n, n, grad, boff, relu):
 
 
 @_jit
-def _outer_mask_col_sum(ws, gi, go, ho, rows_n, n, w, grad, boff, relu):
-    """For a layer with one output: the (rows_n, n) block at ws[go] ← g w (g the rows_n
-    gradients at ws[gi], w its weight row: a product with K = 1, which the BLAS gives exactly
-    so), then as ``_mask_col_sum``."""
+def _outer_mask_col_sum(ws, gi, ho, rows_n, n, w, grad, boff, relu):
+    """For a layer with one output: the gradient of its input g wᵀ ⊙ act'(z) (g the rows_n
+    gradients at ws[gi], w its weight row: a product with K = 1, exact, as the BLAS gives it)
+    over the activation outputs h at ws[ho] (in place: h is read once, where it is replaced),
+    and grad[boff:boff + n] ← its column sums (as ``_col_sum``)."""
     gv = ws[gi:gi + rows_n]
-    g = _block(ws, go, rows_n, n)
     h = _block(ws, ho, rows_n, n)
     out = grad[boff:boff + n]
     for j in range(n):
@@ -383,16 +395,16 @@ def _outer_mask_col_sum(ws, gi, go, ho, rows_n, n, w, grad, boff, relu):
         for i in range(rows_n):
             gi_ = gv[i]
             for j in range(n):
-                gk = gi_ * w[j]
-                v = _ZERO if h[i, j] <= _ZERO else gk
-                g[i, j] = v
+                v = _ZERO if h[i, j] <= _ZERO else gi_ * w[j]
+                h[i, j] = v
                 out[j] += v
     else:
         for i in range(rows_n):
             gi_ = gv[i]
             for j in range(n):
-                v = (gi_ * w[j]) * (_ONE - h[i, j] * h[i, j])
-                g[i, j] = v
+                hk = h[i, j]
+                v = (gi_ * w[j]) * (_ONE - hk * hk)
+                h[i, j] = v
                 out[j] += v
 
 
@@ -716,9 +728,9 @@ def _backward(fn, meta, first, n, x0, ld0, flat, ws, grad, relu, B, m0, vec):
         k_in, k_out = meta[row + _IN], meta[row + _OUT]
         g, gp, hp = meta[row + _G], meta[prev + _G], meta[prev + _HO]
         _mm_tn(fn, k_out, k_in, B, _ptr(ws, g), k_out, _ptr(ws, hp), k_in, _ptr(grad, meta[row + _W]), k_in)
-        if k_out == 1:
+        if gp == hp:  # the layout's choice where this layer has one output
             w = flat[meta[row + _W]:meta[row + _W] + k_in]
-            _outer_mask_col_sum(ws, g, gp, hp, B, k_in, w, grad, meta[prev + _B], relu)
+            _outer_mask_col_sum(ws, g, hp, B, k_in, w, grad, meta[prev + _B], relu)
         else:
             _mm_nn(fn, B, k_in, k_out, _ptr(ws, g), k_out, wp + 4 * meta[row + _W], k_in, _ptr(ws, gp), k_in)
             _mask_col_sum(ws, gp, hp, B, k_in, grad, meta[prev + _B], relu)
@@ -726,16 +738,17 @@ def _backward(fn, meta, first, n, x0, ld0, flat, ws, grad, relu, B, m0, vec):
     if m0 == 1:
         _mm_tn(fn, k_out, k_in, B, _ptr(ws, g), k_out, x0, ld0, _ptr(grad, meta[first + _W]), k_in)
         return
-    # the gradient of [W₀; W₀ M] (2 k_out, k_in), then W₀'s: dW₀[o, i] = T[o, i] + T[k + o, perm[i]] · sign[i]
+    # the gradient of [W₀; W₀ M], transposed (k_in, 2 k_out: the faster product at these shapes),
+    # then W₀'s: dW₀[o, i] = Tᵀ[i, o] + Tᵀ[perm[i], k + o] · sign[i]
     t = meta[_WWT]
-    _mm_tn(fn, 2 * k_out, k_in, B // 2, _ptr(ws, g), 2 * k_out, x0, ld0, _ptr(ws, t), k_in)
-    T = _block(ws, t, 2 * k_out, k_in)
+    _mm_tn(fn, k_in, 2 * k_out, B // 2, x0, ld0, _ptr(ws, g), 2 * k_out, _ptr(ws, t), 2 * k_out)
+    Tt = _block(ws, t, k_in, 2 * k_out)
     dW = _block(grad, meta[first + _W], k_out, k_in)
     perm = meta[meta[_PERM]:meta[_PERM] + k_in]
     osign = vec[k_in:2 * k_in]
     for o in range(k_out):
         for i in range(k_in):
-            dW[o, i] = T[o, i] + T[k_out + o, perm[i]] * osign[i]
+            dW[o, i] = Tt[i, o] + Tt[perm[i], k_out + o] * osign[i]
 
 
 @_jit
