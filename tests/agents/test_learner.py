@@ -92,11 +92,13 @@ def test_compiled_update_matches_autograd_other_shapes(hidden, act_dim, activati
                                    dict(smooth_temporal=0.3, smooth_spatial=0.7), dict(mirror_actor=True),
                                    dict(mirror_actor=True, smooth_spatial=0.7, smooth_sigma_range=0.5),
                                    dict(mirror_actor=True, smooth_temporal=0.3, smooth_spatial=0.7, smooth_sigma_range=0.5,
-                                        activation="tanh", grad_clip=0.05, critic_weight_decay=0.01)])
+                                        activation="tanh", grad_clip=0.05, critic_weight_decay=0.01),
+                                   dict(mirror_actor=True, smooth_temporal=0.3, hidden_sizes=(12,)),
+                                   dict(mirror_actor=True, smooth_spatial=0.7, hidden_sizes=(16, 8, 8), activation="tanh")])
 def test_compiled_caps_and_mirror_match_autograd(terms):
     """Each CAPS term alone and together, the per-sensor spatial σ on the 31 TORCS features, the
-    mirror actor alone and with them."""
-    _updates_match_autograd(DDPGConfig(hidden_sizes=(16, 8), tau=0.1, **terms))
+    mirror actor alone and with them, with 1 to 3 hidden layers."""
+    _updates_match_autograd(DDPGConfig(**{"hidden_sizes": (16, 8), "tau": 0.1, **terms}))
 
 
 @needs_compiled

@@ -215,9 +215,11 @@ def layout(B: int, D: int, A: int, cols: dict[str, int], actor_sizes: list[int],
     their lives do not overlap, so that the working set stays in L2 beside the sampled rows: the
     online actor's outputs (HO) live to the actor's backward pass, each in its own block; the
     online critic's live to the critic's backward pass, then its blocks take the critic's hidden
-    outputs on (s, μ(s)) (SH); target outputs (HT) alternate between two blocks, layer by layer,
-    and so do all gradients with respect to layer outputs (G, and SG for the actor loss), except
-    the actor's output gradient, which has its own block (it is computed from SG of layer 0)."""
+    outputs on (s, μ(s)) (SH); gradients with respect to layer outputs (G, and SG for the actor
+    loss) alternate between two blocks, layer by layer, except the last hidden layer's, written
+    over that layer's outputs where the next layer has one output, and the actor's output
+    gradient, which has its own block (it is computed from SG of layer 0); target outputs (HT)
+    alternate between two stretches of the first gradient block behind the critic's gradients."""
     nA, nC = len(actor_sizes) - 1, len(critic_sizes) - 1
     mirror = 2 if perm is not None else 1
     parts = 1 + int(temporal) + int(spatial)
