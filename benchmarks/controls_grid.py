@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import json
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -73,7 +74,7 @@ def main() -> None:
                              "seed": s, "patience": args.patience, "threshold_g": cfg.shaped.comfort_threshold_g,
                              "measure": cfg.shaped.measure, "progress": False, "key": key})
     t0 = time.perf_counter()
-    done = run_cells(jobs, args.workers)
+    done = run_cells(jobs, args.workers, log=lambda line: print(line, file=sys.stderr, flush=True))
     result = {"run": str(run), "patience": args.patience, "overrides": extra, "plain_action_scale": plain_scale,
               "normalisation": args.normalisation, "wall_s": round(time.perf_counter() - t0, 1), "conditions": []}
     for trainer in trainers:

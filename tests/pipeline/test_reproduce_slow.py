@@ -28,8 +28,9 @@ def _entry(run: Path, name: str):
 
 def test_quick_reproduce_survives_a_kill_and_reports(tmp_path):
     run = tmp_path / "quick"
-    proc = subprocess.Popen(CLI + ["reproduce", "--profile", "quick", "--out", str(run), "--no-progress"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # a run directory relative to the working directory, as `make quick` gives it
+    proc = subprocess.Popen(CLI + ["reproduce", "--profile", "quick", "--out", "quick", "--no-progress"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
     deadline = time.time() + 1200
     while True:
         e = _entry(run, "generate")
@@ -44,8 +45,8 @@ def test_quick_reproduce_survives_a_kill_and_reports(tmp_path):
     assert experts_done["status"] == "complete"
 
     t0 = time.time()
-    out = subprocess.run(CLI + ["reproduce", "--profile", "quick", "--out", str(run), "--no-progress"],
-                         capture_output=True, text=True, timeout=1800)
+    out = subprocess.run(CLI + ["reproduce", "--profile", "quick", "--out", "quick", "--no-progress"],
+                         capture_output=True, text=True, timeout=1800, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "[train-experts] complete with the same configuration: skipped" in out.stdout
     m = Manifest.open(run)

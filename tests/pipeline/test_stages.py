@@ -123,3 +123,12 @@ def test_irl_command_after_truncating_the_expert_dataset(finished_run, tmp_path,
     err = capsys.readouterr().err.splitlines()
     assert err == [f"comfort-irl: error: {run}: stage 'generate' must be complete first (its output {rel}: size "
                    f"{len(data)} → {len(data) // 2} bytes); run `comfort-irl generate --run {run}` or `comfort-irl reproduce`"]
+
+
+def test_outputs_are_relative_to_a_relative_run_directory():
+    """`make quick` runs in runs/quick (relative): figure paths built from it must not be doubled."""
+    from comfort_irl.pipeline.stages import _rel
+
+    run = Path("runs/quick")
+    assert _rel(run, [run / "figures" / "fig8.png", "irl/history.json"]) == ["figures/fig8.png", "irl/history.json"]
+    assert _rel(Path("/abs/run"), [Path("/abs/run/a.json")]) == ["a.json"]

@@ -52,10 +52,14 @@ G = 9.80665
 
 
 def _rel(run: Path, paths) -> list[str]:
+    """Paths relative to the run directory, whether given absolute or relative to the cwd."""
     out = []
     for p in paths:
         p = Path(p)
-        out.append(str(p.relative_to(run)) if p.is_absolute() else str(p))
+        try:
+            out.append(str(p.relative_to(run)))
+        except ValueError:
+            out.append(str(p))
     return out
 
 
@@ -122,7 +126,7 @@ def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True
               for t in cfg.controls.trainers}
     fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.shaped.comfort_threshold_g,
                                 floor_g=centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh), seed=seed)
-    return ["controls/summary.json", str(fig.relative_to(run))], {"verdict": res["verdict"]}
+    return ["controls/summary.json", _rel(run, [fig])[0]], {"verdict": res["verdict"]}
 
 
 def centripetal_floor_g(track_name: str, speed_kmh: float) -> float:
