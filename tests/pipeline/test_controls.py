@@ -178,13 +178,18 @@ def test_kai_from_sensors_matches_the_env_reward():
 
 
 def test_permutation_keeps_class_sizes_and_changes_labels():
+    truth = np.r_[np.ones(3, bool), np.zeros(4, bool)]
     for seed in range(20):
         lab = R.permute_episode_labels(3, 4, seed)
         assert lab.sum() == 3 and lab.size == 7
-        assert not np.array_equal(lab, np.r_[np.ones(3, bool), np.zeros(4, bool)])
-    np.testing.assert_array_equal(R.permute_episode_labels(10, 10, 7), R.permute_episode_labels(10, 10, 7))
-    with pytest.raises(ValueError, match="both classes"):
-        R.permute_episode_labels(0, 4, 0)
+        assert np.sum(lab[:3] == 0) == 1 and np.sum(lab[3:]) == 1  # k = min(3, 4) // 2 = 1 swapped each way
+    lab = R.permute_episode_labels(10, 10, 7)
+    assert np.sum(lab[:10]) == 5 and np.sum(lab[10:]) == 5  # half of each class relabelled
+    np.testing.assert_array_equal(lab, R.permute_episode_labels(10, 10, 7))
+    assert not np.array_equal(R.permute_episode_labels(10, 10, 7), R.permute_episode_labels(10, 10, 8))
+    assert not np.array_equal(R.permute_episode_labels(3, 4, 0), truth)
+    with pytest.raises(ValueError, match="at least 2 episodes"):
+        R.permute_episode_labels(1, 4, 0)
 
 
 def test_median_difference_interval_known_answer():

@@ -158,15 +158,17 @@ def reward_scales(values: dict[str, np.ndarray], normalisation: str) -> dict[str
 
 def permute_episode_labels(n_expert: int, n_baseline: int, seed: int) -> np.ndarray:
     """Which of the pooled episodes (experts first, then baselines) the permutation control calls
-    expert: a seeded shuffle keeping both class sizes that differs from the true labelling."""
-    if n_expert < 1 or n_baseline < 1:
-        raise ValueError(f"permute_episode_labels: need episodes of both classes, got {n_expert} and {n_baseline}")
-    truth = np.r_[np.ones(n_expert, bool), np.zeros(n_baseline, bool)]
+    expert: a seeded, balanced swap of half of the smaller class's episodes (k = min(n*, n̄) // 2
+    experts relabelled baseline and k baselines relabelled expert), so class sizes are kept and the
+    new labels are as uninformative about the true ones as the class sizes allow."""
+    if n_expert < 1 or n_baseline < 1 or min(n_expert, n_baseline) < 2:
+        raise ValueError(f"permute_episode_labels: need at least 2 episodes of each class, got {n_expert} and {n_baseline}")
+    k = min(n_expert, n_baseline) // 2
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x9E4]))
-    while True:  # the identity has probability 1 / C(n, k); draw again if it comes up
-        labels = truth[rng.permutation(truth.size)]
-        if not np.array_equal(labels, truth):
-            return labels
+    labels = np.r_[np.ones(n_expert, bool), np.zeros(n_baseline, bool)]
+    labels[rng.choice(n_expert, k, replace=False)] = False
+    labels[n_expert + rng.choice(n_baseline, k, replace=False)] = True
+    return labels
 
 
 def train_permuted_model(run_dir: str | Path, irl_config: Any, seed: int, *, progress: bool = False):

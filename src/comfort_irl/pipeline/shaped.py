@@ -46,7 +46,7 @@ class ShapedConfig:
 
     seeds: tuple[int, ...] = field((100, 101, 102, 103, 104), "DDPG seeds trained on the learned reward (S = len(seeds))")
     ddpg: DDPGConfig = field(factory=lambda: DDPGConfig(smooth_temporal=300.0, smooth_spatial=1000.0, smooth_sigma_range=1.0,
-                                                        mirror_actor=True, total_env_steps=60_000),
+                                                        mirror_actor=True),
                              help="DDPG hyperparameters: the experts' trainer and settings, plus CAPS smoothness "
                                   "λ_T = 300, λ_S = 1000 with σ = 1.0 on the range finders and a left-right equivariant "
                                   "actor (docs/decisions.md)")
