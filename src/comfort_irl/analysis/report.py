@@ -242,10 +242,15 @@ def _controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: M
                      f"{round(sm['comfort_rate'] * r['n'])}/{r['n']}", _ci(sm.get("max_lat_acc_g")),
                      _ci(sm.get("max_lat_acc_proxy_g"), 4), _ci(sm.get("max_lat_jerk_g_s"), 2),
                      _diff(vs.get("max_lat_acc_g")), _diff(vs.get("max_lat_jerk_g_s"), 2),
+                     f"{sm['selected_env_steps']['median']:,.0f}" if "selected_env_steps" in sm else "–",
                      f"{sm['train_wall_s']['median']:.0f}"])
     b.append(_table(["trainer", "reward", "finished", "comfortable", "max |a_y| physical [g]", "max |a_y| proxy [g]",
                      "max lateral jerk [g/s]", "Δ max |a_y| vs learned [g]", "Δ jerk vs learned [g/s]",
-                     "training wall time [s]"], rows))
+                     "env steps to the reported policy", "training wall time [s]"], rows))
+    b.append(("p", "Max lateral jerk is the largest one-step difference of the physical a_y divided by the 20 ms "
+                   "control step, unfiltered: a steering step shows as one large value. A run that left the road "
+                   "early has a low max |a_y| because it never reached the arcs: read the finished column first. "
+                   "Why each setting: docs/decisions.md."))
     if "controls_overlay" in figures:
         b.append(("img", figures["controls_overlay"], "Physical lateral acceleration of one seed per condition and trainer"))
     return b
