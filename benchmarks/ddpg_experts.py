@@ -115,12 +115,12 @@ def _sb3_run(env_cfg, *, total_steps: int, eval_every: int, time_cap_s: float, s
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from comfort_irl.analysis.comfort import comfort_test, rollout_course
+    from comfort_irl.rollout import comfort_test, rollout_course
     from comfort_irl.sim import make_env
 
     torch.set_num_threads(1)
     env = make_env(env_cfg)
-    from comfort_irl.agents.normalization import ObsNormalizer
+    from comfort_irl.rollout import ObsNormalizer
 
     scale = 1.0
     normalizer = None

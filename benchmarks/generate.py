@@ -29,7 +29,7 @@ import numpy as np
 
 from comfort_irl.data.generate import GenerateConfig, generate_trajectories, find_expert_models, load_expert_policies
 from comfort_irl.data.minari_io import write_datasets
-from comfort_irl.data.schema import Trajectory
+from comfort_irl.rollout import Trajectory
 from comfort_irl.sim.observation import OBS_DIM
 
 

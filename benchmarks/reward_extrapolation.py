@@ -24,7 +24,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from comfort_irl.agents.ddpg import Policy
-    from comfort_irl.analysis.comfort import rollout_course
+    from comfort_irl.rollout import rollout_course
     from comfort_irl.data.loader import load_irl_arrays
     from comfort_irl.irl import RewardModel
     from comfort_irl.pipeline.config import load_run_config

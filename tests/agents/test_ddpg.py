@@ -254,7 +254,7 @@ def test_replay_add_in_place_and_wrapping_paths_store_the_same_rows():
 
 def test_mirror_actor_survives_save_load_and_bad_mirror_is_named(tmp_path):
     from comfort_irl.agents.networks import Actor
-    from comfort_irl.agents.normalization import ObsNormalizer
+    from comfort_irl.rollout import ObsNormalizer
     from comfort_irl.sim.observation import OBS_DIM, mirror_map
 
     perm, sign = mirror_map()

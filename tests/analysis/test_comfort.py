@@ -4,8 +4,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from comfort_irl.analysis.comfort import comfort_test, rollout_course, steering_noise
-from comfort_irl.data.schema import Trajectory
+from comfort_irl.rollout import comfort_test, rollout_course, steering_noise
+from comfort_irl.rollout import Trajectory
 from comfort_irl.sim.observation import IDX_TRACK_POS, OBS_DIM
 
 
@@ -158,7 +158,7 @@ def test_rollout_records_off_track_failure():
 
 
 def test_max_abs_after_leaves_out_the_steps_that_end_within_the_start():
-    from comfort_irl.analysis.comfort import max_abs_after
+    from comfort_irl.rollout import max_abs_after
 
     v = np.array([-5.0, 1.0, -2.0, 0.5])  # value after step k, dt = 0.5 s: steps end at 0.5, 1.0, 1.5, 2.0 s
     assert max_abs_after(v, 0.5, 1.0) == 2.0  # steps ending at 0.5 and 1.0 s are the start

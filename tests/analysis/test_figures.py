@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 from comfort_irl.analysis.figures import plot_lateral_acceleration, trace_arrays
-from comfort_irl.data.schema import Trajectory
+from comfort_irl.rollout import Trajectory
 from comfort_irl.sim.observation import OBS_DIM
 
 

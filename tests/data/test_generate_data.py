@@ -16,7 +16,7 @@ from comfort_irl.config import ConfigError, from_dict
 from comfort_irl.data.generate import GenerateConfig, find_expert_models, generate_trajectories
 from comfort_irl.data.loader import DatasetError, load_irl_arrays, read_trajectories
 from comfort_irl.data.minari_io import dataset_id, minari_datasets_path, write_datasets
-from comfort_irl.analysis.comfort import rollout_course
+from comfort_irl.rollout import rollout_course
 
 from toy_data_env import ToyVectorEnv, lane_keeper
 
@@ -218,7 +218,7 @@ def test_experts_loaded_from_run_and_routed_per_car(tmp_path):
 
     from comfort_irl.agents.ddpg import Policy
     from comfort_irl.agents.networks import Actor
-    from comfort_irl.agents.normalization import ObsNormalizer
+    from comfort_irl.rollout import ObsNormalizer
 
     for i in range(3):
         torch.manual_seed(i)

@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from comfort_irl.agents.normalization import ObsNormalizer
+from comfort_irl.rollout import ObsNormalizer
 from comfort_irl.io import ArtifactError
 from comfort_irl.irl import RewardModel, TerminalPricing, mlp
 

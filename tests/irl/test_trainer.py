@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from comfort_irl.config import ConfigError, from_dict, to_dict
-from comfort_irl.agents.normalization import ObsNormalizer
+from comfort_irl.rollout import ObsNormalizer
 from comfort_irl.irl import IRLConfig, train_logreg_irl
 from lmdp import make_lmdp, optimal_dynamics, sample_pairs, solve_lmdp, stationary
 

@@ -7,7 +7,7 @@ import torch
 from gymnasium.spaces import Box
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from comfort_irl.agents.normalization import ObsNormalizer
+from comfort_irl.rollout import ObsNormalizer
 from comfort_irl.irl import RewardModel, ShapedRewardVectorWrapper, ShapedRewardWrapper, TerminalPricing, mlp
 from comfort_irl.sim import ENV_ID, ZCourseVectorEnv  # importing comfort_irl.sim registers ENV_ID
 

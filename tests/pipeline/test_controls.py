@@ -64,10 +64,10 @@ class GuardedVectorEnv:
 @pytest.fixture
 def guarded_sim(monkeypatch):
     """Every vector env the package builds from an EnvConfig is guarded."""
-    import comfort_irl.sim as sim
+    import comfort_irl.rollout.envs as envs
 
-    real = sim.make_vector_env
-    monkeypatch.setattr(sim, "make_vector_env", lambda *a, **k: GuardedVectorEnv(real(*a, **k)))
+    real = envs.make_vector_env
+    monkeypatch.setattr(envs, "make_vector_env", lambda *a, **k: GuardedVectorEnv(real(*a, **k)))
     return real
 
 
@@ -80,7 +80,7 @@ def _tiny_ddpg(**kw) -> DDPGConfig:
 
 def test_the_guard_bites(guarded_sim):
     """A comfort-reading rollout on the guarded env fails: the proof below can fail."""
-    from comfort_irl.analysis.comfort import rollout_course
+    from comfort_irl.rollout import rollout_course
 
     with pytest.raises(ComfortRead):
         rollout_course(lambda o: np.zeros((len(o), 1)), EnvConfig(), num_cars=1, seed=0, max_steps=2000)
@@ -116,7 +116,7 @@ def test_selector_picks_the_best_finished_return_and_stops_after_patience():
         def course_return(self, traj):
             return next(self.seq)
 
-    import comfort_irl.analysis.comfort as C
+    import comfort_irl.rollout as C
 
     outcomes = iter([False, True, True, True])
     real = C.rollout_course
@@ -166,7 +166,7 @@ def test_every_condition_is_scaled_through_reward_scale(tmp_path):
 def test_kai_from_sensors_matches_the_env_reward():
     """The normalisation's kai values (Yac from Δ speedY/Δt of the sensors) match the env's kai
     reward on the same steps of a lane-keeping drive."""
-    from comfort_irl.analysis.comfort import rollout_course
+    from comfort_irl.rollout import rollout_course
     from comfort_irl.sim.controller import lane_keeping_steer
 
     cfg = EnvConfig()

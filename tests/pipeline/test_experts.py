@@ -9,7 +9,7 @@ import torch
 
 from comfort_irl.agents.ddpg import Policy
 from comfort_irl.agents.networks import Actor
-from comfort_irl.agents.normalization import ObsNormalizer
+from comfort_irl.rollout import ObsNormalizer
 from comfort_irl.config import ConfigError, from_dict
 from comfort_irl.io import write_json
 from comfort_irl.pipeline import experts

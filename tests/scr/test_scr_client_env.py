@@ -187,7 +187,7 @@ def test_vector_env_matches_the_builtin_vector_env():
 
 def test_course_rollout_on_scr_matches_the_builtin_one():
     """The pipeline's rollout (generate / evaluate stages) takes the SCR vector env as is."""
-    from comfort_irl.analysis.comfort import rollout_course
+    from comfort_irl.rollout import rollout_course
 
     srv = start_server(CFG, num_cars=1)
     venv = make_scr_vector_env(f"scr://127.0.0.1:{srv.ports[0]}", CFG, num_envs=1, seed=SEED)
@@ -280,16 +280,20 @@ def test_simulator_step_reproduces_the_env_step():
 
 
 def test_envconfig_simulator_dispatches_to_scr():
-    """``EnvConfig(simulator="scr://HOST:PORT")`` (``--simulator``): sim.make_env / make_vector_env
-    hand the task to the SCR client env."""
+    """``EnvConfig(simulator="scr://HOST:PORT")`` (``--simulator``): rollout.envs.make_env /
+    make_vector_env hand the task to the SCR client env; sim's own builders refuse it."""
     import dataclasses
 
-    if "simulator" not in {f.name for f in dataclasses.fields(EnvConfig)}:
-        pytest.skip("EnvConfig has no simulator field in this tree")
+    from comfort_irl import rollout
+
     srv = start_server(CFG, num_cars=2)
     cfg = dataclasses.replace(CFG, simulator=f"scr://127.0.0.1:{srv.ports[0]}")
-    single = make_env(cfg)
-    venv = make_vector_env(cfg, num_envs=2, seed=SEED)
+    with pytest.raises(ValueError, match="rollout.envs"):
+        make_vector_env(cfg, num_envs=2)
+    with pytest.raises(ValueError, match="rollout.envs"):
+        make_env(cfg)
+    single = rollout.make_env(cfg)
+    venv = rollout.make_vector_env(cfg, num_envs=2, seed=SEED)
     try:
         assert isinstance(single.unwrapped, SCRClientEnv) and single.unwrapped.address.endswith(str(srv.ports[0]))
         assert [e.unwrapped.address for e in venv.envs] == [f"127.0.0.1:{p}" for p in srv.ports]

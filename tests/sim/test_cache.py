@@ -14,8 +14,8 @@ def test_unwritable_numba_cache_dir_falls_back_to_no_cache(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(blocker / "cache")}  # mkdir under a file fails
     code = (
         "import gymnasium as gym, numpy as np, comfort_irl\n"
-        "from comfort_irl.sim import kernel\n"
-        "assert kernel._CACHE is False\n"
+        "from comfort_irl.sim import jit\n"
+        "assert jit.CACHE is False\n"
         "e = gym.make('comfort_irl/ZCourse-v0'); e.reset(seed=0)\n"
         "obs, r, *_ = e.step(np.zeros(1, np.float32)); assert obs.shape == (31,)\n"
     )

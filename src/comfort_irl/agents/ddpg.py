@@ -41,7 +41,7 @@ from ..io import ArtifactError, atomic_write_text, load_model, save_model
 from .learner import Learner
 from .networks import Actor
 from .noise import ExplorationNoise
-from .normalization import ObsNormalizer
+from ..rollout.normalization import ObsNormalizer
 from .replay import ReplayBuffer
 
 __all__ = [
@@ -319,7 +319,7 @@ def _build_env(env: Any, num_envs: int, seed: int) -> tuple[gym.vector.VectorEnv
         if not _is_same_step(venv):
             raise ValueError(f"train_ddpg: {env!r} does not give a SAME_STEP vector env")
         return venv, env, True
-    from ..sim import make_vector_env  # an EnvConfig
+    from ..rollout.envs import make_vector_env  # an EnvConfig: the built-in simulator or SCR clients
 
     return make_vector_env(env, num_envs=num_envs, seed=seed), env, True
 
@@ -328,7 +328,7 @@ def _default_evaluator(env_spec: Any, seed: int) -> Callable[["Policy"], dict[st
     """Deterministic course run + comfort test (0.3 g, physical) for sim envs."""
     if env_spec is None:
         return None
-    from ..analysis.comfort import comfort_test, rollout_course
+    from ..rollout import comfort_test, rollout_course
 
     def evaluate(policy: Policy) -> dict[str, Any]:
         if isinstance(env_spec, str):

@@ -11,7 +11,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..data.schema import Trajectory
+from ..rollout.schema import Trajectory
 from ..io import atomic_path
 
 __all__ = ["plot_lateral_acceleration", "plot_controls_overlay", "trace_arrays"]

@@ -3,7 +3,7 @@
 Each accepted model (``RUN/experts/expert_XX.safetensors`` + ``.json``) is rolled out M times
 with uniform noise on its steering, a' = clip(a + U(−w, w), −1, 1): w = 0.01 gives *expert*
 trajectories, w = 0.2 *baseline* ones (paper §IV-B). All K·M cars of one class drive in ONE
-vector-env call (``comfort_irl.analysis.comfort.rollout_course`` with a policy that routes
+vector-env call (``comfort_irl.rollout.rollout_course`` with a policy that routes
 each car's rows to its model), so generation costs two vector rollouts whatever K and M are.
 
 Outputs (all written atomically; a re-run replaces them):
@@ -35,7 +35,7 @@ import numpy as np
 from ..config import field, to_dict
 from ..io import atomic_write_text, read_json, write_json
 from .minari_io import CLASS_LABELS, dataset_id, datasets_root, write_datasets
-from .schema import Trajectory
+from ..rollout.schema import Trajectory
 
 __all__ = [
     "GenerateConfig",
@@ -118,8 +118,8 @@ def find_expert_models(run_dir: str | Path) -> list[Path]:
 
 
 def load_expert_policies(stems: Sequence[Path]) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
-    """``{model name: policy}`` via ``comfort_irl.agents.ddpg.Policy.load``."""
-    from ..agents.ddpg import Policy
+    """``{model name: policy}`` via ``comfort_irl.agents.policy.Policy.load``."""
+    from ..agents.ddpg import Policy  # data -> agents, one way: the only agents name data uses (agents never imports data)
 
     return {Path(s).name: Policy.load(s) for s in stems}
 
@@ -143,7 +143,7 @@ class _RoutedPolicy:
 
 
 def _rollout_class(cls, policies, names, config, env_config):
-    from ..analysis.comfort import rollout_course
+    from ..rollout import rollout_course
 
     m = config.episodes_per_model
     trajs = rollout_course(
@@ -167,7 +167,7 @@ def _rollout_class(cls, policies, names, config, env_config):
 
 
 def _table_rows(episodes, config, track) -> list[dict[str, Any]]:
-    from ..analysis.comfort import comfort_test
+    from ..rollout import comfort_test
 
     rows = []
     for cls, items in episodes.items():

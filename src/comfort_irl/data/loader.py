@@ -17,7 +17,7 @@ import numpy as np
 from ..io import ArtifactError, read_json
 from ..sim.observation import OBS_DIM
 from .minari_io import CLASS_LABELS, EPISODES_SIDECAR, NAMESPACE, SIDECAR_FORMAT, find_datasets
-from .schema import SchemaError, Trajectory
+from ..rollout.schema import SchemaError, Trajectory
 
 __all__ = ["DatasetError", "IRLArrays", "load_irl_arrays", "read_trajectories", "resolve_datasets_root"]
 

@@ -62,7 +62,7 @@ import numpy as np
 
 from ..io import write_json
 from ..sim.observation import OBS_DIM
-from .schema import Trajectory
+from ..rollout.schema import Trajectory
 
 __all__ = [
     "NAMESPACE",

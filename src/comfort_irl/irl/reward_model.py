@@ -39,7 +39,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..agents.normalization import ObsNormalizer
+from ..rollout.normalization import ObsNormalizer
 from ..io import ArtifactError, load_model, save_model
 from .losses import shaped_reward
 from .networks import NETWORK_NAMES, build_networks

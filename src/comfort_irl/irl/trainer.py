@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..agents.normalization import ObsNormalizer
+from ..rollout.normalization import ObsNormalizer
 from ..config import config_hash, field, to_dict
 from .losses import density_ratio_loss, l2_penalty, transition_logit, transition_loss
 from .networks import PAPER_HIDDEN, architecture, build_networks

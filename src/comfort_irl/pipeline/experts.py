@@ -111,7 +111,7 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
     If ``stop_event`` (a multiprocessing Event) is set, training stops at the next episode end
     and the attempt returns status "cancelled" without writing a result (its checkpoint stays).
     """
-    from ..analysis.comfort import comfort_test, rollout_course
+    from ..rollout import comfort_test, rollout_course
 
     adir = _attempt_dir(Path(out_dir), seed)
     adir.mkdir(parents=True, exist_ok=True)

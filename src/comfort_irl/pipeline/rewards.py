@@ -121,7 +121,7 @@ def dataset_transitions(run_dir: str | Path) -> dict[str, np.ndarray]:
 
 
 def _per_step_values(name: str, fn: Callable | None, s: np.ndarray, s_next: np.ndarray, control_dt: float) -> np.ndarray:
-    from ..sim.env import kai_reward, tutorial_reward
+    from ..sim.episode import kai_reward, tutorial_reward
     from ..sim.observation import IDX_SPEED_Y
 
     term = np.zeros(s.shape[0], dtype=bool)

@@ -104,7 +104,7 @@ class _Selector:
         self.last_policy = None
 
     def __call__(self, policy) -> dict[str, Any]:
-        from ..analysis.comfort import rollout_course
+        from ..rollout import rollout_course
 
         self.last_policy = policy
         traj = rollout_course(policy, self.env_config, num_cars=1, seed=self.seed, comfort_info=False)[0]
@@ -173,7 +173,7 @@ def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: i
 
 def judge(policy, env_config: EnvConfig, seed: int, threshold_g: float, measure: str, meta: dict[str, Any]):
     """The comfort test on the selected policy's deterministic course run: (metrics, trajectory)."""
-    from ..analysis.comfort import START_TRANSIENT_S, comfort_test, max_abs_after, rollout_course
+    from ..rollout import START_TRANSIENT_S, comfort_test, max_abs_after, rollout_course
 
     traj = rollout_course(policy, env_config, num_cars=1, seed=seed, steer_noise=0.0, meta=meta)[0]
     res = comfort_test(traj, threshold_g, measure)

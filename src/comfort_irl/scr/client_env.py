@@ -47,9 +47,10 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from ..sim.controller import ControllerParams, speed_gear_control
-# the env's own spaces and end-of-episode rewards, so both faces cannot drift apart
-from ..sim.env import _FAIL_REWARD, _FINISH_REWARD, REWARD_KINDS, EnvConfig, _observation_space, kai_reward, tutorial_reward
-from ..sim.kernel import KMH
+from ..sim.env import EnvConfig, observation_space
+# the built-in env's rewards and episode-end rule itself, so both faces cannot drift apart
+from ..sim.episode import FAIL_REWARD, FINISH_REWARD, REWARD_KINDS, end_reward, episode_end, kai_reward, tutorial_reward
+from ..sim.layout import KMH
 from ..sim.observation import IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_SPEED_Y, IDX_TRACK_POS
 from ..sim.vehicle import GRAVITY
 from . import codec
@@ -92,7 +93,7 @@ class SCRClientEnv(gym.Env):
                  restart_timeout_s: float = 5.0, finish_wait_s: float = 0.02) -> None:
         self.cfg = cfg or EnvConfig()
         self.controller = controller or ControllerParams()
-        self.observation_space = _observation_space()
+        self.observation_space = observation_space()
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.cfg.control_dt)}
         if track is True:
@@ -111,6 +112,8 @@ class SCRClientEnv(gym.Env):
         dummy = np.zeros(self.observation_space.shape, np.float32)
         speed_gear_control(dummy[IDX_SPEED_X], dummy[IDX_RPM], dummy[IDX_GEAR], self.cfg.target_speed_kmh, self.controller)
         kai_reward(dummy, np.float64(0.0)) if self.cfg.reward == "kai" else tutorial_reward(dummy)
+        episode_end(0.0, 1.0, 0.0, 0.0, 0, 0.0, 0, 0.0, False)
+        end_reward(0.0, False, False, 0.0, 0.0)
         self._state: CarState | None = None
         self._obs: np.ndarray | None = None
         self._steps = 0
@@ -189,22 +192,16 @@ class SCRClientEnv(gym.Env):
             finished = event == "shutdown"
 
         angle = float(obs[IDX_ANGLE])
-        off_track = abs(float(obs[IDX_TRACK_POS])) > 1.0
-        backwards = math.cos(angle) < 0.0 or state.distRaced < 0.0
         progress = float(obs[IDX_SPEED_X]) * math.cos(angle)
-        stalled = self._steps > cfg.no_progress_steps and progress < cfg.no_progress_kmh
-        failed = off_track or backwards or stalled
-        success = finished and not failed
+        failed, success = episode_end(float(obs[IDX_TRACK_POS]), 1.0, angle, float(state.distRaced), self._steps,
+                                      progress, int(cfg.no_progress_steps), float(cfg.no_progress_kmh), bool(finished))
+        failed, success = bool(failed), bool(success)
         if cfg.reward == "kai":
             reward, terms = kai_reward(obs, np.float64(proxy_g * GRAVITY * KMH))
         else:
             reward, terms = tutorial_reward(obs)
-        reward = float(reward)
         kind = REWARD_KINDS.index(cfg.reward)
-        if failed:
-            reward = float(_FAIL_REWARD[kind])
-        elif success and not math.isnan(_FINISH_REWARD[kind]):
-            reward = float(_FINISH_REWARD[kind])
+        reward = float(end_reward(float(reward), failed, success, FAIL_REWARD[kind], FINISH_REWARD[kind]))
         terminated = failed or success
         truncated = server_ended and not terminated  # the server stopped the race early
         self._ended = terminated or truncated or server_ended

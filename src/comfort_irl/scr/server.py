@@ -427,14 +427,11 @@ def serve(track: str = "zcourse", port: int = codec.DEFAULT_PORT, host: str = "1
     return stats
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m comfort_irl.scr.server ARGS`` is ``comfort-irl serve ARGS`` (one parser)."""
+if __name__ == "__main__":
+    # ``python -m comfort_irl.scr.server ARGS`` is ``comfort-irl serve ARGS`` (one parser). Only run as
+    # a script, never on import: importing the server does not pull in the pipeline above it.
     import sys
 
-    from ..pipeline.cli import main as cli_main
+    from comfort_irl.pipeline.cli import main as cli_main
 
-    return cli_main(["serve", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(cli_main(["serve", *sys.argv[1:]]))

@@ -16,7 +16,7 @@ import math
 import numba
 import numpy as np
 
-from .kernel import _CACHE
+from .jit import CACHE
 from .observation import IDX_ANGLE, IDX_SPEED_X, IDX_TRACK_POS
 
 __all__ = ["ControllerParams", "speed_gear_control", "speed_gear_scalar", "lane_keeping_steer", "LaneKeepingParams"]
@@ -53,7 +53,7 @@ class ControllerParams:
 DEFAULT_CONTROLLER = ControllerParams()
 
 
-@numba.njit(cache=_CACHE, inline="always")
+@numba.njit(cache=CACHE, inline="always")
 def speed_gear_scalar(speed_x_kmh, rpm, gear, target_kmh, accel_gain, brake_gain, deadband_kmh, up_rpm, down_rpm):
     """The control law for one car: (accel, brake, gear). Numba-compiled; the envs' fused step
     and ``speed_gear_control`` both call it, so there is one implementation."""
@@ -72,7 +72,7 @@ def speed_gear_scalar(speed_x_kmh, rpm, gear, target_kmh, accel_gain, brake_gain
     return accel, brake, g_cmd
 
 
-@numba.njit(cache=_CACHE)
+@numba.njit(cache=CACHE)
 def _speed_gear_loop(v, rpm, gear, target, p, accel, brake, g_out):
     for i in range(v.shape[0]):
         accel[i], brake[i], g_out[i] = speed_gear_scalar(v[i], rpm[i], gear[i], target[i], p[0], p[1], p[2], p[3], p[4])

@@ -4,8 +4,10 @@
 ``ZCourseVectorEnv`` (N cars stepped in one kernel call,
 ``gymnasium.make_vec("comfort_irl/ZCourse-v0", num_envs=N)``) share ``_EnvCore``: it turns
 steering actions into kernel controls (the built-in speed/gear controller reads the
-observation), steps ``kernel.Simulator`` and computes rewards and episode ends. The contract
-is in ``ZCourseEnv``'s docstring.
+observation), steps ``kernel.Simulator`` and applies the rewards and episode ends of
+``episode.py``. The contract is in ``ZCourseEnv``'s docstring. These are the built-in
+simulator's envs only: ``comfort_irl.rollout.envs`` picks them or an SCR client from
+``EnvConfig.simulator``.
 """
 
 from __future__ import annotations
@@ -21,13 +23,17 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from ..config import field
-from . import kernel as K
 from .controller import ControllerParams, speed_gear_scalar
-from .kernel import DEFAULT_CONTROL_DT, DEFAULT_PHYSICS_DT, KMH, Simulator, _jit, _jit_inline, _jit_par
-from .observation import (
-    IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_TRACK_POS, OBS_DIM, SCR_DEFAULT_TRACK_ANGLES_DEG,
-    SENSOR_INDEX, TRACK_MAX_RANGE_M,
+from .episode import (
+    FAIL_REWARD, FINISH_REWARD, KAI_TERMS, REWARD_KINDS, TUTORIAL_TERMS, end_reward, kai_scalar, state_episode_ends,
+    tutorial_scalar,
 )
+from .jit import jit, jit_par
+from .kernel import Simulator
+from .layout import BLOCK, DEFAULT_CONTROL_DT, DEFAULT_PHYSICS_DT, KMH, LATACC, PROXY, S, S0, TIME, X, Y
+from .observation import IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_TRACK_POS, SCR_DEFAULT_TRACK_ANGLES_DEG, SENSOR_INDEX, TRACK_MAX_RANGE_M, OBS_DIM
+from .physics import _controls_block, _physics_block
+from .sensors import _frenet_update, _pack_block, _rays_block
 from .track import load_track
 from .vehicle import GRAVITY, VehicleParams
 
@@ -39,8 +45,7 @@ __all__ = [
     "make_vector_env",
     "build_simulator",
     "reset_simulator",
-    "kai_reward",
-    "tutorial_reward",
+    "observation_space",
     "ENV_ID",
 ]
 
@@ -64,7 +69,7 @@ class EnvConfig:
     no_progress_kmh: float = field(5.0, "progress threshold [km/h] (gym_torcs_kai termination_limit_progress)")
     track_angles_deg: tuple[float, ...] = field(SCR_DEFAULT_TRACK_ANGLES_DEG, "the 19 range-finder angles [deg], + looks right")
     simulator: str = field("builtin", "'builtin' (this package's kernel) or 'scr://HOST:PORT': drive a TORCS with scr_server "
-                           "(or any SCR server) through comfort_irl.scr.client_env; make_env/make_vector_env dispatch on it")
+                           "(or any SCR server) through comfort_irl.scr.client_env; comfort_irl.rollout.envs dispatches on it")
 
     def __post_init__(self) -> None:
         if self.simulator != "builtin" and not self.simulator.startswith("scr://"):
@@ -96,80 +101,8 @@ def _config(cfg: EnvConfig | None, overrides: dict[str, Any]) -> EnvConfig:
     return cfg
 
 
-# --- rewards: the per-car formulas (Numba) and array functions over them ----------------------
-REWARD_KINDS = ("kai", "tutorial")
-KAI_TERMS = ("angle", "trackPos", "speed", "yac")
-TUTORIAL_TERMS = ("progress", "lateral", "off_centre")
-_FAIL_REWARD = (-10.0, -1.0)  # kai, tutorial: off track, backwards, no progress
-_FINISH_REWARD = (10.0, np.nan)  # kai: +10 at the course end; tutorial: the step's own reward
-
-
-@_jit_inline
-def _kai_scalar(angle, pos, speed, yac):
-    """gym_torcs_kai (2019): (reward, r_angle, r_trackPos, r_speed, r_Yac)."""
-    r_angle = 1.0 / ((angle / 0.01) ** 2 + 1.0)
-    r_pos = 1.0 / ((pos / 0.01) ** 2 + 1.0)
-    r_speed = min(speed / 100.0, 1.0) if speed >= 0.0 else 0.0
-    r_yac = 1.0 / (yac * yac + 1.0)  # eta = 1 km/h/s
-    reward = 0.2 * r_angle + 0.2 * r_pos + 0.3 * r_speed + 0.3 * r_yac
-    if abs(yac) > 5.0:
-        reward = -min(abs(yac) / 250.0, 1.0)
-    return reward, r_angle, r_pos, r_speed, r_yac
-
-
-@_jit_inline
-def _tutorial_scalar(angle, pos, speed):
-    """TORCS DDPG tutorials: (reward, progress, lateral, off_centre), speeds in km/h."""
-    progress = speed * math.cos(angle)
-    lateral = -abs(speed * math.sin(angle))
-    off_centre = -speed * abs(pos)
-    return progress + lateral + off_centre, progress, lateral, off_centre
-
-
-@_jit
-def _kai_loop(angle, pos, speed, yac, out):
-    for i in range(angle.shape[0]):
-        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = _kai_scalar(angle[i], pos[i], speed[i], yac[i])
-
-
-@_jit
-def _tutorial_loop(angle, pos, speed, out):
-    for i in range(angle.shape[0]):
-        out[0, i], out[1, i], out[2, i], out[3, i] = _tutorial_scalar(angle[i], pos[i], speed[i])
-
-
-def _obs_columns(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]:
-    o = np.asarray(obs, dtype=np.float64)
-    shape = o.shape[:-1]
-    flat = o.reshape(-1, OBS_DIM)
-    return (np.ascontiguousarray(flat[:, IDX_ANGLE]), np.ascontiguousarray(flat[:, IDX_TRACK_POS]),
-            np.ascontiguousarray(flat[:, IDX_SPEED_X]), shape)
-
-
-def kai_reward(obs: np.ndarray, yac_kmh_s: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """gym_torcs_kai (2019): 0.2 r_angle + 0.2 r_trackPos + 0.3 r_speed + 0.3 r_Yac, each of r_angle,
-    r_trackPos, r_Yac = 1 / ((x / eta)^2 + 1) with eta = 0.01, 0.01, 1 km/h/s; r_speed =
-    min(speedX / 100, 1) (0 when speedX < 0); |Yac| > 5 km/h/s gives -min(|Yac| / 250, 1) instead.
-    Episode ends (off track, backwards, no progress: -10; course end: +10) are applied by the env.
-    obs: (..., 31); yac_kmh_s: Delta speedY / Delta t [km/h/s], broadcastable to obs[..., 0]."""
-    angle, pos, speed, shape = _obs_columns(obs)
-    yac = np.ascontiguousarray(np.broadcast_to(np.asarray(yac_kmh_s, dtype=np.float64), shape).reshape(-1))
-    out = np.empty((5, angle.shape[0]))
-    _kai_loop(angle, pos, speed, yac, out)
-    return out[0].reshape(shape), {k: out[j + 1].reshape(shape) for j, k in enumerate(KAI_TERMS)}
-
-
-def tutorial_reward(obs: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """TORCS DDPG tutorials: speedX cos(angle) - |speedX sin(angle)| - speedX |trackPos| (km/h).
-    Episode ends (off track, backwards, no progress) give -1, applied by the env."""
-    angle, pos, speed, shape = _obs_columns(obs)
-    out = np.empty((4, angle.shape[0]))
-    _tutorial_loop(angle, pos, speed, out)
-    return out[0].reshape(shape), {k: out[j + 1].reshape(shape) for j, k in enumerate(TUTORIAL_TERMS)}
-
-
 # --- the fused env step: controller, kernel, sensors, episode ends and reward in one call -------
-@_jit
+@jit
 def _env_block(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
                rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
                no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, reward, terminated, success, terms,
@@ -179,37 +112,31 @@ def _env_block(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pi
         accel[i], brake[i], gear_cmd[i] = speed_gear_scalar(
             obs[i, IDX_SPEED_X], obs[i, IDX_RPM], obs[i, IDX_GEAR], target,
             ctrl_p[0], ctrl_p[1], ctrl_p[2], ctrl_p[3], ctrl_p[4])
-    K._controls_block(st, ctl, gear, prm, gear_tab, steer, accel, brake, gear_cmd, b0, b1)
-    K._physics_block(st, ctl, prm, hinge, n_sub, dt, b0, b1)
-    K._frenet_update(st, seg_idx, segs, b0, b1)
-    K._rays_block(st, pieces, ray_c, ray_s, s_window, rays, scratch[0], scratch[1], scratch[2], b0, b1)
-    K._pack_block(st, gear, rays, half_width, obs, b0, b1)
+    _controls_block(st, ctl, gear, prm, gear_tab, steer, accel, brake, gear_cmd, b0, b1)
+    _physics_block(st, ctl, prm, hinge, n_sub, dt, b0, b1)
+    _frenet_update(st, seg_idx, segs, b0, b1)
+    _rays_block(st, pieces, ray_c, ray_s, s_window, rays, scratch[0], scratch[1], scratch[2], b0, b1)
+    _pack_block(st, gear, rays, half_width, obs, b0, b1)
     for i in range(b0, b1):
         steps[i] += 1
+    # episode ends by the one rule (episode.py): failed into ``terminated``, success into ``success``
+    state_episode_ends(st, obs, half_width, length, steps, no_prog_steps, no_prog_kmh, terminated, success, b0, b1)
+    for i in range(b0, b1):
         angle = float(obs[i, IDX_ANGLE])
         pos = float(obs[i, IDX_TRACK_POS])
         speed = float(obs[i, IDX_SPEED_X])
-        # episode ends from the state, as Simulator.off_track / backwards / finished
-        a_state = K._wrap(st[K.HT, i] - st[K.PSI, i])
-        dist = st[K.S, i] - st[K.S0, i]
-        failed = (abs(st[K.D, i]) > half_width) or (math.cos(a_state) < 0.0) or (dist < 0.0)
-        failed = failed or (steps[i] > no_prog_steps and speed * math.cos(angle) < no_prog_kmh)
-        done_ok = (st[K.S, i] >= length) and not failed
+        failed = terminated[i]
+        done_ok = success[i]
         if kind == 0:
-            yac = st[K.PROXY, i] * GRAVITY * KMH  # km/h/s, gym_torcs_kai's Yac
-            r, terms[0, i], terms[1, i], terms[2, i], terms[3, i] = _kai_scalar(angle, pos, speed, yac)
+            yac = st[PROXY, i] * GRAVITY * KMH  # km/h/s, gym_torcs_kai's Yac
+            r, terms[0, i], terms[1, i], terms[2, i], terms[3, i] = kai_scalar(angle, pos, speed, yac)
         else:
-            r, terms[0, i], terms[1, i], terms[2, i] = _tutorial_scalar(angle, pos, speed)
-        if failed:
-            r = fail_r
-        elif done_ok and not math.isnan(finish_r):
-            r = finish_r
-        reward[i] = r
+            r, terms[0, i], terms[1, i], terms[2, i] = tutorial_scalar(angle, pos, speed)
+        reward[i] = end_reward(r, failed, done_ok, fail_r, finish_r)
         terminated[i] = failed or done_ok
-        success[i] = done_ok
 
 
-@_jit
+@jit
 def _env_step_serial(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
                      rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
                      no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, reward, terminated, success, terms,
@@ -222,7 +149,7 @@ def _env_step_serial(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, se
                    b0, min(b0 + block, n))
 
 
-@_jit_par
+@jit_par
 def _env_step_parallel(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
                        rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
                        no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, reward, terminated, success, terms,
@@ -236,7 +163,8 @@ def _env_step_parallel(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, 
                    b0, min(b0 + block, n))
 
 
-def _observation_space() -> gym.spaces.Box:
+def observation_space() -> gym.spaces.Box:
+    """The 31 sensors' Box (angle in [-pi, pi], gear -1..6, rpm >= 0, range finders -1..200 m)."""
     low = np.full(OBS_DIM, -np.inf, dtype=np.float32)
     high = np.full(OBS_DIM, np.inf, dtype=np.float32)
     low[IDX_ANGLE], high[IDX_ANGLE] = -np.pi, np.pi
@@ -308,19 +236,19 @@ class _EnvCore:
                sim._seg, sim._segs, sim._pieces, sim._ray_c, sim._ray_s, sim._s_window, sim._rays_out,
                sim._scratch, sim.track.half_width_m, sim._obs, steer, b["accel"], b["brake"], b["gear"],
                self._ctrl_p, cfg.target_speed_kmh, self.steps, cfg.no_progress_steps, cfg.no_progress_kmh,
-               sim.track.length_m, self._kind, _FAIL_REWARD[self._kind], _FINISH_REWARD[self._kind],
-               b["reward"], b["terminated"], b["success"], b["terms"], K.BLOCK)
+               sim.track.length_m, self._kind, FAIL_REWARD[self._kind], FINISH_REWARD[self._kind],
+               b["reward"], b["terminated"], b["success"], b["terms"], BLOCK)
         sim._obs_fresh = True
         self.obs = sim._obs
         st = sim.state
         info = {
-            "distRaced": st[K.S] - st[K.S0],
-            "lat_acc_g": st[K.LATACC].copy(),
-            "lat_acc_proxy_g": st[K.PROXY].copy(),
+            "distRaced": st[S] - st[S0],
+            "lat_acc_g": st[LATACC].copy(),
+            "lat_acc_proxy_g": st[PROXY].copy(),
             "success": b["success"].copy(),
-            "time": st[K.TIME].copy(),
-            "x": st[K.X].copy(),
-            "y": st[K.Y].copy(),
+            "time": st[TIME].copy(),
+            "x": st[X].copy(),
+            "y": st[Y].copy(),
             "rewards": {k: b["terms"][j].copy() for j, k in enumerate(self._term_names)},
         }
         return sim._obs.copy(), b["reward"].copy(), b["terminated"].copy(), info
@@ -360,7 +288,7 @@ class ZCourseEnv(gym.Env):
 
     ## Observation space
     ``Box(31,)`` float32, the paper's Table I in SCR's units and signs (agents normalise; see
-    ``agents/normalization.py``):
+    ``rollout/normalization.py``):
 
     | index | name            | unit  | meaning                                                   |
     |-------|-----------------|-------|-----------------------------------------------------------|
@@ -375,7 +303,7 @@ class ZCourseEnv(gym.Env):
 
     ## Rewards (``EnvConfig.reward``)
     * ``"kai"`` (default; gym_torcs_kai 2019): 0.2 r_angle + 0.2 r_trackPos + 0.3 r_speed +
-      0.3 r_Yac (see ``kai_reward``); -min(|Yac|/250, 1) when |Yac| > 5 km/h/s; -10 on leaving
+      0.3 r_Yac (see ``episode.kai_reward``); -min(|Yac|/250, 1) when |Yac| > 5 km/h/s; -10 on leaving
       the track, running backwards or making no progress; +10 on reaching the course end.
     * ``"tutorial"``: speedX cos(angle) - |speedX sin(angle)| - speedX |trackPos|; -1 on
       leaving the track, running backwards or making no progress.
@@ -408,7 +336,7 @@ class ZCourseEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.cfg.control_dt)}
         self._core = _EnvCore(self.cfg, 1)
-        self.observation_space = _observation_space()
+        self.observation_space = observation_space()
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
 
     @property
@@ -463,7 +391,7 @@ class ZCourseVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps or self.cfg.max_episode_steps)
         self._core = _EnvCore(self.cfg, self.num_envs)
-        self.single_observation_space = _observation_space()
+        self.single_observation_space = observation_space()
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
@@ -507,24 +435,22 @@ class ZCourseVectorEnv(VectorEnv):
 
 def make_env(cfg: EnvConfig | None = None, render_mode: str | None = None) -> gym.Env:
     """The registered single env with ``cfg`` and its time limit (``cfg.max_episode_steps``)."""
-    cfg = cfg or EnvConfig()
-    if cfg.simulator != "builtin":
-        from ..scr.client_env import make_scr_env
-
-        return make_scr_env(cfg.simulator, cfg)
+    cfg = _builtin(cfg or EnvConfig())
     return gym.make(ENV_ID, cfg=cfg, render_mode=render_mode, max_episode_steps=cfg.max_episode_steps)
 
 
 def make_vector_env(cfg: EnvConfig | None = None, num_envs: int = 1, seed: int | None = None) -> ZCourseVectorEnv:
     """The registered vector env (one kernel call per step for all ``num_envs`` cars); reset with
-    ``seed`` when given. With ``cfg.simulator = "scr://HOST:PORT"``: a vector env of SCR clients
-    on ports PORT, PORT+1, ... instead."""
-    cfg = cfg or EnvConfig()
-    if cfg.simulator != "builtin":  # SCR clients, one car per port, same spaces and SAME_STEP autoreset
-        from ..scr.client_env import make_scr_vector_env
-
-        return make_scr_vector_env(cfg.simulator, cfg, num_envs=num_envs, seed=seed)
+    ``seed`` when given."""
+    cfg = _builtin(cfg or EnvConfig())
     env = gym.make_vec(ENV_ID, num_envs=num_envs, cfg=cfg, max_episode_steps=cfg.max_episode_steps)
     if seed is not None:
         env.reset(seed=seed)
     return env
+
+
+def _builtin(cfg: EnvConfig) -> EnvConfig:
+    if cfg.simulator != "builtin":  # the SCR choice is made above sim/, where envs are built for the pipeline
+        raise ValueError(f"EnvConfig.simulator = {cfg.simulator!r}: sim builds the built-in simulator's envs only; "
+                         "use comfort_irl.rollout.envs.make_env / make_vector_env")
+    return cfg
