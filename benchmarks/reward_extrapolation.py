@@ -23,7 +23,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
-    from comfort_irl.agents.ddpg import Policy
+    from comfort_irl.agents.policy import Policy
     from comfort_irl.rollout import rollout_course
     from comfort_irl.data.loader import load_irl_arrays
     from comfort_irl.irl import RewardModel

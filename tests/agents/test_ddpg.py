@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from comfort_irl.agents.ddpg import CheckpointError, DDPGConfig, Policy, train_ddpg
+from comfort_irl.agents.checkpoint import CheckpointError
+from comfort_irl.agents.ddpg import DDPGConfig, train_ddpg
+from comfort_irl.agents.policy import Policy
 from comfort_irl.agents.noise import ExplorationNoise
 from comfort_irl.agents.replay import ReplayBuffer
 from comfort_irl.agents.toy import PointToTargetVectorEnv, optimal_action, optimal_return

@@ -216,7 +216,7 @@ def test_experts_loaded_from_run_and_routed_per_car(tmp_path):
     """Each car's recorded pre-noise action is its own model's action on its own states."""
     import torch
 
-    from comfort_irl.agents.ddpg import Policy
+    from comfort_irl.agents.policy import Policy
     from comfort_irl.agents.networks import Actor
     from comfort_irl.rollout import ObsNormalizer
 

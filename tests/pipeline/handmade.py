@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from comfort_irl.agents.ddpg import Policy
+from comfort_irl.agents.policy import Policy
 from comfort_irl.agents.networks import Actor
 from comfort_irl.rollout import ObsNormalizer
 from comfort_irl.sim.observation import IDX_ANGLE, IDX_TRACK_POS, OBS_DIM

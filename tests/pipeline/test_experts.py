@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from comfort_irl.agents.ddpg import Policy
+from comfort_irl.agents.policy import Policy
 from comfort_irl.agents.networks import Actor
 from comfort_irl.rollout import ObsNormalizer
 from comfort_irl.config import ConfigError, from_dict

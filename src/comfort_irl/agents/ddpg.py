@@ -12,6 +12,9 @@ from a dedicated ``torch.Generator`` and exploration noise from a NumPy generato
 from ``seed``; torch runs with a fixed thread count. Two runs with the same seed and config give
 bit-identical weights.
 
+Parts: ``policy.Policy`` (the result, save/load), ``history.TrainingHistory`` (the curves),
+``checkpoint`` (save, check, restore); this module holds the config and the training loop.
+
 Checkpoints and resume: training runs in *segments* of ``checkpoint_interval`` vector steps.
 At every segment boundary the checkpoint is written (atomically: networks, target networks,
 optimiser states, replay buffer rows, RNG states, counters, history) and the vector env is
@@ -23,9 +26,7 @@ there (its transitions are kept, bootstrapped like a time-limit truncation).
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import math
 import time
 from pathlib import Path
@@ -37,32 +38,16 @@ import torch
 from tqdm.auto import tqdm
 
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
-from ..io import ArtifactError, atomic_write_text, load_model, save_model
+from ..rollout.normalization import ObsNormalizer
+from .checkpoint import learning_part, load_checkpoint, save_checkpoint
+from .history import EpisodeStats, TrainingHistory
 from .learner import Learner
 from .networks import Actor
 from .noise import ExplorationNoise
-from ..rollout.normalization import ObsNormalizer
+from .policy import Policy
 from .replay import ReplayBuffer
 
-__all__ = [
-    "DDPGConfig",
-    "Policy",
-    "TrainingHistory",
-    "train_ddpg",
-    "CheckpointError",
-    "RUN_LENGTH_KEYS",
-]
-
-CHECKPOINT_FORMAT = "comfort_irl.ddpg_checkpoint/1"
-POLICY_FORMAT = "comfort_irl.ddpg_policy/1"
-
-RUN_LENGTH_KEYS = frozenset({"total_env_steps", "time_budget_s", "eval_interval", "stop_on_pass"})
-"""Config keys that may differ between a checkpoint and the run resuming it (they say how long
-to go on and how often to look, not how to learn)."""
-
-
-class CheckpointError(ArtifactError):
-    """A checkpoint is corrupt or belongs to another run; the message names file and field."""
+__all__ = ["DDPGConfig", "train_ddpg"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,135 +150,7 @@ class DDPGConfig:
         return sigma / self.noise_sigma
 
 
-# ----------------------------------------------------------------------------- policy
-
-
-class Policy:
-    """A deterministic DDPG actor with its observation normaliser.
-
-    ``policy(obs)`` maps raw observations (N, D) (or one (D,)) to actions (N, A) in [-1, 1].
-    ``meta`` holds what the JSON sidecar records: config, seed, reward used, metrics, ...
-    """
-
-    def __init__(self, actor: Actor, normalizer: ObsNormalizer, meta: Mapping[str, Any] | None = None):
-        self.actor = actor.eval()
-        self.normalizer = normalizer
-        self.meta: dict[str, Any] = dict(meta or {})
-
-    @property
-    def obs_dim(self) -> int:
-        return self.normalizer.dim
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        obs = np.asarray(obs)
-        single = obs.ndim == 1
-        x = torch.from_numpy(self.normalizer(obs.reshape(1, -1) if single else obs))
-        with torch.no_grad():
-            a = self.actor(x).numpy()
-        return a[0] if single else a
-
-    def save(self, stem: str | Path, extra_meta: Mapping[str, Any] | None = None) -> tuple[Path, Path]:
-        """Write STEM.safetensors (actor weights) and STEM.json (everything else), atomically."""
-        meta = dict(self.meta)
-        meta.update(extra_meta or {})
-        meta["format"] = POLICY_FORMAT
-        meta["normalizer"] = self.normalizer.to_dict()
-        meta["architecture"] = _architecture(self.actor, self.normalizer.dim)
-        return save_model(stem, {f"actor.{k}": v for k, v in self.actor.state_dict().items()}, meta)
-
-    @classmethod
-    def load(cls, stem: str | Path) -> "Policy":
-        """Load a policy saved by ``save``; errors name the file and the problem."""
-        stem = Path(stem)
-        arrays, meta = load_model(stem)
-        sidecar = stem.with_suffix(".json")
-        if meta.get("format") != POLICY_FORMAT:
-            raise ArtifactError(f"{sidecar}: format {meta.get('format')!r}, expected {POLICY_FORMAT!r}")
-        try:
-            arch = meta["architecture"]
-            normalizer = ObsNormalizer.from_dict(meta["normalizer"])
-            actor = Actor(int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden_sizes"]), arch["activation"],
-                          action_scale=float(arch.get("action_scale", 1.0)), mirror=_mirror_field(arch.get("mirror")))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ArtifactError(f"{sidecar}: bad or missing architecture/normalizer field ({exc})") from exc
-        state = {k[len("actor."):]: torch.from_numpy(v) for k, v in arrays.items() if k.startswith("actor.")}
-        try:
-            actor.load_state_dict(state)
-        except RuntimeError as exc:
-            raise ArtifactError(f"{stem.with_suffix('.safetensors')}: weights do not match the architecture "
-                                f"in {sidecar}: {exc}") from exc
-        return cls(actor, normalizer, meta)
-
-
-def _mirror_field(rec: Any) -> tuple | None:
-    if rec is None:
-        return None
-    if not isinstance(rec, dict):
-        raise ValueError(f"architecture.mirror must be null or an object, got {rec!r}")
-    return rec["obs_perm"], rec["obs_sign"], rec["act_sign"]
-
-
-def _architecture(actor: Actor, obs_dim: int) -> dict[str, Any]:
-    linears = [m for m in actor.net if isinstance(m, torch.nn.Linear)]
-    acts = [type(m).__name__.lower() for m in actor.net if not isinstance(m, torch.nn.Linear)]
-    return {
-        "obs_dim": int(obs_dim),
-        "act_dim": int(linears[-1].out_features),
-        "hidden_sizes": [int(m.out_features) for m in linears[:-1]],
-        "activation": acts[0] if acts else "relu",
-        "output": "action_scale * tanh",
-        "action_scale": float(actor.action_scale),
-        "mirror": None if actor.mirror is None else dict(zip(("obs_perm", "obs_sign", "act_sign"),
-                                                             (list(m) for m in actor.mirror))),
-    }
-
-
 # ---------------------------------------------------------------------------- history
-
-CURVE_COLUMNS = (
-    "kind", "env_steps", "updates", "wall_s", "episode_return", "env_return", "length", "success",
-    "terminated", "max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g", "distance_m", "passed",
-)
-
-
-@dataclasses.dataclass
-class TrainingHistory:
-    """Learning curves and a summary of one ``train_ddpg`` run.
-
-    episodes: one row per finished training episode (env steps and updates so far, wall time,
-      return under the training reward and under the env's reward, length, success, max |a_y|
-      both measures [g], distance [m]); evals: one row per deterministic evaluation (its
-      metrics, e.g. passed, max |a_y|); summary: totals, rates, why training stopped.
-    """
-
-    episodes: list[dict[str, Any]] = dataclasses.field(default_factory=list)
-    evals: list[dict[str, Any]] = dataclasses.field(default_factory=list)
-    summary: dict[str, Any] = dataclasses.field(default_factory=dict)
-
-    def to_csv_text(self) -> str:
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=CURVE_COLUMNS, extrasaction="ignore", lineterminator="\n")
-        writer.writeheader()
-        rows = [dict(r, kind="episode") for r in self.episodes] + [dict(r, kind="eval") for r in self.evals]
-        rows.sort(key=lambda r: (r.get("env_steps", 0), r["kind"]))
-        for r in rows:
-            writer.writerow({k: _fmt(r.get(k, "")) for k in CURVE_COLUMNS})
-        return buf.getvalue()
-
-    def to_csv(self, path: str | Path) -> Path:
-        """Write episode and evaluation rows (``kind`` column) as one CSV, atomically."""
-        return atomic_write_text(path, self.to_csv_text())
-
-    @property
-    def last_eval(self) -> dict[str, Any] | None:
-        return self.evals[-1] if self.evals else None
-
-
-def _fmt(v: Any) -> Any:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return v
-
 
 # ---------------------------------------------------------------------------- env glue
 
@@ -461,11 +318,12 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     if curves is None and ckpt_stem is not None:
         curves = ckpt_stem.with_name(ckpt_stem.name + ".curves.csv")
     base_meta = {
-        "config": to_dict(cfg), "config_hash": config_hash(_learning_part(cfg)), "seed": seed,
+        "config": to_dict(cfg), "config_hash": config_hash(learning_part(cfg)), "seed": seed,
         "reward": reward_rec, "obs_dim": obs_dim, "act_dim": act_dim, "num_envs": n,
     }
     if ckpt_stem is not None and ckpt_stem.with_suffix(".json").exists():
-        _load_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters)
+        load_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters,
+                        learning_part(from_dict(DDPGConfig, base_meta["config"])))
     elapsed_before = float(counters["elapsed_s"])
     t0 = time.perf_counter()
 
@@ -481,7 +339,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     obs, _ = venv.reset(seed=_segment_seed(seed, counters["segment"]))
     obs = np.asarray(obs, dtype=np.float32).reshape(n, obs_dim)
     obs_n = normalizer(obs)
-    ep = _EpisodeStats(n)
+    ep = EpisodeStats(n)
     stop_reason = None
     bar = tqdm(total=cfg.total_env_steps, initial=min(counters["env_steps"], cfg.total_env_steps), disable=not progress,
                unit="step", desc=f"ddpg seed {seed}", dynamic_ncols=True, leave=False)
@@ -572,7 +430,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                 obs_n = normalizer(obs)
                 if ckpt_stem is not None:
                     counters["elapsed_s"] = elapsed()
-                    _save_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters)
+                    save_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters)
                     if curves is not None:
                         history.to_csv(curves)
                 if callback is not None and callback({"event": "checkpoint", **counters}):
@@ -597,118 +455,3 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     if history.evals:
         policy.meta["metrics"] = {k: v for k, v in history.evals[-1].items()}
     return policy, history
-
-
-class _EpisodeStats:
-    """Running per-car episode accumulators, vectorised over the N cars."""
-
-    def __init__(self, n: int):
-        self.n = n
-        self.reset()
-
-    def reset(self) -> None:
-        n = self.n
-        self.ret = np.zeros(n)
-        self.env_ret = np.zeros(n)
-        self.length = np.zeros(n, dtype=np.int64)
-        self.max_lat = np.full(n, np.nan)  # np.fmax keeps NaN only while every value read is NaN
-        self.max_proxy = np.full(n, np.nan)
-        self.dist = np.zeros(n)
-
-    def step(self, r, r_env, lat, proxy, dist) -> None:
-        self.ret += r
-        self.env_ret += r_env
-        self.length += 1
-        self.max_lat = np.fmax(self.max_lat, np.abs(lat))
-        self.max_proxy = np.fmax(self.max_proxy, np.abs(proxy))
-        self.dist = np.where(np.isfinite(dist), dist, self.dist)
-
-    def finish(self, ended, term, success, counters, wall) -> list[dict[str, Any]]:
-        rows = []
-        for i in np.flatnonzero(ended):
-            rows.append({
-                "env_steps": counters["env_steps"], "updates": counters["updates"], "wall_s": wall,
-                "car": int(i), "episode_return": float(self.ret[i]), "env_return": float(self.env_ret[i]),
-                "length": int(self.length[i]), "success": bool(success[i]), "terminated": bool(term[i]),
-                "max_abs_lat_acc_g": float(self.max_lat[i]), "max_abs_lat_acc_proxy_g": float(self.max_proxy[i]),
-                "distance_m": float(self.dist[i]),
-            })
-        for arr in (self.ret, self.env_ret, self.length, self.dist):
-            arr[ended] = 0
-        self.max_lat[ended] = np.nan
-        self.max_proxy[ended] = np.nan
-        return rows
-
-
-# ---------------------------------------------------------------------------- checkpoints
-
-
-def _learning_part(cfg: DDPGConfig) -> dict[str, Any]:
-    return {k: v for k, v in to_dict(cfg).items() if k not in RUN_LENGTH_KEYS}
-
-
-def _save_checkpoint(stem: Path, base_meta, learner: Learner, buffer: ReplayBuffer, gen: torch.Generator,
-                     rng: np.random.Generator, noise: ExplorationNoise, history: TrainingHistory,
-                     counters: dict[str, Any]) -> None:
-    tensors: dict[str, Any] = dict(learner.tensors())
-    tensors["buffer.data"] = buffer.state_arrays()["data"]
-    tensors["rng.torch_sample"] = gen.get_state()
-    tensors["rng.torch_global"] = torch.get_rng_state()  # the spatial smoothness term draws from it
-    tensors["noise.state"] = noise.state
-    meta = {
-        "format": CHECKPOINT_FORMAT, **base_meta, "counters": dict(counters),
-        "buffer": {"ptr": buffer.ptr, "size": buffer.size, "capacity": buffer.capacity, "width": buffer.width},
-        "rng_numpy": rng.bit_generator.state,
-        "history": {"episodes": history.episodes, "evals": history.evals},
-    }
-    save_model(stem, tensors, meta)
-
-
-def _load_checkpoint(stem: Path, base_meta, learner: Learner, buffer: ReplayBuffer, gen: torch.Generator,
-                     rng: np.random.Generator, noise: ExplorationNoise, history: TrainingHistory,
-                     counters: dict[str, Any]) -> None:
-    sidecar = stem.with_suffix(".json")
-    weights = str(stem.with_suffix(".safetensors"))
-    try:
-        arrays, meta = load_model(stem)
-    except ArtifactError as exc:
-        raise CheckpointError(f"checkpoint {exc}") from exc
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{sidecar}: format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
-    for key in ("seed", "obs_dim", "act_dim", "num_envs", "reward"):
-        if meta.get(key) != base_meta[key]:
-            raise CheckpointError(f"{sidecar}: checkpoint was written with {key} = {meta.get(key)!r}, "
-                                  f"this run has {base_meta[key]!r}")
-    saved_cfg = {k: v for k, v in (meta.get("config") or {}).items() if k not in RUN_LENGTH_KEYS}
-    now_cfg = _learning_part(from_dict(DDPGConfig, base_meta["config"]))
-    if saved_cfg != now_cfg:
-        diffs = sorted(k for k in set(saved_cfg) | set(now_cfg) if saved_cfg.get(k) != now_cfg.get(k))
-        detail = ", ".join(f"{k}: {saved_cfg.get(k)!r} vs {now_cfg.get(k)!r}" for k in diffs)
-        raise CheckpointError(f"{sidecar}: checkpoint config differs from this run's ({detail})")
-    required = ("buffer.data", "rng.torch_sample", "noise.state")
-    missing = [k for k in required if k not in arrays]
-    if missing:
-        raise CheckpointError(f"{weights}: missing tensor(s) {missing}")
-    try:
-        learner.load_tensors(arrays, weights)
-    except ValueError as exc:
-        raise CheckpointError(str(exc)) from exc
-    try:
-        b = meta["buffer"]
-        buffer.load_state(arrays["buffer.data"], int(b["ptr"]), int(b["size"]))
-        gen.set_state(torch.from_numpy(np.array(arrays["rng.torch_sample"], dtype=np.uint8)))
-        if "rng.torch_global" in arrays:
-            torch.set_rng_state(torch.from_numpy(np.array(arrays["rng.torch_global"], dtype=np.uint8)))
-        rng.bit_generator.state = meta["rng_numpy"]
-        if arrays["noise.state"].shape != noise.state.shape:
-            raise ValueError(f"noise state shape {arrays['noise.state'].shape}, expected {noise.state.shape}")
-        noise.state[:] = arrays["noise.state"]
-        loaded = meta["counters"]
-        for k in ("env_steps", "vector_steps", "updates", "segment", "next_eval"):
-            counters[k] = int(loaded[k])
-        counters["update_credit"] = float(loaded["update_credit"])
-        counters["elapsed_s"] = float(loaded["elapsed_s"])
-        history.episodes = list(meta["history"]["episodes"])
-        history.evals = list(meta["history"]["evals"])
-    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-        raise CheckpointError(f"{sidecar}: bad checkpoint field ({type(exc).__name__}: {exc})") from exc

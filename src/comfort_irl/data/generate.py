@@ -119,7 +119,7 @@ def find_expert_models(run_dir: str | Path) -> list[Path]:
 
 def load_expert_policies(stems: Sequence[Path]) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
     """``{model name: policy}`` via ``comfort_irl.agents.policy.Policy.load``."""
-    from ..agents.ddpg import Policy  # data -> agents, one way: the only agents name data uses (agents never imports data)
+    from ..agents.policy import Policy  # data -> agents, one way: the only agents name data uses (agents never imports data)
 
     return {Path(s).name: Policy.load(s) for s in stems}
 

@@ -36,7 +36,8 @@ from typing import Any, Callable, Literal
 
 from tqdm.auto import tqdm
 
-from ..agents.ddpg import DDPGConfig, Policy, train_ddpg
+from ..agents.ddpg import DDPGConfig, train_ddpg
+from ..agents.policy import Policy
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig

@@ -125,7 +125,7 @@ class _Selector:
     def selected(self, final_policy, diverged: bool = False):
         """(policy, how): the best finished evaluation's policy, or the final one if none finished
         (the last evaluated one if training diverged)."""
-        from ..agents.ddpg import Policy
+        from ..agents.policy import Policy
 
         if self.best_return is None:
             if diverged:

@@ -13,7 +13,6 @@ simulator's envs only: ``comfort_irl.rollout.envs`` picks them or an SCR client 
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, Literal
 
 import gymnasium as gym
