@@ -240,7 +240,7 @@ def test_fig5_shows_a_finished_expert_episode(tmp_path, monkeypatch):
     """The first expert episode left the track; Fig. 5 must show the second, which finished."""
     import types
 
-    from comfort_irl.analysis import figures
+    from comfort_irl.rollout import figures
     from comfort_irl.data import generate
 
     calls = []

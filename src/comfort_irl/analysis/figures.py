@@ -1,134 +1,17 @@
-"""Figures of the paper: lateral acceleration against distance raced (Figs. 5–7).
+"""Figures of the controls: lateral acceleration of every reward condition against distance raced.
 
-Every plot uses matplotlib's Agg backend (no display needed) and is written atomically with
-``comfort_irl.io.atomic_path``, so a crash never leaves a half-written image.
+Written like the course figures of ``comfort_irl.rollout.figures`` (Agg backend, atomic writes).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
-import numpy as np
-
-from ..rollout.schema import Trajectory
 from ..io import atomic_path
+from ..rollout.figures import pyplot, trace_arrays
 
-__all__ = ["plot_lateral_acceleration", "plot_controls_overlay", "trace_arrays"]
-
-_MEASURES = ("physical", "proxy", "both")
-_MEASURE_LABEL = {"physical": "a_y (physical)", "proxy": "Δ speedY/Δt (proxy)"}
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def trace_arrays(trace: Trajectory | Mapping[str, Any], where: str = "trace") -> dict[str, np.ndarray]:
-    """The (dist_raced, lat_acc_g, lat_acc_proxy_g) arrays of a ``Trajectory`` or a mapping.
-
-    A mapping needs ``dist_raced`` and at least one of ``lat_acc_g`` / ``lat_acc_proxy_g``; the
-    arrays must be 1-D and as long as ``dist_raced``. Errors name ``where`` and the key.
-    """
-    if isinstance(trace, Trajectory):
-        return {
-            "dist_raced": np.asarray(trace.dist_raced, dtype=float),
-            "lat_acc_g": np.asarray(trace.lat_acc_g, dtype=float),
-            "lat_acc_proxy_g": np.asarray(trace.lat_acc_proxy_g, dtype=float),
-        }
-    if not isinstance(trace, Mapping):
-        raise TypeError(f"{where}: expected a Trajectory or a mapping, got {type(trace).__name__}")
-    if "dist_raced" not in trace:
-        raise KeyError(f"{where}: missing key 'dist_raced' (keys: {sorted(trace)})")
-    out = {"dist_raced": np.asarray(trace["dist_raced"], dtype=float).reshape(-1)}
-    n = out["dist_raced"].shape[0]
-    for key in ("lat_acc_g", "lat_acc_proxy_g"):
-        if key in trace and trace[key] is not None:
-            arr = np.asarray(trace[key], dtype=float).reshape(-1)
-            if arr.shape[0] != n:
-                raise ValueError(f"{where}.{key}: length {arr.shape[0]}, expected {n} (as dist_raced)")
-            out[key] = arr
-    return out
-
-
-def plot_lateral_acceleration(
-    traces: Sequence[Trajectory | Mapping[str, Any]] | Trajectory | Mapping[str, Any],
-    out_path: str | Path,
-    *,
-    threshold_g: float = 0.3,
-    measure: str = "physical",
-    labels: Sequence[str] | None = None,
-    title: str | None = None,
-    floor_g: float | None = None,
-    colors: Sequence[str] | None = None,
-) -> Path:
-    """Plot lateral acceleration [g] against distRaced [m] with the comfort threshold line.
-
-    The paper's Figs. 5–7. ``traces`` is one or several ``Trajectory`` objects or mappings with
-    keys ``dist_raced``, ``lat_acc_g`` and/or ``lat_acc_proxy_g``. ``measure`` picks the
-    physical a_y, the proxy Δ speedY/Δt, or ``"both"`` (two panels, shared x axis). The red
-    line is drawn at ±``threshold_g``; ``floor_g`` (e.g. the course's centripetal floor v²/R)
-    adds a grey dashed line. ``colors`` (one matplotlib colour per trace) overrides the cycle,
-    e.g. to colour an overlay by class; then only the first trace of each label is named in
-    the legend. Written atomically to ``out_path`` (format from its suffix);
-    returns the path.
-    """
-    if measure not in _MEASURES:
-        raise ValueError(f"measure: {measure!r} is not one of {list(_MEASURES)}")
-    if isinstance(traces, (Trajectory, Mapping)):
-        traces = [traces]
-    traces = list(traces)
-    if not traces:
-        raise ValueError("traces: nothing to plot (empty sequence)")
-    if labels is not None and len(labels) != len(traces):
-        raise ValueError(f"labels: {len(labels)} labels for {len(traces)} traces")
-    if colors is not None and len(colors) != len(traces):
-        raise ValueError(f"colors: {len(colors)} colours for {len(traces)} traces")
-    arrays = [trace_arrays(t, where=f"traces[{i}]") for i, t in enumerate(traces)]
-    keys = {"physical": ["lat_acc_g"], "proxy": ["lat_acc_proxy_g"], "both": ["lat_acc_g", "lat_acc_proxy_g"]}[measure]
-    for i, a in enumerate(arrays):
-        for k in keys:
-            if k not in a:
-                raise KeyError(f"traces[{i}]: missing key {k!r} needed for measure={measure!r}")
-
-    plt = _pyplot()
-    fig, axes = plt.subplots(len(keys), 1, figsize=(7.0, 3.2 * len(keys)), sharex=True, squeeze=False)
-    many = len(arrays) > 8
-    for ax, key in zip(axes[:, 0], keys):
-        named: set[str] = set()
-        for i, a in enumerate(arrays):
-            lab = labels[i] if labels is not None else None
-            if colors is not None and lab is not None:
-                if lab in named:
-                    lab = None
-                else:
-                    named.add(lab)
-            ax.plot(a["dist_raced"], a[key], lw=0.6 if many else 1.0, alpha=0.6 if many else 0.9, label=lab,
-                    color=colors[i] if colors is not None else None)
-        ax.axhline(threshold_g, color="red", lw=1.2, label=f"±{threshold_g:g} g threshold")
-        ax.axhline(-threshold_g, color="red", lw=1.2)
-        if floor_g is not None:
-            ax.axhline(floor_g, color="0.4", lw=0.9, ls="--", label=f"centripetal floor {floor_g:.3g} g")
-            ax.axhline(-floor_g, color="0.4", lw=0.9, ls="--")
-        ax.set_ylabel(f"{_MEASURE_LABEL['physical' if key == 'lat_acc_g' else 'proxy']} [g]")
-        ax.grid(True, lw=0.3, alpha=0.5)
-        handles, _ = ax.get_legend_handles_labels()
-        if handles and (labels is None or colors is not None or len(arrays) <= 12):
-            ax.legend(fontsize=7, loc="upper right")
-    axes[-1, 0].set_xlabel("distRaced [m]")
-    if title:
-        axes[0, 0].set_title(title)
-    fig.tight_layout()
-    out_path = Path(out_path)
-    with atomic_path(out_path) as tmp:
-        fig.savefig(tmp, dpi=120, format=out_path.suffix.lstrip(".") or "png")
-    plt.close(fig)
-    return out_path
+__all__ = ["plot_controls_overlay"]
 
 
 def plot_controls_overlay(traces: Mapping[str, Mapping[str, Mapping[str, Any]]], path: str | Path, *, threshold_g: float,
@@ -136,7 +19,7 @@ def plot_controls_overlay(traces: Mapping[str, Mapping[str, Mapping[str, Any]]],
     """Physical a_y against distance, one panel per trainer, one line per reward condition
     (``traces[trainer][reward]`` holds ``dist_raced`` and ``lat_acc_g``), with the comfort
     threshold and the course's centripetal floor."""
-    plt = _pyplot()
+    plt = pyplot()
     trainers = list(traces)
     fig, axes = plt.subplots(len(trainers), 1, figsize=(10, 3.2 * len(trainers)), sharex=True, squeeze=False)
     for ax, trainer in zip(axes[:, 0], trainers):

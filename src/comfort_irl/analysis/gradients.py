@@ -166,12 +166,12 @@ def plot_gradient_histograms(
     """One small histogram per sensor of the gradients (N, 31), in a 6-column grid, with a line
     at zero; the paper's positively read sensors are titled in blue, negatively read in red.
     Written atomically; returns the path."""
-    from .figures import _pyplot
+    from ..rollout.figures import pyplot
 
     g = np.asarray(grads, dtype=np.float64)
     if g.ndim != 2 or g.shape[1] != len(names):
         raise ValueError(f"grads: expected shape (N, {len(names)}), got {g.shape}")
-    plt = _pyplot()
+    plt = pyplot()
     ncol = 6
     nrow = -(-len(names) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(2.2 * ncol, 1.6 * nrow), squeeze=False)

@@ -218,7 +218,7 @@ def _totals(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 def _figures(run_dir: Path, episodes, config) -> list[Path]:
-    from ..analysis.figures import plot_lateral_acceleration
+    from ..rollout.figures import plot_lateral_acceleration
 
     fig_dir = run_dir / "figures"
     # Fig. 5 shows an expert episode that finished the course, as the paper's does; if none did, the title says so.

@@ -222,7 +222,7 @@ def _run_cell(job: dict[str, Any]) -> dict[str, Any]:
     """One (reward, trainer, seed) cell in its own process: train, select, judge, write."""
     import torch
 
-    from ..analysis.figures import plot_lateral_acceleration
+    from ..rollout.figures import plot_lateral_acceleration
     from .rewards import build_reward
 
     ddpg = from_dict(DDPGConfig, job["ddpg"], source="ddpg")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from comfort_irl.analysis.figures import plot_lateral_acceleration, trace_arrays
+from comfort_irl.rollout.figures import plot_lateral_acceleration, trace_arrays
 from comfort_irl.rollout import Trajectory
 from comfort_irl.sim.observation import OBS_DIM
 
