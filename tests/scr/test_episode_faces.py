@@ -14,7 +14,7 @@ import pytest
 from comfort_irl.scr.client_env import SCRClientEnv
 from comfort_irl.scr.server import SCRServer, ServerConfig
 from comfort_irl.sim import EnvConfig, ZCourseEnv
-from comfort_irl.sim.episode import FAIL_REWARD, FINISH_REWARD, REWARD_KINDS
+from comfort_irl.sim.episode import FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, REWARD_KINDS
 from comfort_irl.sim.track import load_track
 
 TRACK = load_track("zcourse")
@@ -48,9 +48,7 @@ def _put(sim, pose) -> None:
 
 @pytest.mark.parametrize("reward", REWARD_KINDS)
 @pytest.mark.parametrize("case", list(CASES))
-def test_the_three_faces_agree(server, case, reward, request):
-    if (case, reward) == ("finished", "tutorial"):
-        request.applymarker(pytest.mark.xfail(strict=True, reason="fastmath nnan folds isnan(FINISH_REWARD): NaN reward"))
+def test_the_three_faces_agree(server, case, reward):
     overrides, pose, expected = CASES[case]
     cfg = dataclasses.replace(EnvConfig(reward=reward), **overrides)
 
@@ -77,7 +75,7 @@ def test_the_three_faces_agree(server, case, reward, request):
     kind = REWARD_KINDS.index(reward)
     if expected == (True, False):
         assert r_env == r_scr == FAIL_REWARD[kind]
-    elif expected == (True, True) and not np.isnan(FINISH_REWARD[kind]):
+    elif expected == (True, True) and FINISH_BONUS[kind]:
         assert r_env == r_scr == FINISH_REWARD[kind]
     else:  # the step's own reward, to the protocol's printed precision
-        assert r_scr == pytest.approx(r_env, rel=1e-4, abs=1e-4)
+        assert np.isfinite(r_env) and r_scr == pytest.approx(r_env, rel=1e-4, abs=1e-4)

@@ -49,7 +49,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from ..sim.controller import ControllerParams, speed_gear_control
 from ..sim.env import EnvConfig, observation_space
 # the built-in env's rewards and episode-end rule itself, so both faces cannot drift apart
-from ..sim.episode import FAIL_REWARD, FINISH_REWARD, REWARD_KINDS, end_reward, episode_end, kai_reward, tutorial_reward
+from ..sim.episode import FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, REWARD_KINDS, end_reward, episode_end, kai_reward, tutorial_reward
 from ..sim.layout import KMH
 from ..sim.observation import IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_SPEED_Y, IDX_TRACK_POS
 from ..sim.vehicle import GRAVITY
@@ -113,7 +113,7 @@ class SCRClientEnv(gym.Env):
         speed_gear_control(dummy[IDX_SPEED_X], dummy[IDX_RPM], dummy[IDX_GEAR], self.cfg.target_speed_kmh, self.controller)
         kai_reward(dummy, np.float64(0.0)) if self.cfg.reward == "kai" else tutorial_reward(dummy)
         episode_end(0.0, 1.0, 0.0, 0.0, 0, 0.0, 0, 0.0, False)
-        end_reward(0.0, False, False, 0.0, 0.0)
+        end_reward(0.0, False, False, 0.0, 0.0, False)
         self._state: CarState | None = None
         self._obs: np.ndarray | None = None
         self._steps = 0
@@ -201,7 +201,8 @@ class SCRClientEnv(gym.Env):
         else:
             reward, terms = tutorial_reward(obs)
         kind = REWARD_KINDS.index(cfg.reward)
-        reward = float(end_reward(float(reward), failed, success, FAIL_REWARD[kind], FINISH_REWARD[kind]))
+        reward = float(end_reward(float(reward), failed, success, FAIL_REWARD[kind], FINISH_REWARD[kind],
+                                      FINISH_BONUS[kind]))
         terminated = failed or success
         truncated = server_ended and not terminated  # the server stopped the race early
         self._ended = terminated or truncated or server_ended

@@ -24,7 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from ..config import field
 from .controller import ControllerParams, speed_gear_scalar
 from .episode import (
-    FAIL_REWARD, FINISH_REWARD, KAI_TERMS, REWARD_KINDS, TUTORIAL_TERMS, end_reward, kai_scalar, state_episode_ends,
+    FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, KAI_TERMS, REWARD_KINDS, TUTORIAL_TERMS, end_reward, kai_scalar, state_episode_ends,
     tutorial_scalar,
 )
 from .jit import jit, jit_par
@@ -104,7 +104,7 @@ def _config(cfg: EnvConfig | None, overrides: dict[str, Any]) -> EnvConfig:
 @jit
 def _env_block(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
                rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-               no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, reward, terminated, success, terms,
+               no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
                b0, b1):
     # the built-in controller reads the observation a client reads (float32 sensors)
     for i in range(b0, b1):
@@ -131,34 +131,34 @@ def _env_block(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pi
             r, terms[0, i], terms[1, i], terms[2, i], terms[3, i] = kai_scalar(angle, pos, speed, yac)
         else:
             r, terms[0, i], terms[1, i], terms[2, i] = tutorial_scalar(angle, pos, speed)
-        reward[i] = end_reward(r, failed, done_ok, fail_r, finish_r)
+        reward[i] = end_reward(r, failed, done_ok, fail_r, finish_r, finish_bonus)
         terminated[i] = failed or done_ok
 
 
 @jit
 def _env_step_serial(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
                      rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-                     no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, reward, terminated, success, terms,
+                     no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
                      block):
     n = st.shape[1]
     for b0 in range(0, n, block):
         _env_block(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
                    rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-                   no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, reward, terminated, success, terms,
+                   no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
                    b0, min(b0 + block, n))
 
 
 @jit_par
 def _env_step_parallel(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
                        rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-                       no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, reward, terminated, success, terms,
+                       no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
                        block):
     n = st.shape[1]
     for b in numba.prange((n + block - 1) // block):
         b0 = b * block
         _env_block(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
                    rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-                   no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, reward, terminated, success, terms,
+                   no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
                    b0, min(b0 + block, n))
 
 
@@ -235,7 +235,7 @@ class _EnvCore:
                sim._seg, sim._segs, sim._pieces, sim._ray_c, sim._ray_s, sim._s_window, sim._rays_out,
                sim._scratch, sim.track.half_width_m, sim._obs, steer, b["accel"], b["brake"], b["gear"],
                self._ctrl_p, cfg.target_speed_kmh, self.steps, cfg.no_progress_steps, cfg.no_progress_kmh,
-               sim.track.length_m, self._kind, FAIL_REWARD[self._kind], FINISH_REWARD[self._kind],
+               sim.track.length_m, self._kind, FAIL_REWARD[self._kind], FINISH_REWARD[self._kind], FINISH_BONUS[self._kind],
                b["reward"], b["terminated"], b["success"], b["terms"], BLOCK)
         sim._obs_fresh = True
         self.obs = sim._obs

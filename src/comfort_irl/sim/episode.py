@@ -8,7 +8,7 @@ Episode end: off track (|offset| > half width, i.e. |trackPos| > 1), backwards (
 or distRaced < 0), no progress (speedX cos(angle) < ``no_progress_kmh`` after
 ``no_progress_steps`` steps) fail; reaching the course end without failing is success. A
 failed step's reward is ``FAIL_REWARD[kind]``; a successful one's ``FINISH_REWARD[kind]``
-unless that is NaN (tutorial: the step keeps its own reward).
+where ``FINISH_BONUS[kind]`` (kai), else the step keeps its own reward (tutorial).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from .observation import IDX_ANGLE, IDX_SPEED_X, IDX_TRACK_POS, OBS_DIM
 from .sensors import _wrap
 
 __all__ = [
-    "REWARD_KINDS", "KAI_TERMS", "TUTORIAL_TERMS", "FAIL_REWARD", "FINISH_REWARD",
+    "REWARD_KINDS", "KAI_TERMS", "TUTORIAL_TERMS", "FAIL_REWARD", "FINISH_REWARD", "FINISH_BONUS",
     "kai_scalar", "tutorial_scalar", "kai_reward", "tutorial_reward",
     "off_track", "backwards", "stalled", "episode_end", "end_reward", "state_episode_ends", "end_flags",
 ]
@@ -33,6 +33,9 @@ KAI_TERMS = ("angle", "trackPos", "speed", "yac")
 TUTORIAL_TERMS = ("progress", "lateral", "off_centre")
 FAIL_REWARD = (-10.0, -1.0)  # kai, tutorial: off track, backwards, no progress
 FINISH_REWARD = (10.0, np.nan)  # kai: +10 at the course end; tutorial: the step's own reward
+# whether FINISH_REWARD replaces the step's reward; decided here in Python, because compiled code
+# runs with fastmath "nnan", which folds isnan(x) to False
+FINISH_BONUS = tuple(not math.isnan(r) for r in FINISH_REWARD)
 
 
 # --- rewards: the per-car formulas (Numba) and array functions over them ----------------------
@@ -135,12 +138,12 @@ def episode_end(offset, half_width, angle, dist_raced, steps, progress_kmh, no_p
 
 
 @jit_inline
-def end_reward(reward, failed, success, fail_reward, finish_reward):
+def end_reward(reward, failed, success, fail_reward, finish_reward, finish_bonus):
     """The step's reward after the episode end: ``fail_reward`` when failed, ``finish_reward``
-    on success unless it is NaN, else ``reward`` unchanged."""
+    on success when ``finish_bonus`` (``FINISH_BONUS[kind]``), else ``reward`` unchanged."""
     if failed:
         return fail_reward
-    if success and not math.isnan(finish_reward):
+    if success and finish_bonus:
         return finish_reward
     return reward
 
