@@ -36,7 +36,8 @@ from typing import Any, Callable, Literal
 
 from tqdm.auto import tqdm
 
-from ..agents.ddpg import DDPGConfig, Policy, train_ddpg
+from ..agents.ddpg import DDPGConfig, train_ddpg
+from ..agents.policy import Policy
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
@@ -111,7 +112,7 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
     If ``stop_event`` (a multiprocessing Event) is set, training stops at the next episode end
     and the attempt returns status "cancelled" without writing a result (its checkpoint stays).
     """
-    from ..analysis.comfort import comfort_test, rollout_course
+    from ..rollout import comfort_test, rollout_course
 
     adir = _attempt_dir(Path(out_dir), seed)
     adir.mkdir(parents=True, exist_ok=True)
