@@ -282,3 +282,6 @@ def test_verdict_counts_rates_before_maxima():
     assert clearly_worse(crashed) and not clearly_worse(close)
     text = verdict([row("learned", 5, 5, 0.13), crashed, close], 0.3)[0]
     assert "Clearly worse: survival (0/5 comfortable, 0/5 finished" in text and "Not clearly worse: kai" in text
+    few = [dict(r, n=1) for r in (row("learned", 5, 5, 0.13), crashed, close)]
+    text = verdict(few, 0.3)[0]
+    assert "this is no verdict" in text and "Clearly" not in text and "Not clearly" not in text

@@ -33,6 +33,7 @@ from .shaped import SHAPED_DIR, ShapedConfig, cell_key, model_digest, run_cells
 __all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "run_controls"]
 
 CONTROLS_DIR = "controls"
+MIN_SEEDS_FOR_VERDICT = 5  # fewer seeds per condition give counts, not a verdict
 TRAINERS = ("constrained", "plain")
 
 
@@ -193,6 +194,9 @@ def verdict(rows: list[dict[str, Any]], threshold_g: float) -> list[str]:
                           f"{r['summary']['max_lat_acc_g']['median']:.3f} g)")
         if not others:
             text += "No control was run."
+        elif min(r["n"] for r in rs) < MIN_SEEDS_FOR_VERDICT:
+            text += (f"Controls: {', '.join(desc(r) for r in others)}. With {min(r['n'] for r in rs)} seed(s) per condition "
+                     f"this is no verdict (at least {MIN_SEEDS_FOR_VERDICT} are needed; the paper profile runs 5).")
         else:
             if worse:
                 text += "Clearly worse: " + ", ".join(desc(r) for r in worse) + ". "
