@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing as mp
 import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -246,7 +247,7 @@ def _run_cell(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _print(line: str) -> None:
-    print(line, flush=True)
+    print(line, file=sys.stderr, flush=True)  # progress lines; stdout stays for results (JSON)
 
 
 def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = _print,
