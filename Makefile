@@ -33,8 +33,11 @@ test: $(STAMP) $(GYM_TORCS_WHEEL)
 test-slow: $(STAMP) $(GYM_TORCS_WHEEL)
 	$(BIN)/python -m pytest -q -m slow
 
+## The speed and reproduction benchmarks (the research scripts controls_grid, reward_extrapolation and
+## last_steer need a run directory: see docs/decisions.md).
+BENCHES := sim_throughput ddpg_experts shaped_update generate irl irl_terminal scr reproduce
 bench: $(STAMP)
-	for b in benchmarks/*.py; do $(BIN)/python $$b; done
+	set -e; for b in $(BENCHES); do $(BIN)/python benchmarks/$$b.py; done
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
