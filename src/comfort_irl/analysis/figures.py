@@ -8,8 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..io import atomic_path
-from ..rollout.figures import pyplot, trace_arrays
+from ..rollout.figures import pyplot, save_figure, trace_arrays
 
 __all__ = ["plot_controls_overlay"]
 
@@ -35,8 +34,4 @@ def plot_controls_overlay(traces: Mapping[str, Mapping[str, Mapping[str, Any]]],
         ax.legend(loc="upper right", fontsize=8, ncol=len(traces[trainer]))
     axes[-1, 0].set_xlabel("distance raced [m]")
     fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110)

@@ -16,7 +16,6 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..io import atomic_path
 from ..sim.observation import OBS_DIM, SENSOR_NAMES
 
 __all__ = [
@@ -166,7 +165,7 @@ def plot_gradient_histograms(
     """One small histogram per sensor of the gradients (N, 31), in a 6-column grid, with a line
     at zero; the paper's positively read sensors are titled in blue, negatively read in red.
     Written atomically; returns the path."""
-    from ..rollout.figures import pyplot
+    from ..rollout.figures import pyplot, save_figure
 
     g = np.asarray(grads, dtype=np.float64)
     if g.ndim != 2 or g.shape[1] != len(names):
@@ -192,8 +191,4 @@ def plot_gradient_histograms(
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    out_path = Path(out_path)
-    with atomic_path(out_path) as tmp:
-        fig.savefig(tmp, dpi=110, format=out_path.suffix.lstrip(".") or "png")
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path, dpi=110)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..io import atomic_path
+from ..rollout.figures import save_figure
 
 __all__ = ["plot_loss_curves"]
 
@@ -36,8 +36,4 @@ def plot_loss_curves(history: dict[str, Any], out_path: str | Path) -> Path:
         ax.set_ylabel("loss (data term, nats)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    out_path = Path(out_path)
-    with atomic_path(out_path) as tmp:
-        fig.savefig(tmp, dpi=120, format=out_path.suffix.lstrip(".") or "png")
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path, dpi=120)

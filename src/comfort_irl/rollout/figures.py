@@ -14,7 +14,7 @@ import numpy as np
 from ..io import atomic_path
 from .schema import Trajectory
 
-__all__ = ["plot_lateral_acceleration", "trace_arrays", "pyplot"]
+__all__ = ["plot_lateral_acceleration", "trace_arrays", "pyplot", "save_figure"]
 
 _MEASURES = ("physical", "proxy", "both")
 _MEASURE_LABEL = {"physical": "a_y (physical)", "proxy": "Δ speedY/Δt (proxy)"}
@@ -125,8 +125,13 @@ def plot_lateral_acceleration(
     if title:
         axes[0, 0].set_title(title)
     fig.tight_layout()
+    return save_figure(fig, out_path, dpi=120)
+
+
+def save_figure(fig, out_path: str | Path, dpi: int = 120) -> Path:
+    """Write a matplotlib figure atomically (format from the suffix, PNG without one) and close it."""
     out_path = Path(out_path)
     with atomic_path(out_path) as tmp:
-        fig.savefig(tmp, dpi=120, format=out_path.suffix.lstrip(".") or "png")
-    plt.close(fig)
+        fig.savefig(tmp, dpi=dpi, format=out_path.suffix.lstrip(".") or "png")
+    pyplot().close(fig)
     return out_path
