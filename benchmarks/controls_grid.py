@@ -65,12 +65,12 @@ def main() -> None:
     for trainer in trainers:
         ddpg = to_dict(dataclasses.replace(trainer_config(trainer, cfg.shaped.ddpg, plain_scale), **extra))
         for reward in rewards:
+            digest, scale = model_digest(run, reward), scales[reward]["scale"]
             for s in seeds:
-                scale = scales[reward]["scale"]
                 key = cell_key(reward, scale, ddpg, env, s, args.patience, cfg.shaped.comfort_threshold_g,
-                               cfg.shaped.measure, model_digest(run, reward))
+                               cfg.shaped.measure, digest)
                 jobs.append({"stage": "grid", "run": str(run), "out": str(out), "tag": f"{reward}_{trainer}_{key[:8]}_seed{s:03d}",
-                             "reuse_tag": "-", "reward": reward, "trainer": trainer, "scale": scale, "ddpg": ddpg, "env": env,
+                             "reward": reward, "trainer": trainer, "scale": scale, "ddpg": ddpg, "env": env,
                              "seed": s, "patience": args.patience, "threshold_g": cfg.shaped.comfort_threshold_g,
                              "measure": cfg.shaped.measure, "progress": False, "key": key})
     t0 = time.perf_counter()

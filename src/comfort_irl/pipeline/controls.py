@@ -108,9 +108,8 @@ def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedCo
     for trainer in controls.trainers:
         ddpg = to_dict(trainer_config(trainer, shaped.ddpg, controls.plain_action_scale))
         for reward in controls.rewards:
-            digest = model_digest(run, reward)
+            digest, scale = model_digest(run, reward), scales[reward]["scale"]
             for s in controls.seeds:
-                scale = scales[reward]["scale"]
                 jobs.append({"stage": "controls", "run": str(run), "out": str(out), "tag": f"{reward}_{trainer}_seed{s:03d}",
                              "reuse_tag": f"seed{s:03d}", "reward": reward, "trainer": trainer, "scale": scale,
                              "ddpg": ddpg, "env": env, "seed": s, "patience": shaped.stop_patience,
@@ -125,12 +124,17 @@ def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedCo
 
 def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: ShapedConfig) -> dict[str, Any]:
     """Per (trainer, reward): rates, medians with intervals, and the difference to the learned reward."""
-    from ..analysis.stats import bootstrap_median_diff_ci
+    from ..analysis.stats import bootstrap_median_diff_ci, fisher_exact_greater, summarize
     from .shaped import summarize_cells
+
+    def jerks(ms):  # None when any cell has no jerk (a run of one step)
+        vals = [m.get("max_lat_jerk_g_s") for m in ms]
+        return None if any(v is None for v in vals) else vals
 
     rows = []
     for trainer in controls.trainers:
         cells = {r: [done[j["tag"]] for j in jobs if j["trainer"] == trainer and j["reward"] == r] for r in controls.rewards}
+        base = cells["learned"]
         for reward in controls.rewards:
             ms = cells[reward]
             row = {"trainer": trainer, "reward": reward, "n": len(ms), "reward_scale": scales[reward]["scale"],
@@ -138,21 +142,16 @@ def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: Sha
                    "seeds": [{k: m.get(k) for k in ("seed", "success", "comfortable", "max_lat_acc_g", "max_lat_acc_proxy_g",
                                                      "max_lat_jerk_g_s", "distance_m", "selected_env_steps", "train_wall_s", "stop_reason")}
                              for m in ms]}
-            jerk = [m["max_lat_jerk_g_s"] for m in ms if m.get("max_lat_jerk_g_s") is not None]
-            if len(jerk) == len(ms):
-                from ..analysis.stats import summarize
-
+            jerk = jerks(ms)
+            if jerk is not None:
                 row["summary"]["max_lat_jerk_g_s"] = summarize(jerk)
             if reward != "learned":
-                from ..analysis.stats import fisher_exact_greater
-
-                base = cells["learned"]
                 row["comfort_p_learned_better"] = fisher_exact_greater(
                     sum(m["comfortable"] for m in base), len(base), sum(m["comfortable"] for m in ms), len(ms))
                 row["vs_learned"] = {k: bootstrap_median_diff_ci([m[k] for m in ms], [m[k] for m in base])
                                      for k in ("max_lat_acc_g", "max_lat_acc_proxy_g")}
-                if "max_lat_jerk_g_s" in row["summary"] and all(m.get("max_lat_jerk_g_s") is not None for m in base):
-                    row["vs_learned"]["max_lat_jerk_g_s"] = bootstrap_median_diff_ci(jerk, [m["max_lat_jerk_g_s"] for m in base])
+                if jerk is not None and jerks(base) is not None:
+                    row["vs_learned"]["max_lat_jerk_g_s"] = bootstrap_median_diff_ci(jerk, jerks(base))
             rows.append(row)
     return {"conditions": rows, "config": to_dict(controls), "normalisation": controls.normalisation,
             "stop_patience": shaped.stop_patience, "comfort_threshold_g": shaped.comfort_threshold_g,

@@ -93,9 +93,9 @@ class TrainingReward:
         """``cfg`` with this reward's factor: the single path by which any reward is scaled."""
         return dataclasses.replace(cfg, reward_scale=cfg.reward_scale * self.scale)
 
-    def course_return(self, traj: Any, gamma: float | None = None) -> float:
-        """The scaled (discounted when ``gamma`` is given) return of one recorded course run
-        under this reward, from its observations and episode end only (no comfort infos)."""
+    def course_return(self, traj: Any) -> float:
+        """The scaled return of one recorded course run under this reward, from its observations
+        and episode end only (no comfort infos)."""
         if self.fn is None:
             r = np.asarray(traj.rewards, dtype=np.float64)
         else:
@@ -103,10 +103,7 @@ class TrainingReward:
             succ = term & bool(traj.success)
             obs = np.asarray(traj.observations)
             r = np.asarray(self.fn(obs[:-1], obs[1:], term, succ), dtype=np.float64)
-        r = r * self.scale
-        if gamma is not None:
-            r = r * gamma ** np.arange(r.shape[0])
-        return float(r.sum())
+        return float(r.sum() * self.scale)
 
 
 def dataset_transitions(run_dir: str | Path) -> dict[str, np.ndarray]:
@@ -147,12 +144,11 @@ def reward_scales(values: dict[str, np.ndarray], normalisation: str) -> dict[str
         if not (rms > 0 and np.isfinite(rms)):
             raise ValueError(f"reward {name!r}: per-step rms over the datasets is {rms!r}; cannot normalise it")
         out[name] = {"rms": rms}
-    if normalisation == "learned_rms":
-        if "learned" not in out:
-            raise ValueError("normalisation 'learned_rms' needs the learned reward among the conditions")
-        target = out["learned"]["rms"]
-    for name, rec in out.items():
-        rec["scale"] = 1.0 if normalisation == "none" else (target if normalisation == "learned_rms" else 1.0) / rec["rms"]
+    if normalisation == "learned_rms" and "learned" not in out:
+        raise ValueError("normalisation 'learned_rms' needs the learned reward among the conditions")
+    target = out["learned"]["rms"] if normalisation == "learned_rms" else 1.0
+    for rec in out.values():
+        rec["scale"] = 1.0 if normalisation == "none" else target / rec["rms"]
     return out
 
 

@@ -160,15 +160,19 @@ def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: i
     policy, history = train_ddpg(env, reward.ddpg_config(ddpg), reward=reward.fn, seed=seed, checkpoint=ckpt,
                                  progress=progress, evaluator=selector, comfort_info=False)
     wall = time.perf_counter() - t0
-    policy, how = selector.selected(policy, diverged=history.summary["stop_reason"] == "diverged")
     evals = history.evals
     finished = [e for e in evals if e.get("success")]
-    pick = max(finished, key=lambda e: e["course_return"]) if finished else (evals[-1] if evals else {})
+    diverged = history.summary["stop_reason"] == "diverged"
+    policy, how = selector.selected(policy, diverged=diverged)
+    # the evaluation whose policy is reported; {} for the final policy (its numbers are the run's totals)
+    pick = max(finished, key=lambda e: e["course_return"]) if finished else (evals[-1] if diverged and evals else {})
+    stop = history.summary["stop_reason"]
     record = {"selected": how, "selected_env_steps": int(pick.get("env_steps", history.summary["env_steps"])),
               "selected_wall_s": float(pick.get("wall_s", history.summary["wall_s"])),
               "course_return": pick.get("course_return"), "env_steps": history.summary["env_steps"],
               "evaluations": len(evals), "finished_evaluations": len(finished),
-              "stop_reason": history.summary["stop_reason"], "train_wall_s": wall}
+              # train_ddpg says "passed" for an evaluator's stop signal; here that is the course finished, not comfort
+              "stop_reason": "finished the course" if stop == "passed" else stop, "train_wall_s": wall}
     return policy, record
 
 
@@ -250,6 +254,14 @@ def _print(line: str) -> None:
     print(line, file=sys.stderr, flush=True)  # progress lines; stdout stays for results (JSON)
 
 
+def _cell_record(path: Path, key: str) -> dict[str, Any] | None:
+    """A finished cell's record at ``path`` if it was written with ``key``."""
+    if not path.exists():
+        return None
+    rec = read_json(path)
+    return rec if rec.get("cell_key") == key else None
+
+
 def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = _print,
               reuse: Iterable[Path] = ()) -> dict[str, dict[str, Any]]:
     """Run every job whose ``OUT/TAG.json`` is missing or has another key (a finished cell is kept:
@@ -258,20 +270,15 @@ def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], Non
     done: dict[str, dict[str, Any]] = {}
     todo = []
     for job in jobs:
-        found = None
-        for folder in (Path(job["out"]), *map(Path, reuse)):
-            p = folder / f"{job['reuse_tag'] if folder != Path(job['out']) else job['tag']}.json"
-            if p.exists():
-                rec = read_json(p)
-                if rec.get("cell_key") == job["key"]:
-                    found = rec
-                    break
-        if found is not None:
-            if p.parent != Path(job["out"]):
-                write_json(Path(job["out"]) / f"{job['tag']}.json", found)
-            done[job["tag"]] = found["metrics"]
-        else:
+        own = _cell_record(Path(job["out"]) / f"{job['tag']}.json", job["key"])
+        found = own or next((rec for f in reuse if (rec := _cell_record(Path(f) / f"{job.get('reuse_tag', job['tag'])}.json",
+                                                                        job["key"]))), None)
+        if found is None:
             todo.append(job)
+            continue
+        if own is None:
+            write_json(Path(job["out"]) / f"{job['tag']}.json", found)  # a reused cell is copied into this stage's folder
+        done[job["tag"]] = found["metrics"]
     if todo:
         n = _worker_count(workers, len(todo))
         if n == 1:
@@ -298,7 +305,7 @@ def shaped_jobs(run: Path, config: ShapedConfig, env_config: EnvConfig, progress
     ddpg, env = to_dict(config.ddpg), to_dict(env_config)
     digest = model_digest(run, "learned")
     return [{"stage": "train-shaped", "run": str(run), "out": str(run / SHAPED_DIR), "tag": f"seed{s:03d}",
-             "reuse_tag": f"seed{s:03d}", "reward": "learned", "trainer": "constrained", "scale": 1.0, "ddpg": ddpg,
+             "reward": "learned", "trainer": "constrained", "scale": 1.0, "ddpg": ddpg,
              "env": env, "seed": s, "patience": config.stop_patience, "threshold_g": config.comfort_threshold_g,
              "measure": config.measure, "progress": progress,
              "key": cell_key("learned", 1.0, ddpg, env, s, config.stop_patience, config.comfort_threshold_g,
