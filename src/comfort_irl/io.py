@@ -27,6 +27,8 @@ __all__ = [
     "save_model",
     "load_model",
     "numba_cache_ok",
+    "CurveWriter",
+    "tensorboard_available",
 ]
 
 
@@ -149,3 +151,61 @@ def load_model(stem: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]
     except (SafetensorError, OSError, ValueError) as exc:
         raise ArtifactError(f"{weights}: corrupt safetensors file ({exc})") from exc
     return arrays, meta
+
+
+# ---------------------------------------------------------------------------- TensorBoard curves
+
+
+def tensorboard_available() -> bool:
+    """True when the optional ``tensorboard`` package (the ``[tensorboard]`` extra) is installed."""
+    import importlib.util
+
+    return importlib.util.find_spec("tensorboard") is not None
+
+
+# the scalars of a DDPG run's episode and evaluation events (agents.ddpg's callback), by tag
+_EPISODE_SCALARS = ("episode_return", "env_return", "length", "max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g", "distance_m")
+_EVAL_SCALARS = ("max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g", "course_return", "distance_m", "critic_loss", "actor_loss")
+
+
+class CurveWriter:
+    """Learning curves as TensorBoard event files in ``folder`` when tensorboard is installed, and
+    nothing otherwise (the CSV curves are written either way). ``scalar`` writes one value;
+    ``ddpg_event`` takes the event dicts of ``train_ddpg``'s callback (episode returns, lengths
+    and a_y; evaluation a_y, course return, critic and actor losses), stepped by env steps.
+    Non-finite and non-numeric values are left out."""
+
+    def __init__(self, folder: str | Path, enabled: bool | None = None):
+        self.folder = Path(folder)
+        self._writer = None
+        if tensorboard_available() if enabled is None else enabled:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.folder.mkdir(parents=True, exist_ok=True)
+            self._writer = SummaryWriter(log_dir=str(self.folder))
+
+    @property
+    def enabled(self) -> bool:
+        return self._writer is not None
+
+    def scalar(self, tag: str, value: Any, step: int) -> None:
+        if self._writer is None or isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            return
+        if np.isfinite(value):
+            self._writer.add_scalar(tag, float(value), int(step))
+
+    def ddpg_event(self, event: Mapping[str, Any]) -> None:
+        kind = event.get("event")
+        if self._writer is None or kind not in ("episode", "eval"):
+            return
+        step = int(event.get("env_steps", 0))
+        for key in _EPISODE_SCALARS if kind == "episode" else _EVAL_SCALARS:
+            self.scalar(f"{kind}/{key}", event.get(key), step)
+        for key in ("success", "passed"):
+            if key in event:
+                self.scalar(f"{kind}/{key}", float(bool(event[key])), step)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None

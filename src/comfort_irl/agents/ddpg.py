@@ -411,6 +411,8 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                     (counters["env_steps"] - counters["next_eval"] + 1) / cfg.eval_interval))
                 metrics = dict(evaluator(make_policy()))
                 row = {"env_steps": counters["env_steps"], "updates": counters["updates"], "wall_s": elapsed(), **metrics}
+                if buffer.size:  # the losses on the newest replay rows (no random draw: training is unchanged)
+                    row.update(learner.losses(buffer.split(buffer.latest_rows(cfg.batch_size))))
                 history.evals.append(row)
                 bar.set_postfix(eval_ok=int(bool(metrics.get("passed"))),
                                 eval_ay=f"{metrics.get('max_abs_lat_acc_g', float('nan')):.2f}g", refresh=False)

@@ -17,7 +17,7 @@ __all__ = ["TrainingHistory", "CURVE_COLUMNS", "EpisodeStats"]
 
 CURVE_COLUMNS = (
     "kind", "env_steps", "updates", "wall_s", "episode_return", "env_return", "length", "success",
-    "terminated", "max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g", "distance_m", "passed",
+    "terminated", "max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g", "distance_m", "passed", "critic_loss", "actor_loss",
 )
 
 
@@ -28,7 +28,8 @@ class TrainingHistory:
     episodes: one row per finished training episode (env steps and updates so far, wall time,
       return under the training reward and under the env's reward, length, success, max |a_y|
       both measures [g], distance [m]); evals: one row per deterministic evaluation (its
-      metrics, e.g. passed, max |a_y|); summary: totals, rates, why training stopped.
+      metrics, e.g. passed, max |a_y|, and the critic and actor losses on the newest replay rows);
+      summary: totals, rates, why training stopped.
     """
 
     episodes: list[dict[str, Any]] = dataclasses.field(default_factory=list)

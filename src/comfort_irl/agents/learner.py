@@ -358,6 +358,17 @@ class Learner:
             rows = self._nb_multi[(B, count)] = torch.zeros((count * B, self.row_width))
         return rows
 
+    def losses(self, batch) -> dict[str, float]:
+        """The critic's TD loss and the actor's −mean Q(s, μ(s)) (without the CAPS terms) on
+        ``batch`` = (s, a, r, s', done), for the learning curves; changes nothing (no gradient,
+        no random draw), so a run that records them trains exactly as one that does not."""
+        s, a, r, s2, d = batch
+        with torch.no_grad():
+            y = r + self.cfg.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target.unit(s2))
+            critic = torch.nn.functional.mse_loss(self.critic(s, a), y)
+            actor = -self.critic(s, self.actor.unit(s)).mean()
+        return {"critic_loss": float(critic), "actor_loss": float(actor)}
+
     def soft_update(self) -> None:
         """θ' ← θ' + τ (θ − θ') for all four networks at once."""
         self.flat[1].lerp_(self.flat[0], self.cfg.tau)

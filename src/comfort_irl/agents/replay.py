@@ -90,6 +90,12 @@ class ReplayBuffer:
         return (b[:, :D], b[:, D:D + A], b[:, self.reward_col:self.reward_col + 1],
                 b[:, self.next_obs_col:self.next_obs_col + D], 1.0 - b[:, self.not_done_col:self.not_done_col + 1])
 
+    def latest_rows(self, count: int) -> torch.Tensor:
+        """The ``count`` most recently added rows (fewer while the buffer holds fewer), a copy."""
+        k = min(int(count), self.size)
+        idx = (self.ptr - 1 - torch.arange(k)) % self.capacity
+        return self.data.index_select(0, idx)
+
     def sample(self, batch_size: int, generator: torch.Generator):
         """(obs, act, rew, next_obs, done) tensors of ``batch_size`` rows drawn uniformly."""
         return self.split(self.sample_rows(batch_size, generator))

@@ -7,12 +7,16 @@
     comfort-irl train-shaped --run RUN                         # stage 4
     comfort-irl controls --run RUN                             # controls: other rewards, a plain trainer
     comfort-irl analyse --run RUN                              # stage 5: tables, figures, report
+    comfort-irl sweep --run RUN --grid GRID.toml               # a grid of settings x seeds (sweep/)
     comfort-irl drive --out DIR                                # the simulator with a built-in lane keeper
     comfort-irl serve --track zcourse --port 3001              # the simulator as an SCR server
     comfort-irl config --profile quick                         # print a resolved configuration
 
 Every stage command takes ``--set section.key=value`` overrides and ``--simulator
-scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator.
+scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator. The
+commands that train independent jobs (reproduce, train-experts, train-shaped, controls, sweep)
+take ``--executor local|ray`` and ``--ray-address auto|HOST:PORT`` (or ``RAY_ADDRESS``): the
+same jobs, the same records, on this machine's cores or a Ray cluster.
 
 A bad value ends the command with one line ``comfort-irl: error: ...`` on stderr, naming the
 option and what was expected, and exit status 2: the option types below check what is cheap
@@ -133,16 +137,38 @@ def _add_config_args(p: argparse.ArgumentParser, *, needs_profile: bool) -> None
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+def _add_executor_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="where the independent jobs run: local processes (default) or Ray tasks (pip install 'comfort-irl[ray]')")
+    p.add_argument("--ray-address", default=None, metavar="auto|HOST:PORT",
+                   help="the Ray cluster to use (default: RAY_ADDRESS, else a Ray instance started for this command)")
+    p.add_argument("--ray-max-retries", type=_nonnegative_int, default=3,
+                   help="times a Ray task whose worker died is retried (default 3)")
+
+
+def _executor(args: argparse.Namespace):
+    """The executor the options ask for; None for the local default (each stage's ``workers``)."""
+    from .executor import make_executor
+
+    if args.executor == "local":
+        if args.ray_address:
+            raise ValueError(f"--ray-address {args.ray_address}: only with --executor ray")
+        return None
+    return make_executor("ray", address=args.ray_address, max_retries=args.ray_max_retries)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog=PROG, description="Comfortable driving learned with LogReg-IRL, end to end.")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("reproduce", help="run every stage of the paper into a run directory (resumable)")
     _add_config_args(p, needs_profile=True)
+    _add_executor_args(p)
     p.add_argument("--out", type=_out_dir, required=True, help="run directory")
 
     p = sub.add_parser("train-experts", help="stage 1: DDPG experts with the hand-written reward")
     _add_config_args(p, needs_profile=True)
+    _add_executor_args(p)
     p.add_argument("--out", "--run", dest="run", type=_out_dir, required=True, help="run directory")
 
     for name, text in (("generate", "stage 2: expert and baseline trajectories as Minari datasets"),
@@ -153,6 +179,14 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=text, aliases=["analyze"] if name == "analyse" else [])
         _add_config_args(p, needs_profile=False)
         p.add_argument("--run", type=_run_dir, required=True, help="run directory written by the stages before")
+        if name in ("train-shaped", "controls"):
+            _add_executor_args(p)
+
+    p = sub.add_parser("sweep", help="a grid of settings x seeds over a run (sweep/results.csv, summary, figures)")
+    p.add_argument("--run", type=_run_dir, required=True, help="run directory whose completed stages the grid points start from")
+    p.add_argument("--grid", required=True, help="grid TOML file (see benchmarks/grids/baseline_noise.toml)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_executor_args(p)
 
     p = sub.add_parser("drive", help="drive a course with the built-in lane-keeping controller; write figures")
     p.add_argument("--out", type=_out_dir, default="runs/drive", help="output folder (default runs/drive)")
@@ -214,8 +248,14 @@ def _stage(args: argparse.Namespace, name: str) -> int:
     run = Path(args.run)
     cfg = _resolve(args, run)
     upto = STAGE_NAMES.index(name) + 1
-    stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress) if s.name in STAGE_NAMES[:upto]]
-    report = run_stages(run, stages, targets=[name])
+    executor = _executor(args) if hasattr(args, "executor") else None
+    try:
+        stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, executor=executor)
+                  if s.name in STAGE_NAMES[:upto]]
+        report = run_stages(run, stages, targets=[name])
+    finally:
+        if executor is not None:
+            executor.close()
     print(json.dumps({name: report[name]}, indent=2, default=str))
     return 0
 
@@ -240,11 +280,28 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             run = Path(args.out)
             cfg = _resolve(args, None)
-            res = reproduce(run, cfg, progress=not args.no_progress)
+            executor = _executor(args)
+            try:
+                res = reproduce(run, cfg, progress=not args.no_progress, executor=executor)
+            finally:
+                if executor is not None:
+                    executor.close()
             print(f"done in {res['total_wall_s']:.1f} s; report: {run / 'report.md'} and {run / 'report.html'}")
             return 0
         if args.command in ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse"):
             return _stage(args, args.command)
+        if args.command == "sweep":
+            from .sweep import load_grid, run_sweep
+
+            grid = load_grid(args.grid)
+            executor = _executor(args)
+            try:
+                res = run_sweep(Path(args.run), grid, progress=not args.no_progress, executor=executor)
+            finally:
+                if executor is not None:
+                    executor.close()
+            print(json.dumps({k: res[k] for k in ("points", "results_csv", "summary_json", "figures")}, indent=2, default=str))
+            return 0
         if args.command == "drive":
             from ..sim.demo import run_demo
 

@@ -92,7 +92,8 @@ def _ensure_permuted(run: Path, irl_config: Any, seed: int) -> None:
 
 
 def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedConfig, env_config: EnvConfig,
-                 irl_config: Any, *, progress: bool = True, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+                 irl_config: Any, *, progress: bool = True, log: Callable[[str], None] | None = None,
+                 executor: Any = None) -> dict[str, Any]:
     """Train, select (no oracle) and judge every (reward, trainer, seed) cell; write the summary."""
     run = Path(run_dir)
     if not (run / "irl" / "reward_model.json").exists():
@@ -116,7 +117,7 @@ def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedCo
                              "threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure, "progress": progress,
                              "key": cell_key(reward, scale, ddpg, env, s, shaped.stop_patience, shaped.comfort_threshold_g,
                                              shaped.measure, digest)})
-    done = run_cells(jobs, controls.workers, reuse=[run / SHAPED_DIR], **({"log": log} if log else {}))
+    done = run_cells(jobs, controls.workers, reuse=[run / SHAPED_DIR], executor=executor, **({"log": log} if log else {}))
     result = summarize_controls(jobs, done, scales, controls, shaped)
     write_json(out / "summary.json", result)
     return result

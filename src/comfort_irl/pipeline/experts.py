@@ -26,9 +26,7 @@ checkpoints, and goes on. A different config in an existing ``out_dir`` is an er
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
 import os
-import queue
 import shutil
 import time
 from pathlib import Path
@@ -41,6 +39,7 @@ from ..agents.policy import Policy
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
+from .executor import LocalExecutor
 
 __all__ = [
     "ExpertSearchConfig",
@@ -103,15 +102,23 @@ def _attempt_dir(out_dir: Path, seed: int) -> Path:
     return out_dir / "attempts" / f"seed_{seed:04d}"
 
 
+def _stop_file(out_dir: Path, seed: int) -> Path:
+    return _attempt_dir(out_dir, seed) / "STOP"
+
+
 def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
-                progress_queue: Any = None, progress: bool = False, stop_event: Any = None) -> dict[str, Any]:
+                progress_queue: Any = None, progress: bool = False) -> dict[str, Any]:
     """Train one DDPG seed to its first passing evaluation or its budget; write result.json.
 
     Resumes from the attempt's checkpoint if there is one. Returns the attempt record (seed,
     status "passed" | "failed", reason, metrics of the last evaluation, training counters).
-    If ``stop_event`` (a multiprocessing Event) is set, training stops at the next episode end
-    and the attempt returns status "cancelled" without writing a result (its checkpoint stays).
+    When the search writes the attempt's ``STOP`` file (a file, so that it reaches a worker on
+    any executor), training stops at the next episode end and the attempt returns status
+    "cancelled" without writing a result (its checkpoint stays). The learning curves also go
+    to TensorBoard event files in the attempt's ``tb/`` when tensorboard is installed.
     """
+    from ..io import CurveWriter
+
     from ..rollout import comfort_test, rollout_course
 
     adir = _attempt_dir(Path(out_dir), seed)
@@ -124,8 +131,12 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
         traj = rollout_course(policy, config.env, num_cars=1, seed=config.eval_seed)[0]
         return comfort_test(traj, threshold_g=config.threshold_g, measure=config.measure).to_dict()
 
+    stop = _stop_file(Path(out_dir), seed)
+    tb = CurveWriter(adir / "tb")
+
     def callback(event: dict[str, Any]) -> bool:
-        if stop_event is not None and stop_event.is_set():
+        tb.ddpg_event(event)
+        if event["event"] == "episode" and stop.exists():
             return True
         if progress_queue is not None and event["event"] in ("episode", "eval"):
             keep = ("event", "env_steps", "episode_return", "success", "max_abs_lat_acc_g", "passed")
@@ -135,11 +146,14 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
                 pass
         return False
 
-    policy, history = train_ddpg(
-        config.env, config.ddpg, seed=seed, checkpoint=adir / "checkpoint", evaluator=evaluator,
-        callback=callback, curves=adir / "curves.csv", progress=progress,
-    )
-    if stop_event is not None and stop_event.is_set() and history.summary["stop_reason"] == "callback":
+    try:
+        policy, history = train_ddpg(
+            config.env, config.ddpg, seed=seed, checkpoint=adir / "checkpoint", evaluator=evaluator,
+            callback=callback, curves=adir / "curves.csv", progress=progress,
+        )
+    finally:
+        tb.close()
+    if history.summary["stop_reason"] == "callback":
         return {"seed": seed, "status": "cancelled"}
     last = history.last_eval
     if last is None:  # no evaluation happened within the budget: evaluate the final policy once
@@ -172,22 +186,10 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
     return record
 
 
-def _attempt_process(out_dir: str, config_data: dict[str, Any], seed: int, progress_queue: Any,
-                     stop_event: Any) -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    config = from_dict(ExpertSearchConfig, config_data, source="expert search (worker)")
-    run_attempt(out_dir, config, seed, progress_queue, stop_event=stop_event)
-
-
-def _stop(proc: Any, event: Any, grace_s: float = 30.0) -> None:
-    """Ask a worker to stop at its next episode end; terminate it only if it does not."""
-    event.set()
-    proc.join(grace_s)
-    if proc.is_alive():
-        proc.terminate()
-        proc.join()
+def _attempt_job(job: dict[str, Any]) -> dict[str, Any]:
+    """One attempt as an executor job (any process, any node)."""
+    config = from_dict(ExpertSearchConfig, job["config"], source="expert search (worker)")
+    return run_attempt(job["out"], config, job["seed"], None, job["progress"])
 
 
 # ---------------------------------------------------------------------------- the search
@@ -246,13 +248,15 @@ def _done(config: ExpertSearchConfig, results: dict[int, dict[str, Any]]) -> tup
     return False, None
 
 
-def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: bool = True) -> dict[str, Any]:
+def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: bool = True,
+                  executor: Any = None) -> dict[str, Any]:
     """Run the expert search into ``out_dir``; returns (and writes experts/summary.json) a summary.
 
     Summary keys: reached_k / cap_hit, message (says whether K was reached or the attempt cap
     was hit), k (= k_target), count (experts accepted), attempts, failed, cancelled, accepted and
     experts (the same list: index, id "expert_XX", seed, path, max |a_y| both measures [g],
     distance [m], time [s], training wall time), wall_s, first_expert_train_s, reward.
+    The attempts run on ``executor`` (None: a local pool of ``config.workers`` processes).
     """
     out_dir = Path(out_dir)
     (out_dir / "experts").mkdir(parents=True, exist_ok=True)
@@ -268,14 +272,11 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: 
             except ArtifactError:
                 rp.unlink()  # a half-written result cannot exist (atomic), but a damaged one is retried
     cfg_data = to_dict(config)
-    workers = config.num_workers
-    ctx = mp.get_context(config.start_method)
-    progress_queue = ctx.Queue(maxsize=10_000) if workers > 1 else None
-    running: dict[int, Any] = {}
-    stop_events: dict[int, Any] = {}
+    ex = executor if executor is not None else LocalExecutor(config.num_workers, config.start_method)
+    workers = ex.slots(config.ddpg.torch_threads)
+    running: set[int] = set()
     cancelled: set[int] = set()
     bar = tqdm(total=config.k, disable=not progress, desc="experts", unit="expert", dynamic_ncols=True)
-    live: dict[int, dict[str, Any]] = {}
 
     def write_attempts() -> list[dict[str, Any]]:
         experts = _settle(out_dir, config, results)
@@ -289,62 +290,39 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: 
         bar.set_postfix(tried=len(results), running=len(running), refresh=True)
         return experts
 
-    def show(msg: dict[str, Any]) -> None:
-        live[msg["seed"]] = msg
-        if msg.get("event") == "episode":
-            bar.set_postfix(seed=msg["seed"], ret=f"{msg.get('episode_return', 0):.0f}",
-                            ok=int(bool(msg.get("success"))), ay=f"{msg.get('max_abs_lat_acc_g', 0):.2f}g",
-                            done=len(results), refresh=False)
-            bar.refresh()
+    def pending():
+        """Seeds in order, each handed out only while the expert set is not settled."""
+        for s in seeds:
+            if s in results:
+                continue
+            if _done(config, results)[0]:
+                return
+            _stop_file(out_dir, s).unlink(missing_ok=True)  # a stop left by an earlier, killed search
+            running.add(s)
+            write_attempts()
+            yield {"stage": "train-experts", "seed": s, "out": str(out_dir), "config": cfg_data,
+                   "progress": progress and workers == 1}
 
     try:
         write_attempts()
-        todo = [s for s in seeds if s not in results]
-        while True:
+        for _, job, rec in ex.stream(_attempt_job, pending(), cpus_per_job=config.ddpg.torch_threads):
+            s = job["seed"]
+            running.discard(s)
+            if rec.get("status") == "cancelled":
+                cancelled.add(s)
+            else:
+                results[s] = rec
             finished, kth = _done(config, results)
             if finished:  # attempts above the K-th passing seed cannot change the expert set
-                for s, p in list(running.items()):
-                    if s > kth:
-                        _stop(p, stop_events.pop(s))
-                        cancelled.add(s)
-                        del running[s]
-            if (finished or not todo) and not running:
-                break
-            if workers == 1:
-                s = todo.pop(0)
-                results[s] = run_attempt(out_dir, config, s, None, progress)
-                write_attempts()
-                continue
-            while not finished and todo and len(running) < workers:
-                s = todo.pop(0)
-                stop_events[s] = ctx.Event()
-                p = ctx.Process(target=_attempt_process, args=(str(out_dir), cfg_data, s, progress_queue, stop_events[s]),
-                                name=f"expert-seed-{s}", daemon=True)
-                p.start()
-                running[s] = p
-            deadline = time.monotonic() + 0.5  # drain progress for at most 0.5 s, then look at the workers
-            try:
-                while (left := deadline - time.monotonic()) > 0:
-                    show(progress_queue.get(timeout=left))
-            except queue.Empty:
-                pass
-            for s, p in list(running.items()):
-                if not p.is_alive():
-                    p.join()
-                    del running[s]
-                    stop_events.pop(s, None)
-                    rp = _attempt_dir(out_dir, s) / "result.json"
-                    if not rp.exists():
-                        raise RuntimeError(f"expert attempt seed {s} died (exit code {p.exitcode}) without "
-                                           f"writing {rp}; its checkpoint is kept, re-run to resume")
-                    results[s] = read_json(rp)
-                    write_attempts()
+                for r in running:
+                    if r > kth:
+                        _stop_file(out_dir, r).parent.mkdir(parents=True, exist_ok=True)
+                        _stop_file(out_dir, r).touch()
+            write_attempts()
     finally:
-        for s, p in running.items():
-            _stop(p, stop_events[s], grace_s=10.0)
-        if progress_queue is not None:
-            progress_queue.close()
-            progress_queue.join_thread()
+        for r in running:  # an error or an interrupt: the attempts still running stop at their next episode end
+            _stop_file(out_dir, r).parent.mkdir(parents=True, exist_ok=True)
+            _stop_file(out_dir, r).touch()
         bar.close()
 
     experts = write_attempts()

@@ -20,11 +20,9 @@ rewards and on a plain trainer.
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
@@ -32,7 +30,7 @@ import numpy as np
 
 from ..agents.ddpg import DDPGConfig
 from ..config import config_hash, field, from_dict, to_dict
-from ..io import ArtifactError, read_json, write_json
+from ..io import ArtifactError, CurveWriter, read_json, write_json
 from ..sim.env import EnvConfig
 
 __all__ = ["ShapedConfig", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_key", "SHAPED_DIR"]
@@ -144,9 +142,10 @@ class _Selector:
 
 
 def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: int, patience: int,
-                     checkpoint: str | Path | None = None, progress: bool = False):
+                     checkpoint: str | Path | None = None, progress: bool = False, callback=None):
     """Train on ``reward`` (a ``rewards.TrainingReward``) and select a policy with no comfort
-    measure: returns (policy, record with the selected evaluation, env steps and wall time)."""
+    measure: returns (policy, record with the selected evaluation, env steps and wall time).
+    ``callback`` sees ``train_ddpg``'s events (the learning curves); its answer is ignored."""
     from ..agents.ddpg import train_ddpg
 
     env = dataclasses.replace(env_config, reward=reward.env_reward)
@@ -158,7 +157,8 @@ def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: i
     selector = _Selector(env, reward, seed, patience, snapshot, earlier)
     t0 = time.perf_counter()
     policy, history = train_ddpg(env, reward.ddpg_config(ddpg), reward=reward.fn, seed=seed, checkpoint=ckpt,
-                                 progress=progress, evaluator=selector, comfort_info=False)
+                                 progress=progress, evaluator=selector, comfort_info=False,
+                                 callback=None if callback is None else (lambda event: callback(event) and False))
     wall = time.perf_counter() - t0
     evals = history.evals
     finished = [e for e in evals if e.get("success")]
@@ -235,8 +235,12 @@ def _run_cell(job: dict[str, Any]) -> dict[str, Any]:
     torch.set_num_threads(max(1, ddpg.torch_threads))
     run, out, tag, seed = Path(job["run"]), Path(job["out"]), job["tag"], int(job["seed"])
     reward = build_reward(job["reward"], run, ddpg.gamma, job["scale"])
-    policy, rec = train_and_select(env_config, ddpg, reward, seed=seed, patience=job["patience"],
-                                   checkpoint=out / f"checkpoint_{tag}", progress=job["progress"])
+    tb = CurveWriter(out / "tb" / tag)  # TensorBoard curves when tensorboard is installed
+    try:
+        policy, rec = train_and_select(env_config, ddpg, reward, seed=seed, patience=job["patience"],
+                                       checkpoint=out / f"checkpoint_{tag}", progress=job["progress"], callback=tb.ddpg_event)
+    finally:
+        tb.close()
     metrics, traj = judge(policy, env_config, seed, job["threshold_g"], job["measure"], {"id": tag, "seed": seed})
     metrics.update(reward=job["reward"], trainer=job.get("trainer", "constrained"), reward_scale=job["scale"],
                    train_wall_s=round(rec["train_wall_s"], 2), **{k: v for k, v in rec.items() if k != "train_wall_s"})
@@ -263,10 +267,13 @@ def _cell_record(path: Path, key: str) -> dict[str, Any] | None:
 
 
 def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = _print,
-              reuse: Iterable[Path] = ()) -> dict[str, dict[str, Any]]:
+              reuse: Iterable[Path] = (), executor: Any = None) -> dict[str, dict[str, Any]]:
     """Run every job whose ``OUT/TAG.json`` is missing or has another key (a finished cell is kept:
     resume after a kill); a cell found under one of the ``reuse`` folders with the same key is
-    copied instead of trained. Returns {tag: metrics}."""
+    copied instead of trained. The cells run on ``executor`` (an ``executor.Executor``; None: a
+    local pool of ``workers`` processes). Returns {tag: metrics}."""
+    from .executor import LocalExecutor
+
     done: dict[str, dict[str, Any]] = {}
     todo = []
     for job in jobs:
@@ -280,18 +287,15 @@ def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], Non
             write_json(Path(job["out"]) / f"{job['tag']}.json", found)  # a reused cell is copied into this stage's folder
         done[job["tag"]] = found["metrics"]
     if todo:
-        n = _worker_count(workers, len(todo))
-        if n == 1:
-            for job in todo:
-                done[job["tag"]] = _run_cell(job)
-                _log_cell(log, job, done[job["tag"]])
-        else:
-            with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn")) as pool:
-                futs = {pool.submit(_run_cell, {**job, "progress": False}): job for job in todo}
-                for f in as_completed(futs):
-                    job = futs[f]
-                    done[job["tag"]] = f.result()
-                    _log_cell(log, job, done[job["tag"]])
+        ex = executor if executor is not None else LocalExecutor(_worker_count(workers, len(todo)))
+        if ex.slots() > 1:
+            todo = [{**job, "progress": False} for job in todo]
+
+        def finished(job, metrics):
+            done[job["tag"]] = metrics
+            _log_cell(log, job, metrics)
+
+        ex.map(_run_cell, todo, cpus_per_job=max(1, int(todo[0].get("ddpg", {}).get("torch_threads", 1))), on_result=finished)
     return done
 
 
@@ -331,7 +335,8 @@ def summarize_cells(cells: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvConfig, *, progress: bool = True) -> dict[str, Any]:
+def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvConfig, *, progress: bool = True,
+                     executor: Any = None) -> dict[str, Any]:
     """Train, select (no oracle) and judge every seed not already done with this configuration;
     return the per-seed metrics and their summary (median, min, max, 95 % bootstrap CI)."""
     run = Path(run_dir)
@@ -340,7 +345,7 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
     out = run / SHAPED_DIR
     out.mkdir(parents=True, exist_ok=True)
     jobs = shaped_jobs(run, config, env_config, progress)
-    done = run_cells(jobs, config.workers)
+    done = run_cells(jobs, config.workers, executor=executor)
     seeds = [done[j["tag"]] for j in jobs]
     d = config.ddpg
     stop = ("trains the whole step budget" if config.stop_patience < 0 else

@@ -63,10 +63,10 @@ def _rel(run: Path, paths) -> list[str]:
     return out
 
 
-def run_experts(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[list[str], dict[str, Any]]:
+def run_experts(run_dir: Path, cfg: PipelineConfig, progress: bool = True, executor: Any = None) -> tuple[list[str], dict[str, Any]]:
     from .experts import train_experts
 
-    summary = train_experts(run_dir, cfg.experts, progress=progress)
+    summary = train_experts(run_dir, cfg.experts, progress=progress, executor=executor)
     # each expert's JSON sidecar too: generate reads it (acceptance flag, normalisation)
     outputs = [f"experts/expert_{m['index']:02d}.{ext}" for m in summary["accepted"] for ext in ("safetensors", "json")]
     outputs.append("experts/summary.json")
@@ -95,6 +95,7 @@ def run_irl(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[
     model.save(out / "reward_model")
     write_json(out / "history.json", history)
     plot_loss_curves(history, out / "loss_curves.png")
+    write_irl_curves(history, out / "tb")
     summary = {
         "transitions": {"expert": arrays.num_expert, "baseline": arrays.num_baseline},
         "wall_s": history.get("wall_s"),
@@ -103,10 +104,26 @@ def run_irl(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[
     return ["irl/reward_model.safetensors", "irl/reward_model.json", "irl/history.json"], summary
 
 
-def run_shaped(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[list[str], dict[str, Any]]:
+def write_irl_curves(history: dict[str, Any], folder: Path) -> bool:
+    """The IRL stage's per-epoch train and held-out losses of F(s) and of q̃/Ṽ as TensorBoard
+    event files in ``folder`` (when tensorboard is installed); True if written."""
+    from ..io import CurveWriter
+
+    tb = CurveWriter(folder)
+    for net in ("density_ratio", "state_cost_value"):
+        h = history.get(net) or {}
+        for key in ("train_loss", "val_loss", "train_l2"):
+            for epoch, v in enumerate(h.get(key) or []):
+                tb.scalar(f"{net}/{key}", v, epoch + 1)
+    written = tb.enabled
+    tb.close()
+    return written
+
+
+def run_shaped(run_dir: Path, cfg: PipelineConfig, progress: bool = True, executor: Any = None) -> tuple[list[str], dict[str, Any]]:
     from .shaped import run_train_shaped
 
-    res = run_train_shaped(run_dir, cfg.shaped, cfg.env, progress=progress)
+    res = run_train_shaped(run_dir, cfg.shaped, cfg.env, progress=progress, executor=executor)
     outs = ["shaped/summary.json"] + [f"shaped/seed{s:03d}.json" for s in cfg.shaped.seeds]
     sm = res["summary"]
     return outs, {"median_max_lat_acc_g": sm["max_lat_acc_g"]["median"],
@@ -114,13 +131,14 @@ def run_shaped(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tup
                   "comfort_rate": sm["comfort_rate"], "success_rate": sm["success_rate"]}
 
 
-def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[list[str], dict[str, Any]]:
+def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True,
+                       executor: Any = None) -> tuple[list[str], dict[str, Any]]:
     """The controls: every reward condition under both trainers, the shaped stage's seeds and stop."""
     from ..analysis.figures import plot_controls_overlay
     from .controls import run_controls
 
     run = Path(run_dir)
-    res = run_controls(run, cfg.controls, cfg.shaped, cfg.env, cfg.irl, progress=progress)
+    res = run_controls(run, cfg.controls, cfg.shaped, cfg.env, cfg.irl, progress=progress, executor=executor)
     seed = cfg.controls.seeds[0]  # one seed per condition in the overlay
     traces = {t: {r: read_json(run / "controls" / f"{r}_{t}_seed{seed:03d}.json")["trajectory"] for r in cfg.controls.rewards}
               for t in cfg.controls.trainers}
@@ -254,6 +272,7 @@ def _track_length(name: str) -> float:
     return float(load_track(name).length_m)
 
 
+JOB_STAGES = ("train-experts", "train-shaped", "controls")  # the stages that take an executor
 STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str], dict[str, Any]]]] = {
     "train-experts": run_experts,
     "generate": run_generate,
@@ -264,9 +283,12 @@ STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str
 }
 
 
-def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[str, ...] = STAGE_NAMES) -> list[Stage]:
+def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[str, ...] = STAGE_NAMES,
+                    executor: Any = None) -> list[Stage]:
     """The stages as ``manifest.Stage`` objects; each key covers the stage's own section plus the
-    environment it runs on (``env.simulator`` included)."""
+    environment it runs on (``env.simulator`` included). The stages of independent jobs (experts,
+    shaped seeds, controls) run them on ``executor`` (None: local processes); where they ran is
+    not part of any key, so a run started on one executor finishes on another."""
     common = {"env": to_dict(cfg.env)}
     sections = {
         "train-experts": {"experts": to_dict(cfg.experts), **common},
@@ -279,12 +301,18 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
             "controls": ("train-shaped",),
             "analyse": ("train-experts", "generate", "irl", "train-shaped", "controls")}  # it reads experts/summary.json too
-    stages = [Stage(name, sections[name], (lambda f: (lambda run: f(run, cfg, progress)))(STAGE_FUNCTIONS[name]), deps[name])
-              for name in STAGE_NAMES]
+    def call(name: str) -> Callable[[Path], tuple[list[str], dict[str, Any]]]:
+        f = STAGE_FUNCTIONS[name]
+        if name in JOB_STAGES and executor is not None:
+            return lambda run: f(run, cfg, progress, executor=executor)
+        return lambda run: f(run, cfg, progress)
+
+    stages = [Stage(name, sections[name], call(name), deps[name]) for name in STAGE_NAMES]
     return [s for s in stages if s.name in only]
 
 
-def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True, log: Callable[[str], None] = print) -> dict[str, Any]:
+def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True, log: Callable[[str], None] = print,
+              executor: Any = None) -> dict[str, Any]:
     """Run the whole chain into ``run_dir``, skipping stages already complete; returns per-stage
     report (skipped or not, wall time, summary) and writes ``RUN/timings.json``."""
     from .config import save_run_config
@@ -293,7 +321,7 @@ def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True
     run.mkdir(parents=True, exist_ok=True)
     save_run_config(run, cfg)
     t0 = time.perf_counter()
-    report = run_stages(run, pipeline_stages(cfg, progress=progress), log=log)
+    report = run_stages(run, pipeline_stages(cfg, progress=progress, executor=executor), log=log)
     total = time.perf_counter() - t0
     write_json(run / "timings.json", {"total_wall_s": total, "stages": {k: v["wall_s"] for k, v in report.items()},
                                       "skipped": [k for k, v in report.items() if v["skipped"]]})
