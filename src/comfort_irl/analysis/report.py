@@ -205,9 +205,29 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
         if name.startswith("fig7"):
             b.append(("img", rel, f"Fig. 7 — lateral acceleration of the shaped-reward policy ({name[5:] or 'all seeds'})"))
 
+    if results.get("sweep"):
+        b.extend(_sweep_blocks(results["sweep"], figures))
+
     b.append(("h2", "Timings"))
     b.append(_table(["stage", "wall time [s]"], [[k, v] for k, v in results["timings"].items()]))
     return b
+
+
+def _sweep_blocks(sw: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
+    """The sweep's section (``comfort-irl sweep``): one row per grid point, one figure per axis."""
+    from .sweep import sweep_rows
+
+    g = sw["grid"]
+    head, rows = sweep_rows(sw)
+    out: list[Block] = [("h2", f"Sweep `{g['name']}`"),
+                        ("p", f"{len(sw['points'])} points ({' × '.join(f'{a} {len(v)}' for a, v in g['axes'].items())}), "
+                              f"seeds {', '.join(map(str, g['seeds']))}. " + sw.get("note", "")
+                              + " Every cell: `sweep/results.csv`."),
+                        ("table", head, rows)]
+    for axis in g["axes"]:
+        if f"sweep:{axis}" in figures:
+            out.append(("img", figures[f"sweep:{axis}"], f"Sweep over {axis}"))
+    return out
 
 
 def _ci(s: Mapping[str, Any] | None, digits: int = 3) -> str:

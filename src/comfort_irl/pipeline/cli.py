@@ -244,14 +244,15 @@ def _resolve(args: argparse.Namespace, run: Path | None):
 def _stage(args: argparse.Namespace, name: str) -> int:
     from .manifest import run_stages
     from .stages import STAGE_NAMES, pipeline_stages
+    from .sweep import sweep_digest
 
     run = Path(args.run)
     cfg = _resolve(args, run)
     upto = STAGE_NAMES.index(name) + 1
     executor = _executor(args) if hasattr(args, "executor") else None
     try:
-        stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, executor=executor)
-                  if s.name in STAGE_NAMES[:upto]]
+        stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, executor=executor,
+                                             sweep_digest=sweep_digest(run)) if s.name in STAGE_NAMES[:upto]]
         report = run_stages(run, stages, targets=[name])
     finally:
         if executor is not None:

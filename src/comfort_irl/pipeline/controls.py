@@ -30,7 +30,7 @@ from ..sim.env import EnvConfig
 from .rewards import NORMALISATIONS, PERMUTED_MODEL, REWARDS, scales_for_run, train_permuted_model
 from .shaped import SHAPED_DIR, ShapedConfig, cell_key, model_digest, run_cells
 
-__all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "run_controls"]
+__all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "controls_jobs", "run_controls"]
 
 CONTROLS_DIR = "controls"
 MIN_SEEDS_FOR_VERDICT = 5  # fewer seeds per condition give counts, not a verdict
@@ -91,10 +91,10 @@ def _ensure_permuted(run: Path, irl_config: Any, seed: int) -> None:
     write_json(labels, {**record, "key": want})
 
 
-def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedConfig, env_config: EnvConfig,
-                 irl_config: Any, *, progress: bool = True, log: Callable[[str], None] | None = None,
-                 executor: Any = None) -> dict[str, Any]:
-    """Train, select (no oracle) and judge every (reward, trainer, seed) cell; write the summary."""
+def controls_jobs(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedConfig, env_config: EnvConfig,
+                  irl_config: Any, *, progress: bool = True) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The stage's (reward, trainer, seed) cells as ``run_cells`` jobs, and the reward scales;
+    trains the permutation control's reward model first if it is missing."""
     run = Path(run_dir)
     if not (run / "irl" / "reward_model.json").exists():
         raise ArtifactError(f"{run / 'irl' / 'reward_model.json'}: no reward model; run `comfort-irl irl --run {run}` first")
@@ -117,9 +117,18 @@ def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedCo
                              "threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure, "progress": progress,
                              "key": cell_key(reward, scale, ddpg, env, s, shaped.stop_patience, shaped.comfort_threshold_g,
                                              shaped.measure, digest)})
+    return jobs, scales
+
+
+def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedConfig, env_config: EnvConfig,
+                 irl_config: Any, *, progress: bool = True, log: Callable[[str], None] | None = None,
+                 executor: Any = None) -> dict[str, Any]:
+    """Train, select (no oracle) and judge every (reward, trainer, seed) cell; write the summary."""
+    run = Path(run_dir)
+    jobs, scales = controls_jobs(run, controls, shaped, env_config, irl_config, progress=progress)
     done = run_cells(jobs, controls.workers, reuse=[run / SHAPED_DIR], executor=executor, **({"log": log} if log else {}))
     result = summarize_controls(jobs, done, scales, controls, shaped)
-    write_json(out / "summary.json", result)
+    write_json(run / CONTROLS_DIR / "summary.json", result)
     return result
 
 

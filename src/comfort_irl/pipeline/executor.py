@@ -152,6 +152,11 @@ class LocalExecutor(Executor):
             pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _call(fn: Callable[[Any], Any], job: Any) -> Any:
+    """A Ray task's body: ``fn`` travels by reference, so any importable callable will do."""
+    return fn(job)
+
+
 class RayExecutor(Executor):
     """Ray tasks on the cluster at ``address`` (``auto``, ``HOST:PORT``; None: ``RAY_ADDRESS`` or
     a Ray instance started here for this executor's life)."""
@@ -182,7 +187,7 @@ class RayExecutor(Executor):
 
     def stream(self, fn, jobs, *, cpus_per_job=1, label=_label):
         ray = self.ray
-        remote = ray.remote(fn).options(num_cpus=cpus_per_job, max_retries=self.max_retries, retry_exceptions=False)
+        remote = ray.remote(_call).options(num_cpus=cpus_per_job, max_retries=self.max_retries, retry_exceptions=False)
         n = self.slots(cpus_per_job)
         it = iter(enumerate(jobs))
         running: dict[Any, tuple[int, Any]] = {}
@@ -193,7 +198,7 @@ class RayExecutor(Executor):
                     nxt = next(it, None)
                     if nxt is None:
                         break
-                    running[remote.remote(nxt[1])] = nxt
+                    running[remote.remote(fn, nxt[1])] = nxt
                 if not running:
                     break
                 ready, _ = ray.wait(list(running), num_returns=1)

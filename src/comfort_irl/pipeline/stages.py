@@ -223,6 +223,9 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     controls_path = run / "controls" / "summary.json"
     controls = read_json(controls_path) if controls_path.exists() else None
 
+    sweep_path = run / "sweep" / "summary.json"
+    sweep = _sweep_entry(read_json(sweep_path)) if sweep_path.exists() else None
+
     manifest = Manifest.open(run)
     timings = {name: (manifest.entry(name) or {}).get("wall_s") for name in STAGE_NAMES if name != "analyse"}
     results = {
@@ -244,6 +247,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "gradients": gradients,
         "shaped": {"seeds": shaped["seeds"], "summary": shaped["summary"], "note": shaped.get("note", "")},
         **({"controls": _controls_entry(controls)} if controls else {}),
+        **({"sweep": sweep} if sweep else {}),
         "timings": timings,
     }
     results = _finite(results)
@@ -253,6 +257,9 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
                       ("controls_overlay", "figures/controls_overlay.png")):
         if (run / rel).exists():
             figures[name] = rel
+    for axis, rel in (sweep or {}).get("figures", {}).items():
+        if (run / rel).exists():
+            figures[f"sweep:{axis}"] = rel
     for s in cfg.shaped.seeds:
         rel = f"shaped/fig7_seed{s:03d}.png"
         if (run / rel).exists():
@@ -264,6 +271,11 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
 def _controls_entry(c: dict[str, Any]) -> dict[str, Any]:
     """The controls summary as results.json carries it (per-seed rows kept, trajectories left in RUN/controls)."""
     return {k: c[k] for k in ("conditions", "normalisation", "stop_patience", "comfort_threshold_g", "measure", "verdict")}
+
+
+def _sweep_entry(sw: dict[str, Any]) -> dict[str, Any]:
+    """The sweep summary as results.json carries it (the per-cell rows stay in RUN/sweep/results.csv)."""
+    return {k: sw[k] for k in ("grid", "points", "figures", "note", "comfort_threshold_g", "wall_s") if k in sw}
 
 
 def _track_length(name: str) -> float:
@@ -284,11 +296,13 @@ STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str
 
 
 def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[str, ...] = STAGE_NAMES,
-                    executor: Any = None) -> list[Stage]:
+                    executor: Any = None, sweep_digest: str | None = None) -> list[Stage]:
     """The stages as ``manifest.Stage`` objects; each key covers the stage's own section plus the
     environment it runs on (``env.simulator`` included). The stages of independent jobs (experts,
     shaped seeds, controls) run them on ``executor`` (None: local processes); where they ran is
-    not part of any key, so a run started on one executor finishes on another."""
+    not part of any key, so a run started on one executor finishes on another. ``sweep_digest``
+    (``sweep.sweep_digest(RUN)``) enters the analyse stage's key when RUN has a sweep, whose table
+    the report shows."""
     common = {"env": to_dict(cfg.env)}
     sections = {
         "train-experts": {"experts": to_dict(cfg.experts), **common},
@@ -296,7 +310,7 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
         "irl": {"irl": to_dict(cfg.irl)},
         "train-shaped": {"shaped": to_dict(cfg.shaped), **common},
         "controls": {"controls": to_dict(cfg.controls), "shaped": to_dict(cfg.shaped), "irl": to_dict(cfg.irl), **common},
-        "analyse": {"analysis": to_dict(cfg.analysis)},
+        "analyse": {"analysis": to_dict(cfg.analysis), **({"sweep": sweep_digest} if sweep_digest else {})},
     }
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
             "controls": ("train-shaped",),
@@ -321,7 +335,9 @@ def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True
     run.mkdir(parents=True, exist_ok=True)
     save_run_config(run, cfg)
     t0 = time.perf_counter()
-    report = run_stages(run, pipeline_stages(cfg, progress=progress, executor=executor), log=log)
+    from .sweep import sweep_digest
+
+    report = run_stages(run, pipeline_stages(cfg, progress=progress, executor=executor, sweep_digest=sweep_digest(run)), log=log)
     total = time.perf_counter() - t0
     write_json(run / "timings.json", {"total_wall_s": total, "stages": {k: v["wall_s"] for k, v in report.items()},
                                       "skipped": [k for k, v in report.items() if v["skipped"]]})
