@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # tests/scr/conftest.py reads it from there and pins it by SHA-256.
 GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
-.PHONY: setup quick test test-slow bench clean
+.PHONY: setup quick test test-slow test-ray bench clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -32,6 +32,14 @@ test: $(STAMP) $(GYM_TORCS_WHEEL)
 
 test-slow: $(STAMP) $(GYM_TORCS_WHEEL)
 	$(BIN)/python -m pytest -q -m slow
+
+## The Ray step: installs the [ray] extra, starts a Ray head and a worker on 127.0.0.1 (a port of
+## their own, RAY_PORT), runs the quick profile's shaped stage and a 2-point sweep on them with
+## --executor ray against the local executor, and stops them (.ci/ray-cluster).
+RAY_PORT ?= 6391
+test-ray: $(STAMP)
+	$(BIN)/pip install -q -e ".[ray]"
+	bash .ci/ray-cluster $(BIN) $(RAY_PORT)
 
 ## The speed and reproduction benchmarks (the research scripts controls_grid, reward_extrapolation and
 ## last_steer need a run directory: see docs/decisions.md).

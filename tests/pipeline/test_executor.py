@@ -72,3 +72,13 @@ def test_executor_options_are_checked():
         make_executor("dask")
     with pytest.raises(ValueError, match="expected >= 0"):
         LocalExecutor(-1)
+
+
+def test_a_worker_that_dies_is_reported_not_lost():
+    """A pool worker killed mid-job (os._exit: no exception, no result) ends the call with JobFailed."""
+    import os
+
+    with pytest.raises(JobFailed) as info:
+        LocalExecutor(2).map(os._exit, [3, 3])
+    assert [label for label, _ in info.value.failures] == ["3", "3"]
+    assert all("BrokenProcessPool" in err for _, err in info.value.failures)

@@ -106,6 +106,8 @@ def test_a_point_at_the_runs_own_setting_reuses_its_stages_and_equals_its_cells(
     run, res, lines = swept
     same, other = (run / "sweep" / "points" / p for p in res["points"])
     assert not any(f"[sweep {same.name}] [generate] running" in line for line in lines)
+    assert not any(line.startswith(f"[sweep {same.name}] seed005: finished") for line in lines)  # copied from RUN
+    assert any(line.startswith(f"[sweep {other.name}] seed005: finished") for line in lines)
     assert any(f"[sweep {other.name}] [generate] running" in line for line in lines)
     mine, theirs = (json.loads((d / "shaped" / "seed005.json").read_text()) for d in (same, run))
     assert mine["cell_key"] == theirs["cell_key"] and mine["metrics"]["max_lat_acc_g"] == theirs["metrics"]["max_lat_acc_g"]
@@ -119,3 +121,9 @@ def test_a_second_sweep_trains_nothing(swept, tmp_path):
     lines = []
     run_sweep(copy, load_grid(_grid(tmp_path)), progress=False, log=lines.append)
     assert not [line for line in lines if "finished=" in line or "running" in line and "RUN" not in line], lines
+
+
+def test_part_of_a_grid_is_checked(swept, tmp_path):
+    run, _, _ = swept
+    with pytest.raises(ConfigError, match=r"--points \[2\]: expected numbers of points 0..1"):
+        run_sweep(run, load_grid(_grid(tmp_path)), progress=False, log=lambda s: None, only=[2])

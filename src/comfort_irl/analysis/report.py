@@ -220,7 +220,8 @@ def _sweep_blocks(sw: Mapping[str, Any], figures: Mapping[str, str]) -> list[Blo
     g = sw["grid"]
     head, rows = sweep_rows(sw)
     out: list[Block] = [("h2", f"Sweep `{g['name']}`"),
-                        ("p", f"{len(sw['points'])} points ({' × '.join(f'{a} {len(v)}' for a, v in g['axes'].items())}), "
+                        ("p", f"{sw.get('points_run', len(sw['points']))} points of the grid "
+                              f"({' × '.join(f'{a} {len(v)}' for a, v in g['axes'].items())}), "
                               f"seeds {', '.join(map(str, g['seeds']))}. " + sw.get("note", "")
                               + " Every cell: `sweep/results.csv`."),
                         ("table", head, rows)]

@@ -185,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="a grid of settings x seeds over a run (sweep/results.csv, summary, figures)")
     p.add_argument("--run", type=_run_dir, required=True, help="run directory whose completed stages the grid points start from")
     p.add_argument("--grid", required=True, help="grid TOML file (see benchmarks/grids/baseline_noise.toml)")
+    p.add_argument("--points", default=None, metavar="I,J,...",
+                   help="run only these points of the grid (numbers as in RUN/sweep/points/NN_...); default all")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     _add_executor_args(p)
 
@@ -297,7 +299,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             grid = load_grid(args.grid)
             executor = _executor(args)
             try:
-                res = run_sweep(Path(args.run), grid, progress=not args.no_progress, executor=executor)
+                only = None
+                if args.points is not None:
+                    try:
+                        only = [int(x) for x in args.points.split(",")]
+                    except ValueError:
+                        return _error(f"argument --points: expected comma-separated point numbers, got {args.points!r}")
+                res = run_sweep(Path(args.run), grid, progress=not args.no_progress, executor=executor, only=only)
             finally:
                 if executor is not None:
                     executor.close()

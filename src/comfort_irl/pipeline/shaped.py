@@ -269,8 +269,8 @@ def _cell_record(path: Path, key: str) -> dict[str, Any] | None:
 def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = _print,
               reuse: Iterable[Path] = (), executor: Any = None) -> dict[str, dict[str, Any]]:
     """Run every job whose ``OUT/TAG.json`` is missing or has another key (a finished cell is kept:
-    resume after a kill); a cell found under one of the ``reuse`` folders with the same key is
-    copied instead of trained. The cells run on ``executor`` (an ``executor.Executor``; None: a
+    resume after a kill); a cell found under one of the ``reuse`` folders (as ``reuse_tag`` or as
+    its own tag) with the same key is copied instead of trained. The cells run on ``executor`` (an ``executor.Executor``; None: a
     local pool of ``workers`` processes). Returns {tag: metrics}."""
     from .executor import LocalExecutor
 
@@ -278,8 +278,9 @@ def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], Non
     todo = []
     for job in jobs:
         own = _cell_record(Path(job["out"]) / f"{job['tag']}.json", job["key"])
-        found = own or next((rec for f in reuse if (rec := _cell_record(Path(f) / f"{job.get('reuse_tag', job['tag'])}.json",
-                                                                        job["key"]))), None)
+        names = dict.fromkeys((job.get("reuse_tag", job["tag"]), job["tag"]))  # e.g. a shaped seed, then the cell itself
+        found = own or next((rec for f in reuse for n in names if (rec := _cell_record(Path(f) / f"{n}.json", job["key"]))),
+                            None)
         if found is None:
             todo.append(job)
             continue

@@ -275,7 +275,7 @@ def _controls_entry(c: dict[str, Any]) -> dict[str, Any]:
 
 def _sweep_entry(sw: dict[str, Any]) -> dict[str, Any]:
     """The sweep summary as results.json carries it (the per-cell rows stay in RUN/sweep/results.csv)."""
-    return {k: sw[k] for k in ("grid", "points", "figures", "note", "comfort_threshold_g", "wall_s") if k in sw}
+    return {k: sw[k] for k in ("grid", "points", "points_run", "figures", "note", "comfort_threshold_g", "wall_s") if k in sw}
 
 
 def _track_length(name: str) -> float:

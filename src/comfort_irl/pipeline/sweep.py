@@ -186,9 +186,11 @@ def _log(line: str) -> None:
 
 
 def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executor: Any = None,
-              log: Callable[[str], None] = _log) -> dict[str, Any]:
-    """Run every point of ``grid`` over ``run_dir`` (see the module docstring); returns the summary
-    plus the paths written."""
+              log: Callable[[str], None] = _log, only: list[int] | None = None) -> dict[str, Any]:
+    """Run every point of ``grid`` over ``run_dir`` (see the module docstring), or the points
+    numbered ``only`` (a part of a grid; the rest can follow later, nothing is run twice);
+    returns the summary plus the paths written. Cells equal to RUN's own (same key: e.g. a point
+    at RUN's settings) are copied from RUN, not trained."""
     from .controls import controls_jobs
     from .shaped import run_cells, shaped_jobs
     from .stages import STAGE_NAMES, pipeline_stages
@@ -198,6 +200,11 @@ def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executo
     out = run / SWEEP_DIR
     t0 = time.perf_counter()
     points = grid_points(grid)
+    if only is not None:
+        bad = sorted(set(only) - set(range(len(points))))
+        if bad or not only:
+            raise ConfigError(f"--points {only}: expected numbers of points 0..{len(points) - 1} of {grid.source}")
+        points = [points[i] for i in sorted(set(only))]
     cfgs = {p["id"]: point_config(base, grid, p["values"]) for p in points}  # every point checked before anything runs
     for p in points:  # the stages up to the reward model, point by point (only what the point's settings change)
         pdir = out / "points" / p["id"]
@@ -215,7 +222,11 @@ def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executo
         jobs += shaped + [j for j in ctrl if (str(pdir), j["key"]) not in keys]  # a cell equal to a shaped one is copied later
     for j in jobs:
         j["stage"] = f"sweep {Path(j['run']).name}"
-    run_cells(jobs, cfgs[points[0]["id"]].shaped.workers, log=log, executor=executor)
+    from .controls import CONTROLS_DIR
+    from .shaped import SHAPED_DIR
+
+    run_cells(jobs, cfgs[points[0]["id"]].shaped.workers, log=log, executor=executor,
+              reuse=[run / SHAPED_DIR, run / CONTROLS_DIR])
     for p in points:  # the stages after the cells: summaries, controls' reuse, the point's own report
         pdir = out / "points" / p["id"]
         run_stages(pdir, pipeline_stages(cfgs[p["id"]], progress=progress, executor=executor),
@@ -287,6 +298,7 @@ def _collect(run: Path, grid: Grid, points: list[dict[str, Any]], cfgs: dict[str
                           "train_wall_s": m.get("train_wall_s"),
                           **{f"table_iii_{k}": indices.get("train", {}).get(k) for k in INDEX_KEYS}})
     return {"format": SUMMARY_FORMAT, "grid": grid.to_dict(), "points": rows, "cells": cells,
+            "points_run": f"{len(points)} of {len(grid_points(grid))}",
             "comfort_threshold_g": cfgs[points[0]["id"]].shaped.comfort_threshold_g, "wall_s": round(wall, 1),
             "note": ("Table III indices: F(s) > 0 on each point's training data (paper convention; accuracy, recall, "
                      "precision and F are the same in both conventions). Shaped: the learned reward under the shaped "
