@@ -29,12 +29,6 @@ seeds = [5]
 """
 
 
-def _experts_with_sidecars(run):
-    """test_stages' hand-made expert stage, listing the JSON sidecars as run_experts does."""
-    outputs, summary = _fake_expert_stage(run)
-    return outputs + [f"experts/expert_{i:02d}.json" for i in range(2)], summary
-
-
 def _grid(tmp_path, text=GRID):
     p = tmp_path / "grid.toml"
     p.write_text(text)
@@ -75,7 +69,8 @@ def swept(tmp_path_factory):
     cfg = load_pipeline_config("quick", overrides=OVERRIDES)
     save_run_config(run, cfg)
     stages = pipeline_stages(cfg, progress=False)
-    stages[0] = type(stages[0])(stages[0].name, stages[0].config, _experts_with_sidecars, ())
+    # the hand-made expert stage lists the weights only, as older manifests do: a point copies the sidecars too
+    stages[0] = type(stages[0])(stages[0].name, stages[0].config, _fake_expert_stage, ())
     run_stages(run, stages, log=lambda s: None)
     lines = []
     res = run_sweep(run, load_grid(_grid(run.parent)), progress=False, log=lines.append)

@@ -164,9 +164,12 @@ def _seed_point(run: Path, point: Path) -> list[str]:
         if not e or e.get("status") != "complete" or e.get("files") is None or parent.output_change(name):
             break
         for rel in e["files"]:
-            dst = point / rel
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(run / rel, dst)  # the same bytes and mtime: the point's manifest check needn't hash
+            src = run / rel
+            # with its sidecars (a model's NAME.json beside NAME.safetensors: older manifests list only the weights)
+            for f in [src, *(q for q in src.parent.glob(src.stem + ".*") if q != src and q.is_file())]:
+                dst = point / f.relative_to(run)
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(f, dst)  # the same bytes and mtime: the point's manifest check needn't hash
         stages[name] = e
     write_json(point / MANIFEST_NAME, {"version": 1, "stages": stages})
     return list(stages)
