@@ -10,8 +10,10 @@ of the run (experts, datasets and reward model kept), with ``comfort-irl train-s
 
 Without ``--ray-address`` (or RAY_ADDRESS) Ray starts an instance on this machine with its cores,
 stopped at the end. The estimate for N nodes of C cores: each stage's jobs (its measured
-training wall times, longest first) onto N·C slots, the stages one after the other (controls
-reuse the shaped cells), times the measured Ray/local ratio on one node.
+training wall times plus the warm per-job dispatch time of trivial jobs, longest first) onto N·C
+slots, the stages one after the other (controls reuse the shaped cells). On a shared machine the
+two executors' stage wall times differ mostly by the other load on it: the dispatch times are the
+overhead measurement.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import heapq
 import json
+import math
 import shutil
 import sys
 import time
@@ -89,6 +92,8 @@ def main() -> None:
     ap.add_argument("--ray-address", default=None)
     ap.add_argument("--nodes", default="1,2,4,8,16")
     ap.add_argument("--cores-per-node", type=int, default=0, help="default: this machine's")
+    ap.add_argument("--dispatch-jobs", type=int, default=40, help="trivial jobs timed per executor (dispatch overhead)")
+    ap.add_argument("--skip-stages", action="store_true", help="only the dispatch overhead, no training")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="a smaller measurement, e.g. --set 'controls.rewards=[\"learned\",\"permuted\"]'")
     args = ap.parse_args()
@@ -112,11 +117,21 @@ def main() -> None:
                  **{f"controls/{k}": v for k, v in _cells(run / "controls").items()}}
     out: dict = {"run": str(run), "profile": cfg.profile, "overrides": args.overrides, "cores": cpu_count(), "executors": {}}
     cells: dict[str, dict] = {}
+    dispatch = {}
     for name in args.executors.split(","):
-        dst = _fresh_copy(run, work / name)
         ex = make_executor(name, address=args.ray_address if name == "ray" else None)
         try:
             slots = ex.slots()
+            times = []
+            for _ in range(2):  # cold (workers start, import), then warm
+                t0 = time.perf_counter()
+                assert ex.map(math.factorial, [12] * args.dispatch_jobs) == [479001600] * args.dispatch_jobs
+                times.append(time.perf_counter() - t0)
+            dispatch[name] = {"jobs": args.dispatch_jobs, "slots": slots, "cold_s": round(times[0], 3),
+                              "warm_s": round(times[1], 3), "warm_per_job_s": round(times[1] / args.dispatch_jobs, 4)}
+            if args.skip_stages:
+                continue
+            dst = _fresh_copy(run, work / name)
             t0 = time.perf_counter()
             stages = [s for s in pipeline_stages(cfg, progress=False, executor=ex)
                       if s.name in ("train-experts", "generate", "irl", "train-shaped", "controls")]
@@ -147,6 +162,10 @@ def main() -> None:
                                                     if k in ("train-shaped", "controls")},
                                   "jobs": {k: len(v) for k, v in job_s.items()},
                                   "job_train_wall_s": {k: [round(x, 1) for x in v] for k, v in job_s.items()}}
+    out["dispatch"] = dispatch
+    if args.skip_stages:
+        print(json.dumps(out, indent=2))
+        return
     names = list(cells)
     out["equal_metrics"] = {f"{a}=={b}": cells[a] == cells[b] for a, b in zip(names, names[1:])}
     common = {k: v for k, v in cells[names[0]].items() if k in reference}
@@ -157,24 +176,26 @@ def main() -> None:
         out["ray_over_local"] = round(ra / lo, 3)
     base = out["executors"].get("local") or next(iter(out["executors"].values()))
     cores = args.cores_per_node or cpu_count()
-    ratio = out.get("ray_over_local", 1.0)
+    per_job = dispatch.get("ray", dispatch.get("local", {})).get("warm_per_job_s", 0.0)
+
+    def estimate(jobs: dict[str, list[float]], n: int) -> float:
+        return sum(_makespan([t + per_job for t in jobs[st]], n * cores) for st in jobs)
+
     est = {}
     for n in (int(x) for x in args.nodes.split(",")):
-        span = sum(_makespan(base["job_train_wall_s"][st], n * cores) for st in ("train-shaped", "controls"))
-        est[str(n)] = round(span * ratio, 1)
+        est[str(n)] = round(estimate({st: base["job_train_wall_s"][st] for st in ("train-shaped", "controls")}, n), 1)
     longest = sum(max(base["job_train_wall_s"][st] or [0.0]) for st in ("train-shaped", "controls"))
     recorded = {"train-shaped": [v["train_wall_s"] for v in _cell_times(run / "shaped").values()],
                 "controls": [v["train_wall_s"] for k, v in _cell_times(run / "controls").items()
                              if not (k.startswith("learned_constrained_") and k.split("_")[-1] in _cell_times(run / "shaped"))]}
-    est_run = {str(n): round(sum(_makespan(recorded[st], n * cores) for st in recorded) * ratio, 1)
-               for n in (int(x) for x in args.nodes.split(","))}
+    est_run = {str(n): round(estimate(recorded, n), 1) for n in (int(x) for x in args.nodes.split(","))}
     out["estimate_nodes_wall_s_full_run"] = {
         "jobs": {k: len(v) for k, v in recorded.items()}, "job_train_wall_s_sum": round(sum(map(sum, recorded.values())), 1),
         "by_nodes": est_run, "floor_longest_jobs_s": round(sum(max(v or [0.0]) for v in recorded.values()), 1),
         "source": "the per-job training wall times recorded in RUN's own shaped and controls cells"}
     out["estimate_nodes_wall_s"] = {"cores_per_node": cores, "by_nodes": est, "floor_longest_jobs_s": round(longest, 1),
-                                    "method": "LPT schedule of the measured per-job training wall times on nodes x cores "
-                                              "slots, shaped stage then controls, times the measured Ray/local ratio"}
+                                    "method": "LPT schedule of the measured per-job training wall times plus the warm "
+                                              "per-job dispatch time on nodes x cores slots, shaped stage then controls"}
     print(json.dumps(out, indent=2))
 
 
