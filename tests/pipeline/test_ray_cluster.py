@@ -91,3 +91,14 @@ def test_two_point_sweep_on_ray_equals_local(quick_run, tmp_path):
         tables[name] = [{k: v for k, v in r.items() if k not in WALL} for r in rows]
     assert [r["shaped.ddpg.total_env_steps"] for r in tables["local"]] == ["4000", "8000"]
     assert tables["ray"] == tables["local"]
+
+
+def test_expert_search_on_ray_accepts_the_local_experts(quick_run, tmp_path):
+    """The quick profile's expert search as Ray tasks: the same accepted seeds and metrics as the
+    fixture's local search (attempts above the K-th passing seed are stopped through STOP files)."""
+    run = tmp_path / "experts"
+    assert main(["train-experts", "--profile", "quick", "--out", str(run), "--no-progress", "--executor", "ray"]) == 0
+    mine, local = (json.loads((d / "experts" / "summary.json").read_text()) for d in (run, quick_run))
+    keep = ("seed", "max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g", "distance_m", "time_s", "env_steps")
+    assert [{k: e[k] for k in keep} for e in mine["accepted"]] == [{k: e[k] for k in keep} for e in local["accepted"]]
+    assert mine["reached_k"] and mine["workers"] == 2
