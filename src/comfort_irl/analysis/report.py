@@ -121,15 +121,27 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> Block:
     return ("table", list(headers), [[_fmt(c) for c in r] for r in rows])
 
 
+def _course_geometry(course: Mapping[str, Any]) -> str:
+    """'600 m, 12 m wide, tightest arc R = 500 m' from results.json's course entry (older
+    results carry only the length)."""
+    parts = [f"{course['length_m']:.0f} m"]
+    if course.get("width_m") is not None:
+        parts.append(f"{course['width_m']:g} m wide")
+    if "min_radius_m" in course:
+        r = course["min_radius_m"]
+        parts.append("no arcs" if r is None else f"tightest arc R = {r:g} m")
+    return ", ".join(parts)
+
+
 def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
     """The report's content. ``figures`` maps a figure name to its path relative to the run."""
     b: list[Block] = []
     course = results["course"]
     b.append(("h1", f"comfort-irl reproduction — profile `{results['profile']}`"))
     b.append(("p", (
-        f"Course `{course['track']}` ({course['length_m']:.0f} m) at a target speed of {course['target_speed_kmh']:.0f} km/h. "
+        f"Course `{course['track']}` ({_course_geometry(course)}) at a target speed of {course['target_speed_kmh']:.0f} km/h. "
         f"A car that follows the road needs at least **{course['centripetal_floor_g']:.3f} g** of centripetal (physical) lateral "
-        f"acceleration in the arcs: that floor stands beside every physical result below. Comfort threshold "
+        f"acceleration in the arcs (v²/R of the tightest): that floor stands beside every physical result below. Comfort threshold "
         f"{course['comfort_threshold_g']} g. Created {results.get('created', '')}."
     )))
     if results.get("controls"):

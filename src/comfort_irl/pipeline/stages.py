@@ -32,6 +32,7 @@ import numpy as np
 
 from ..config import config_hash, to_dict
 from ..io import read_json, write_json
+from ..sim.track import centripetal_floor_g, load_track  # re-exported: the one implementation is sim.track's
 from .config import PipelineConfig
 from .manifest import Manifest, Stage, run_stages
 
@@ -48,7 +49,6 @@ __all__ = [
 ]
 
 STAGE_NAMES = ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse")
-G = 9.80665
 
 
 def _rel(run: Path, paths) -> list[str]:
@@ -129,19 +129,6 @@ def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True
     return ["controls/summary.json", _rel(run, [fig])[0]], {"verdict": res["verdict"]}
 
 
-def centripetal_floor_g(track_name: str, speed_kmh: float) -> float:
-    """v²/R_min of the track's tightest arc at ``speed_kmh``, in g: the least physical lateral
-    acceleration a car that follows the road can have (0 for a track without arcs)."""
-    from ..sim.track import load_track
-
-    track = load_track(track_name)
-    radii = [seg.radius_m for seg in track.segments if getattr(seg, "radius_m", None)]
-    if not radii:
-        return 0.0
-    v = speed_kmh / 3.6
-    return v * v / min(radii) / G
-
-
 def _confusion_entry(res: dict[str, Any]) -> dict[str, Any]:
     return {"matrix": res["confusion_matrix"], "indices_textbook": res["indices"]["textbook"],
             "indices_paper_convention": res["indices"]["paper_convention"], "n": res.get("n")}
@@ -205,6 +192,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     controls_path = run / "controls" / "summary.json"
     controls = read_json(controls_path) if controls_path.exists() else None
 
+    track = load_track(cfg.env.track)
     manifest = Manifest.open(run)
     timings = {name: (manifest.entry(name) or {}).get("wall_s") for name in STAGE_NAMES if name != "analyse"}
     results = {
@@ -212,9 +200,11 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "profile": cfg.profile,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "config_hash": config_hash(to_dict(cfg)),
-        "course": {"track": cfg.env.track, "length_m": float(_track_length(cfg.env.track)),
+        # the course by its track name; env.track (a name or a file path) kept beside it
+        "course": {"track": track.name, "track_setting": cfg.env.track, "length_m": float(track.length_m),
+                   "width_m": track.width_m, "min_radius_m": track.min_radius_m,
                    "target_speed_kmh": cfg.env.target_speed_kmh,
-                   "centripetal_floor_g": centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh),
+                   "centripetal_floor_g": track.centripetal_floor_g(cfg.env.target_speed_kmh),
                    "comfort_threshold_g": cfg.experts.threshold_g},
         "experts": {"k_target": experts["k_target"], "count": experts["count"], "attempts": experts["attempts"],
                     "cap_hit": experts.get("cap_hit", False),
@@ -246,12 +236,6 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
 def _controls_entry(c: dict[str, Any]) -> dict[str, Any]:
     """The controls summary as results.json carries it (per-seed rows kept, trajectories left in RUN/controls)."""
     return {k: c[k] for k in ("conditions", "normalisation", "stop_patience", "comfort_threshold_g", "measure", "verdict")}
-
-
-def _track_length(name: str) -> float:
-    from ..sim.track import load_track
-
-    return float(load_track(name).length_m)
 
 
 STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str], dict[str, Any]]]] = {

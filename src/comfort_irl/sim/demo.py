@@ -12,19 +12,23 @@ from typing import Any
 
 import numpy as np
 
-from .controller import lane_keeping_steer
+from .controller import LaneKeepingParams, lane_keeping_steer
 from .env import EnvConfig, make_env
-from .vehicle import GRAVITY
 
 __all__ = ["run_demo", "drive_episode"]
 
 
-def drive_episode(cfg: EnvConfig | None = None, seed: int = 0, policy=lane_keeping_steer) -> dict[str, np.ndarray]:
-    """One episode of ``policy(obs) -> steer`` in the registered env; per-step arrays."""
+def drive_episode(cfg: EnvConfig | None = None, seed: int = 0, policy=None) -> dict[str, np.ndarray]:
+    """One episode of ``policy(obs) -> steer`` in the registered env; per-step arrays, the
+    31 observations after each step included (``obs``). The default policy is
+    ``lane_keeping_steer`` told the course's half width (trackPos is relative to it)."""
     env = make_env(cfg)
+    if policy is None:
+        params = LaneKeepingParams(half_width_m=env.unwrapped.track.half_width_m)
+        policy = lambda o: lane_keeping_steer(o, params)  # noqa: E731
     obs, info = env.reset(seed=seed)
     rows: dict[str, list] = {"distRaced": [], "lat_acc_g": [], "lat_acc_proxy_g": [], "x": [info["x"]],
-                             "y": [info["y"]], "reward": [], "speedX": []}
+                             "y": [info["y"]], "reward": [], "speedX": [], "obs": []}
     success = False
     terminated = truncated = False
     while not (terminated or truncated):
@@ -34,6 +38,7 @@ def drive_episode(cfg: EnvConfig | None = None, seed: int = 0, policy=lane_keepi
             rows[k].append(info[k])
         rows["reward"].append(reward)
         rows["speedX"].append(float(obs[3]))
+        rows["obs"].append(np.asarray(obs, dtype=float))
         success = bool(info["success"])
     env.close()
     out = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
@@ -56,9 +61,7 @@ def run_demo(out_dir: str | Path, cfg: EnvConfig | None = None, threshold_g: flo
     out_dir.mkdir(parents=True, exist_ok=True)
     ep = drive_episode(cfg, seed=seed)
     track = load_track(cfg.track)
-    v = cfg.target_speed_kmh / 3.6
-    radii = [s.radius_m for s in track.segments if s.kind == "arc"]
-    floor_g = v * v / min(radii) / GRAVITY if radii else 0.0
+    floor_g = track.centripetal_floor_g(cfg.target_speed_kmh)
 
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(ep["distRaced"], ep["lat_acc_g"], label="physical a_y = dv_y/dt + v_x r")

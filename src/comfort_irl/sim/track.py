@@ -36,15 +36,19 @@ from typing import Any
 
 import numpy as np
 
+from .vehicle import GRAVITY
+
 __all__ = [
     "TrackError",
     "Segment",
     "Track",
     "TrackGeometry",
     "load_track",
+    "track_from_toml",
     "track_path",
     "available_tracks",
     "RUNOFF_M",
+    "centripetal_floor_g",
 ]
 
 TRACKS_DIR = Path(__file__).with_name("tracks")
@@ -121,6 +125,21 @@ class Track:
     @property
     def half_width_m(self) -> float:
         return 0.5 * self.width_m
+
+    @property
+    def min_radius_m(self) -> float | None:
+        """Radius of the tightest arc [m]; None for a course without arcs."""
+        radii = [s.radius_m for s in self.segments if s.kind == "arc"]
+        return min(radii) if radii else None
+
+    def centripetal_floor_g(self, speed_kmh: float) -> float:
+        """v²/R_min at ``speed_kmh``, in g: the least max |a_y| (physical) a car that follows the
+        road at that speed can have, since it must turn on the tightest arc (0 without arcs)."""
+        r = self.min_radius_m
+        if r is None:
+            return 0.0
+        v = speed_kmh / 3.6
+        return v * v / r / GRAVITY
 
     def pose_at(self, s: Any, offset: Any = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World pose at arc length ``s`` [m] and lateral ``offset`` [m, left +], batched.
@@ -219,6 +238,12 @@ def track_path(name_or_path: str | Path) -> Path:
     return TRACKS_DIR / f"{name_or_path}.toml"
 
 
+def centripetal_floor_g(track: str | Path | Track, speed_kmh: float) -> float:
+    """``Track.centripetal_floor_g`` of a track given by name, path or as a Track."""
+    t = track if isinstance(track, Track) else load_track(track)
+    return t.centripetal_floor_g(speed_kmh)
+
+
 def available_tracks() -> list[str]:
     """Names of the tracks shipped in the package."""
     return sorted(p.stem for p in TRACKS_DIR.glob("*.toml"))
@@ -240,6 +265,16 @@ def load_track(name_or_path: str | Path) -> Track:
     except tomllib.TOMLDecodeError as exc:
         raise TrackError(f"{path}: invalid TOML: {exc}") from exc
     return _parse_track(data, str(path))
+
+
+def track_from_toml(text: str, source: str = "<toml text>") -> Track:
+    """A track from the text of a track file, with the checks of ``load_track``; ``source``
+    names it in errors."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise TrackError(f"{source}: invalid TOML: {exc}") from exc
+    return _parse_track(data, source)
 
 
 def _number(value: Any, where: str, field: str) -> float:
