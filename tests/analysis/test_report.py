@@ -77,3 +77,16 @@ def test_schema_rejects_missing_and_wrong_fields():
     bad["classifier"]["train"]["matrix"] = [[1, 2, 3], [4, 5, 6]]
     with pytest.raises(jsonschema.ValidationError):
         validate_results(bad)
+
+
+def test_the_report_names_the_course_by_its_track_name(tmp_path):
+    """A course given as a file (env.track = a path) is named by its TOML's name; the path stays
+    in results.json as track_setting, and the geometry and floor stand beside it."""
+    r = _results()
+    r["course"].update({"track": "my_course", "track_setting": "/somewhere/my_file.toml", "width_m": 12.0,
+                        "min_radius_m": 250.0, "centripetal_floor_g": 0.2014})
+    md = write_report(tmp_path, r, {})["report_md"].read_text()
+    assert "Course `my_course` (600 m, 12 m wide, tightest arc R = 250 m)" in md
+    assert "my_file" not in md and "0.201 g" in md
+    r["course"].update({"min_radius_m": None, "centripetal_floor_g": 0.0})
+    assert "no arcs" in write_report(tmp_path, r, {})["report_md"].read_text()

@@ -9,6 +9,7 @@ import pytest
 from comfort_irl.config import ConfigError
 from comfort_irl.pipeline.cli import main
 from comfort_irl.pipeline.config import PipelineConfig, load_pipeline_config, load_run_config, save_run_config
+from comfort_irl.sim.track import load_track
 
 
 def test_profiles_resolve_and_differ():
@@ -97,6 +98,16 @@ BAD_VALUES = [
     (["serve", "--port"], "argument --port: expected one argument"),
     (["config", "--profile", "nosuch"], "argument --profile: expected paper | quick"),
     (["config", "--profile", "quick", "--set", "experts.k=abc"], "experts.k"),
+    (["tracks", "--speed", "0"], "argument --speed: expected a finite number > 0, got '0'"),
+    (["tracks", "--track", "nosuch"], "argument --track: expected a track name or track TOML file"),
+    (["tracks", "generate", "--out", "{tmp}/c.toml"], "the following arguments are required: --seed"),
+    (["tracks", "generate", "--seed", "-3", "--out", "{tmp}/c.toml"], "argument --seed: expected an integer >= 0, got '-3'"),
+    (["tracks", "generate", "--seed", "1", "--out", "{tmp}"], "argument --out: expected a file to write"),
+    (["tracks", "generate", "--seed", "1", "--out", "{tmp}/c.toml", "--min-radius", "abc"], "argument --min-radius: expected a finite number > 0"),
+    (["tracks", "generate", "--seed", "1", "--out", "{tmp}/c.toml", "--min-radius", "8"],
+     "argument --min-radius: course bounds: min_radius_m must exceed width_m (12.0), got 8.0"),
+    (["tracks", "generate", "--seed", "1", "--out", "{tmp}/c.toml", "--max-angle", "75"], "argument --max-angle: course bounds: max_angle_deg must be <="),
+    (["tracks", "generate", "--seed", "1", "--out", "{tmp}/c.toml", "--length", "200"], "argument --length: course bounds: length_m must be >="),
     (["nosuch"], "argument command: invalid choice: 'nosuch'"),
 ]
 
@@ -119,10 +130,11 @@ def test_a_bad_value_is_one_error_line(argv, expected, cli_dirs, capsys):
     assert lines[0].startswith("comfort-irl: error: ") and expected in lines[0], lines[0]
     assert "Traceback" not in out.err + out.out
     assert not (Path(cli_dirs["tmp"]) / "r").exists()  # nothing started
+    assert not (Path(cli_dirs["tmp"]) / "c.toml").exists()  # nothing written
 
 
 def test_every_subcommand_has_a_bad_value_test():
-    subcommands = {"reproduce", "train-experts", "generate", "irl", "train-shaped", "analyse", "drive", "serve", "config"}
+    subcommands = {"reproduce", "train-experts", "generate", "irl", "train-shaped", "analyse", "drive", "serve", "config", "tracks"}
     tested = {"analyse" if a[0] == "analyze" else a[0] for a, _ in BAD_VALUES}
     assert subcommands <= tested
 
@@ -156,3 +168,33 @@ def test_errors_from_below_are_one_line_too(tmp_path, capsys):
     assert main(["irl", "--run", str(run), "--no-progress"]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("comfort-irl: error: ") and "manifest.json: corrupt JSON" in err[0]
+
+
+# --- comfort-irl tracks ----------------------------------------------------------------------------
+
+def test_tracks_lists_each_course_with_its_floor(capsys):
+    assert main(["tracks"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line.split() for line in out.splitlines()[2:]}
+    assert {"zcourse", "multibend", "lane_change", "bend_r150_left"} <= set(rows)
+    # name, length, width, R_min, floor at 80 km/h = (80/3.6)^2 / 500 / 9.80665, steps = 600 m / (80/3.6) / 0.02
+    assert rows["zcourse"] == ["zcourse", "600.0", "12", "500", "0.101", "1350"]
+    assert rows["straight"][3:5] == ["-", "0.000"]
+    assert main(["tracks", "--speed", "40", "--json", "--track", "bend_r150_right"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    assert js["speed_kmh"] == 40.0 and [t["name"] for t in js["tracks"]] == ["bend_r150_right"]
+    assert js["tracks"][0]["floor_g"] == pytest.approx((40 / 3.6) ** 2 / 150 / 9.80665, abs=1e-4)
+
+
+def test_tracks_generate_writes_the_seeds_course(tmp_path, capsys):
+    a, b = tmp_path / "a.toml", tmp_path / "sub" / "b.toml"
+    assert main(["tracks", "generate", "--seed", "4", "--out", str(a), "--length", "1500", "--min-radius", "250"]) == 0
+    assert main(["tracks", "generate", "--seed", "4", "--out", str(b), "--length", "1500", "--min-radius", "250"]) == 0
+    assert a.read_bytes() == b.read_bytes()
+    assert "generated_seed4, 1500 m" in capsys.readouterr().out
+    t = load_track(a)
+    assert t.length_m == pytest.approx(1500.0) and t.min_radius_m >= 250.0
+    # listed by its file, the course is named by its track name
+    assert main(["tracks", "--json", "--track", str(a)]) == 0
+    row = json.loads(capsys.readouterr().out)["tracks"][0]
+    assert row["name"] == "generated_seed4" and row["file"] == str(a)

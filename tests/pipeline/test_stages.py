@@ -132,3 +132,15 @@ def test_outputs_are_relative_to_a_relative_run_directory():
     run = Path("runs/quick")
     assert _rel(run, [run / "figures" / "fig8.png", "irl/history.json"]) == ["figures/fig8.png", "irl/history.json"]
     assert _rel(Path("/abs/run"), [Path("/abs/run/a.json")]) == ["a.json"]
+
+
+def test_course_entry_names_a_course_file_by_its_track_name(tmp_path):
+    from comfort_irl.pipeline.stages import course_entry
+    from comfort_irl.sim.track import load_track
+
+    p = tmp_path / "my_file.toml"
+    p.write_text(Path(load_track("lane_change").source).read_text().replace('name = "lane_change"', 'name = "my_course"'))
+    c = course_entry(load_pipeline_config("quick", overrides=[f"env.track={p}"]))
+    assert c["track"] == "my_course" and c["track_setting"] == str(p)
+    assert c["length_m"] == pytest.approx(447.17, abs=0.01) and c["width_m"] == 12.0 and c["min_radius_m"] == 250.0
+    assert c["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 250 / 9.80665)

@@ -283,8 +283,8 @@ def _tracks(args: argparse.Namespace) -> int:
             return _error(f"argument {opt}: {exc}")
         track = track_from_toml(text, source=args.out)  # the loader's checks before anything is written
         atomic_write_text(args.out, text)
-        print(f"{args.out}: {track.name}, {track.length_m:.0f} m, {len(track.segments)} segments, "
-              f"tightest arc R = {track.min_radius_m or float('nan'):g} m")
+        tightest = "no arcs" if track.min_radius_m is None else f"tightest arc R = {track.min_radius_m:g} m"
+        print(f"{args.out}: {track.name}, {track.length_m:.0f} m, {len(track.segments)} segments, {tightest}")
         return 0
     env = EnvConfig()
     speed = args.speed or env.target_speed_kmh

@@ -46,6 +46,7 @@ __all__ = [
     "reproduce",
     "STAGE_NAMES",
     "centripetal_floor_g",
+    "course_entry",
 ]
 
 STAGE_NAMES = ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse")
@@ -192,7 +193,6 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     controls_path = run / "controls" / "summary.json"
     controls = read_json(controls_path) if controls_path.exists() else None
 
-    track = load_track(cfg.env.track)
     manifest = Manifest.open(run)
     timings = {name: (manifest.entry(name) or {}).get("wall_s") for name in STAGE_NAMES if name != "analyse"}
     results = {
@@ -200,12 +200,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "profile": cfg.profile,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "config_hash": config_hash(to_dict(cfg)),
-        # the course by its track name; env.track (a name or a file path) kept beside it
-        "course": {"track": track.name, "track_setting": cfg.env.track, "length_m": float(track.length_m),
-                   "width_m": track.width_m, "min_radius_m": track.min_radius_m,
-                   "target_speed_kmh": cfg.env.target_speed_kmh,
-                   "centripetal_floor_g": track.centripetal_floor_g(cfg.env.target_speed_kmh),
-                   "comfort_threshold_g": cfg.experts.threshold_g},
+        "course": course_entry(cfg),
         "experts": {"k_target": experts["k_target"], "count": experts["count"], "attempts": experts["attempts"],
                     "cap_hit": experts.get("cap_hit", False),
                     "accepted": [{"id": f"expert_{m['index']:02d}", "seed": m.get("seed"), "max_lat_acc_g": m["max_abs_lat_acc_g"],
@@ -231,6 +226,17 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
             figures[f"fig7_seed{s:03d}"] = rel
     write_report(run, results, figures)
     return ["results.json", "report.md", "report.html", _rel(run, [fig8])[0]], {"report": "report.md"}
+
+
+def course_entry(cfg: PipelineConfig) -> dict[str, Any]:
+    """results.json's ``course``: the course by its track name (the TOML's ``name``), with
+    ``env.track`` as configured (a name or a file path) beside it, and its geometry and floor."""
+    track = load_track(cfg.env.track)
+    return {"track": track.name, "track_setting": cfg.env.track, "length_m": float(track.length_m),
+            "width_m": track.width_m, "min_radius_m": track.min_radius_m,
+            "target_speed_kmh": cfg.env.target_speed_kmh,
+            "centripetal_floor_g": track.centripetal_floor_g(cfg.env.target_speed_kmh),
+            "comfort_threshold_g": cfg.experts.threshold_g}
 
 
 def _controls_entry(c: dict[str, Any]) -> dict[str, Any]:

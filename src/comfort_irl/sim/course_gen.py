@@ -13,7 +13,8 @@ and its angle in [min_angle_deg, max_angle_deg], its direction at random unless 
 turn the heading beyond ±max_heading_deg of the start's, when it turns the other way. With
 |heading| < 90° the centreline only moves forward along x, and with radii above the width the
 road cannot come back near itself (the tests check the clearance on the built geometry).
-The last arc is shortened to fit when at least min_angle_deg of it fits.
+The last arc is shortened to fit when at least min_angle_deg of it fits; the bounds must leave
+room for one arc of min_angle_deg at max_radius_m, so every course bends.
 """
 
 from __future__ import annotations
@@ -68,6 +69,11 @@ class CourseBounds:
         if self.length_m < self.lead_in_m + self.lead_out_m:
             raise CourseBoundsError("length_m", f"must be >= lead_in_m + lead_out_m ({self.lead_in_m + self.lead_out_m}), "
                                                f"got {self.length_m}")
+        least_arc = self.max_radius_m * math.radians(self.min_angle_deg)
+        if self.length_m - self.lead_in_m - self.lead_out_m < least_arc:
+            raise CourseBoundsError("length_m", f"leaves {self.length_m - self.lead_in_m - self.lead_out_m:g} m between the lead "
+                                                f"straights, less than one arc of min_angle_deg at max_radius_m ({least_arc:.1f} m); "
+                                                f"got {self.length_m}")
 
     def _order(self, lo: str, hi: str) -> None:
         if getattr(self, lo) > getattr(self, hi):
@@ -106,8 +112,8 @@ def generate_segments(seed: int, bounds: CourseBounds) -> list[dict]:
             break
         segs.append({"type": "straight", "length_m": straight})
         used += straight
-    if segs[-1]["type"] == "straight" and len(segs) > 1:
-        segs.pop()  # the lead-out absorbs it
+    if segs[-1]["type"] == "straight":
+        segs.pop()  # the lead-out absorbs it (the bounds leave room for one arc: never the lead-in)
     segs.append({"type": "straight", "length_m": "fill"})
     return segs
 
