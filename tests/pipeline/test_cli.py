@@ -87,6 +87,7 @@ BAD_VALUES = [
     (["analyse", "--run", "{run}", "--config", "{tmp}/missing.toml"], "missing.toml: no such configuration file"),
     (["analyze", "--run", "{run}", "--set", "env.target_speed_kmh=-5"], "target_speed_kmh"),
     (["drive", "--out", "{tmp}/a_file"], "argument --out: expected a directory to write into"),
+    (["drive", "--track", "nosuch"], "argument --track: expected a track name or track TOML file"),
     (["serve", "--port", "99999"], "argument --port: expected a UDP port, an integer in 0..65535 (0: the OS picks), got '99999'"),
     (["serve", "--port", "abc"], "argument --port: expected a UDP port"),
     (["serve", "--port", "65535", "--num-cars", "2"], "argument --port/--num-cars: car i listens on port + i"),

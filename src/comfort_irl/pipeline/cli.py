@@ -7,7 +7,7 @@
     comfort-irl train-shaped --run RUN                         # stage 4
     comfort-irl controls --run RUN                             # controls: other rewards, a plain trainer
     comfort-irl analyse --run RUN                              # stage 5: tables, figures, report
-    comfort-irl drive --out DIR                                # the simulator with a built-in lane keeper
+    comfort-irl drive --out DIR [--track NAME]                 # the simulator with a built-in lane keeper
     comfort-irl serve --track zcourse --port 3001              # the simulator as an SCR server
     comfort-irl config --profile quick                         # print a resolved configuration
     comfort-irl tracks [--speed 80]                            # the courses, their floors v²/R_min
@@ -187,6 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("drive", help="drive a course with the built-in lane-keeping controller; write figures")
     p.add_argument("--out", type=_out_dir, default="runs/drive", help="output folder (default runs/drive)")
+    p.add_argument("--track", type=_track, default="zcourse", help="track name or track TOML file (default zcourse)")
 
     p = sub.add_parser("serve", help="serve the built-in simulator over the SCR protocol (UDP)")
     p.add_argument("--track", type=_track, default="zcourse", help="track name or track TOML file (default zcourse)")
@@ -336,7 +337,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "drive":
             from ..sim.demo import run_demo
 
-            summary = run_demo(Path(args.out))
+            from ..sim.env import EnvConfig
+            from ..sim.track import load_track
+
+            env = EnvConfig(track=args.track)
+            need = math.ceil(1.5 * load_track(args.track).length_m / (env.target_speed_kmh / 3.6) / env.control_dt)
+            env = EnvConfig(track=args.track, max_episode_steps=max(env.max_episode_steps, need))  # long courses
+            summary = run_demo(Path(args.out), env)
             print(json.dumps(summary, indent=2, default=str))
             return 0
         if args.command == "serve":
