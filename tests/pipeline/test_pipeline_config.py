@@ -68,3 +68,33 @@ def test_an_env_override_on_an_existing_run_is_not_an_experts_env_clash(tmp_path
     args = argparse.Namespace(profile=None, config_file=None, overrides=["env.target_speed_kmh=70"], simulator=None)
     cfg = _resolve(args, tmp_path)
     assert cfg.env.target_speed_kmh == 70.0 and cfg.experts.env == cfg.env
+
+
+def test_one_comfort_threshold_fills_every_stage_copy():
+    cfg = load_pipeline_config("paper", overrides=["comfort.threshold_g=0.2", "comfort.measure=proxy"])
+    assert (cfg.experts.threshold_g, cfg.generate.comfort_threshold_g, cfg.shaped.comfort_threshold_g) == (0.2, 0.2, 0.2)
+    assert (cfg.experts.measure, cfg.generate.comfort_measure, cfg.shaped.measure) == ("proxy",) * 3
+
+
+def test_setting_a_stage_copy_of_the_threshold_is_an_error_naming_it():
+    """As a user tried it: experts and shaped set to 0.2 ran while generate kept 0.3."""
+    with pytest.raises(ConfigError, match=r"experts\.threshold_g = 0\.2 differs from comfort\.threshold_g = 0\.3\. "
+                                          r".*set comfort\.threshold_g instead"):
+        load_pipeline_config("paper", overrides=["experts.threshold_g=0.2", "shaped.comfort_threshold_g=0.2"])
+    # even when the copy equals the stage's default, it is checked against [comfort]
+    with pytest.raises(ConfigError, match=r"generate\.comfort_threshold_g = 0\.3 differs from comfort\.threshold_g = 0\.2"):
+        load_pipeline_config("paper", overrides=["comfort.threshold_g=0.2", "generate.comfort_threshold_g=0.3"])
+    with pytest.raises(ConfigError, match=r"shaped\.measure = 'proxy' differs from comfort\.measure = 'physical'"):
+        PipelineConfig(shaped=dataclasses.replace(PipelineConfig().shaped, measure="proxy"))
+    with pytest.raises(ConfigError, match=r"comfort\.threshold_g = -1\.0: expected a positive number"):
+        load_pipeline_config("paper", overrides=["comfort.threshold_g=-1.0"])
+    # a copy equal to [comfort] (as in a saved config.json) is accepted
+    assert load_pipeline_config("paper", overrides=["comfort.threshold_g=0.2", "experts.threshold_g=0.2"]).experts.threshold_g == 0.2
+
+
+def test_saved_config_with_a_changed_threshold_round_trips(tmp_path):
+    cfg = load_pipeline_config("quick", overrides=["comfort.threshold_g=0.25"])
+    save_run_config(tmp_path, cfg)
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved["comfort"]["threshold_g"] == 0.25 and saved["generate"]["comfort_threshold_g"] == 0.25
+    assert load_run_config(tmp_path) == cfg

@@ -27,6 +27,8 @@ OVERRIDES = [
     "shaped.ddpg.checkpoint_interval=100",
     "controls.seeds=[5]",
     "controls.workers=1",
+    # not the paper's 0.3 g: test_one_comfort_threshold_reaches_every_stage looks for stray 0.3s
+    "comfort.threshold_g=0.2",
 ]
 
 
@@ -38,15 +40,61 @@ def _fake_expert_stage(run: Path):
     return [f"experts/expert_{i:02d}.safetensors" for i in range(2)] + ["experts/summary.json"], {"count": 2}
 
 
+HLINES: list[float] = []  # every horizontal line a figure of the fixture's run drew
+
+
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
+    from matplotlib.axes import Axes
+
     run = tmp_path_factory.mktemp("run")
     cfg = load_pipeline_config("quick", overrides=OVERRIDES)
     save_run_config(run, cfg)
     stages = pipeline_stages(cfg, progress=False)
     stages[0] = type(stages[0])(stages[0].name, stages[0].config, _fake_expert_stage, ())
-    report = run_stages(run, stages, log=lambda s: None)
+    axhline = Axes.axhline
+
+    def recording_axhline(self, y=0, *args, **kwargs):
+        HLINES.append(float(y))
+        return axhline(self, y, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:  # workers=1: every stage draws in this process
+        mp.setattr(Axes, "axhline", recording_axhline)
+        report = run_stages(run, stages, log=lambda s: None)
     return run, cfg, stages, report
+
+
+def _threshold_values(obj, path=""):
+    """(path, value) of every key naming a threshold, anywhere in a JSON document."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if "threshold" in k and not isinstance(v, (dict, list)):
+                yield f"{path}.{k}", v
+            yield from _threshold_values(v, f"{path}.{k}")
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _threshold_values(v, f"{path}[{i}]")
+
+
+def test_one_comfort_threshold_reaches_every_stage(finished_run):
+    """comfort.threshold_g = 0.2 is what every stage applied: no 0.3 in any JSON the run wrote,
+    no ±0.3 line in any figure, none in the report but the paper's own column."""
+    run, cfg, _, _ = finished_run
+    assert (cfg.experts.threshold_g, cfg.generate.comfort_threshold_g, cfg.shaped.comfort_threshold_g) == (0.2, 0.2, 0.2)
+    found = []
+    for f in sorted(run.rglob("*.json")):
+        found += [(f"{f.relative_to(run)}{p}", v) for p, v in _threshold_values(json.loads(f.read_text()))]
+    assert len(found) > 10  # experts' summary is faked; datasets, shaped, controls, results remain
+    assert {v for _, v in found} == {0.2}, [x for x in found if x[1] != 0.2]
+    csv = (run / "datasets" / "trajectories.csv").read_text().splitlines()
+    col = csv[0].split(",").index("comfort_threshold_g")
+    assert {line.split(",")[col] for line in csv[1:]} == {"0.2"}
+    assert HLINES and not [y for y in HLINES if abs(abs(y) - 0.3) < 1e-9]
+    assert [y for y in HLINES if abs(abs(y) - 0.2) < 1e-9]
+    stray = [ln for ln in (run / "report.md").read_text().splitlines()
+             if any(tok in ln for tok in ("0.3 g", "0.3g", "< 0.3", "0.3)")) or ln.startswith("| comfort threshold")]
+    assert stray == [next(ln for ln in stray if ln.startswith("| comfort threshold"))]
+    assert stray[0].split("|")[2].strip() == "0.3" and stray[0].split("|")[3].strip() == "0.2"
 
 
 def test_every_stage_completes_and_writes_its_outputs(finished_run):

@@ -64,9 +64,9 @@ class GenerateConfig:
     noise_distribution: Literal["uniform", "gaussian"] = field(
         "uniform", "steering-noise law: uniform U(-w, w) (paper) or gaussian N(0, w^2)")
     seed: int = field(0, "seed of the rollouts: env resets and steering noise (each class derives its own)")
-    comfort_threshold_g: float = field(0.3, "comfort threshold on max |a_y| [g] for the per-trajectory table (paper: 0.3)")
+    comfort_threshold_g: float = field(0.3, "comfort threshold [g] of the per-trajectory table; in a pipeline derived from comfort.threshold_g")
     comfort_measure: Literal["physical", "proxy"] = field(
-        "physical", "lateral-acceleration measure the comfort condition uses: physical a_y or proxy dspeedY/dt")
+        "physical", "physical a_y or proxy dspeedY/dt; in a pipeline derived from comfort.measure")
     figures: bool = field(True, "write the Figs. 5-6 examples and the overlay of all trajectories")
 
     def __post_init__(self) -> None:

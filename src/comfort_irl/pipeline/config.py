@@ -10,9 +10,10 @@ stage commands (``--run RUN``) read exactly what the first one used.
 from __future__ import annotations
 
 import dataclasses
+import math
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Literal, Mapping, Sequence
 
 from ..agents.ddpg import DDPGConfig
 from ..config import ConfigError, apply_overrides, field, from_dict, load_toml, parse_overrides, to_dict
@@ -24,7 +25,7 @@ from .controls import ControlsConfig
 from .experts import ExpertSearchConfig
 from .shaped import ShapedConfig
 
-__all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "load_pipeline_config", "save_run_config", "load_run_config", "PROFILES"]
+__all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "ComfortConfig", "DERIVED_COMFORT", "load_pipeline_config", "save_run_config", "load_run_config", "PROFILES"]
 
 PROFILES = ("paper", "quick")
 
@@ -42,11 +43,43 @@ class AnalysisConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class ComfortConfig:
+    """The comfort criterion, one setting for every stage: the expert search's acceptance, the
+    datasets' premise, the shaped policies' and the controls' judgement, figures and report."""
+
+    threshold_g: float = field(0.3, "comfort threshold on max |a_y| over a course run [g] (paper: 0.3)")
+    measure: Literal["physical", "proxy"] = field(
+        "physical", "lateral acceleration the threshold applies to: physical a_y or the Δ speedY/Δt proxy")
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.threshold_g, (int, float)) and math.isfinite(self.threshold_g) and self.threshold_g > 0):
+            raise ConfigError(f"comfort.threshold_g = {self.threshold_g!r}: expected a positive number of g")
+        if self.measure not in ("physical", "proxy"):
+            raise ConfigError(f"comfort.measure = {self.measure!r}: expected 'physical' or 'proxy'")
+
+
+# The stage fields that are copies of [comfort] (section -> {field: comfort field}). They are
+# filled from it; a profile, file or --set that gives one a different value is refused.
+DERIVED_COMFORT: dict[str, dict[str, str]] = {
+    "experts": {"threshold_g": "threshold_g", "measure": "measure"},
+    "generate": {"comfort_threshold_g": "threshold_g", "comfort_measure": "measure"},
+    "shaped": {"comfort_threshold_g": "threshold_g", "measure": "measure"},
+}
+
+
+def _derived_error(section: str, key: str, value: Any, comfort_key: str, comfort_value: Any, source: str) -> ConfigError:
+    return ConfigError(f"{source}: {section}.{key} = {value!r} differs from comfort.{comfort_key} = {comfort_value!r}. "
+                       f"{section}.{key} is derived from comfort.{comfort_key} (one comfort criterion for every "
+                       f"stage) and cannot be set on its own: set comfort.{comfort_key} instead")
+
+
+@dataclasses.dataclass(frozen=True)
 class PipelineConfig:
     """Every stage's configuration; the defaults are the paper profile."""
 
     profile: str = field("paper", "name of the profile this configuration came from")
     env: EnvConfig = field(factory=EnvConfig, help="the driving task (track, reward, speed, time steps)")
+    comfort: ComfortConfig = field(factory=ComfortConfig, help="the comfort criterion every stage applies")
     experts: ExpertSearchConfig = field(factory=ExpertSearchConfig, help="stage 1: expert DDPG search")
     generate: GenerateConfig = field(factory=GenerateConfig, help="stage 2: expert and baseline trajectories")
     irl: IRLConfig = field(factory=IRLConfig, help="stage 3: LogReg-IRL")
@@ -61,6 +94,20 @@ class PipelineConfig:
             if self.experts.env != EnvConfig():
                 _refuse_derived_env(self.experts.env, self.env, "PipelineConfig")
             object.__setattr__(self, "experts", dataclasses.replace(self.experts, env=self.env))
+        # The comfort criterion likewise: each stage's copy is filled from [comfort]; a copy that
+        # is neither its default nor comfort's value was set on its own, refused.
+        for section, keys in DERIVED_COMFORT.items():
+            stage = getattr(self, section)
+            defaults = type(stage)()
+            changes = {}
+            for key, ckey in keys.items():
+                value, want = getattr(stage, key), getattr(self.comfort, ckey)
+                if value != want:
+                    if value != getattr(defaults, key):
+                        raise _derived_error(section, key, value, ckey, want, "PipelineConfig")
+                    changes[key] = want
+            if changes:
+                object.__setattr__(self, section, dataclasses.replace(stage, **changes))
 
 
 def _refuse_derived_env(experts_env: EnvConfig, env: EnvConfig, source: str, keys: Sequence[str] | None = None) -> None:
@@ -85,9 +132,11 @@ def _profile_data(profile: str) -> tuple[dict[str, Any], str]:
 
 
 def _check_sections(data: dict[str, Any], source: str) -> dict[str, Any]:
-    """The task is configured once, in [env]. Keys given under experts.env must equal env's (as
-    in a saved config.json, which holds the derived copy) and are then dropped; any that differs
-    is a ``ConfigError`` naming it."""
+    """The task is configured once, in [env], and the comfort criterion once, in [comfort]. Keys
+    given under experts.env (or a stage's copy of a comfort field) must equal env's (comfort's),
+    as in a saved config.json, which holds the derived copies, and are then dropped; any that
+    differs is a ``ConfigError`` naming it."""
+    data = _check_comfort_copies(data, source)
     experts = data.get("experts")
     if not (isinstance(experts, Mapping) and "env" in experts):
         return data
@@ -99,6 +148,23 @@ def _check_sections(data: dict[str, Any], source: str) -> dict[str, Any]:
         experts_env = from_dict(EnvConfig, apply_overrides(to_dict(env), given), source=f"{source}.experts.env")
         _refuse_derived_env(experts_env, env, source, keys=list(given))
     return dict(data, experts={k: v for k, v in experts.items() if k != "env"})
+
+
+def _check_comfort_copies(data: dict[str, Any], source: str) -> dict[str, Any]:
+    given = data.get("comfort", {})
+    if not isinstance(given, Mapping):
+        return data  # from_dict reports [comfort] itself
+    comfort = from_dict(ComfortConfig, apply_overrides(to_dict(ComfortConfig()), given), source=f"{source}.comfort")
+    out = dict(data)
+    for section, keys in DERIVED_COMFORT.items():
+        table = data.get(section)
+        if not (isinstance(table, Mapping) and any(k in table for k in keys)):
+            continue
+        for key, ckey in keys.items():
+            if key in table and table[key] != getattr(comfort, ckey):
+                raise _derived_error(section, key, table[key], ckey, getattr(comfort, ckey), source)
+        out[section] = {k: v for k, v in table.items() if k not in keys}
+    return out
 
 
 def load_pipeline_config(profile: str = "paper", *, config_file: str | Path | None = None, overrides: Sequence[str] = (),

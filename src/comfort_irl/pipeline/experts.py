@@ -66,9 +66,9 @@ class ExpertSearchConfig:
     k: int = field(10, "number of experts to find (paper: 10)")
     max_attempts: int = field(40, "cap on seeds tried; the search stops there and says so")
     first_seed: int = field(0, "seed of the first attempt; attempts use consecutive seeds")
-    threshold_g: float = field(0.3, "comfort threshold on max |a_y| over the course run [g] (paper: 0.3)")
+    threshold_g: float = field(0.3, "comfort threshold [g]; in a pipeline derived from comfort.threshold_g")
     measure: Literal["physical", "proxy"] = field(
-        "physical", "lateral acceleration the threshold applies to: physical a_y or the Δ speedY/Δt proxy")
+        "physical", "physical a_y or the Δ speedY/Δt proxy; in a pipeline derived from comfort.measure")
     eval_seed: int = field(0, "env seed of the deterministic comfort run")
     workers: int = field(0, "parallel attempt processes (0: one per CPU core)")
     start_method: Literal["spawn", "forkserver"] = field("spawn", "multiprocessing start method")

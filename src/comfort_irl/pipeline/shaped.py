@@ -55,8 +55,8 @@ class ShapedConfig:
         0, "oracle-free stop: evaluations to go on after the first deterministic course run that finishes; the "
            "reported policy is the finished evaluation of highest return under the training reward "
            "(0: the first that finishes; -1: train the whole step budget)")
-    comfort_threshold_g: float = field(0.3, "comfort threshold of the final judgement [g]")
-    measure: str = field("physical", "lateral-acceleration measure of the comfort test: physical or proxy")
+    comfort_threshold_g: float = field(0.3, "comfort threshold of the final judgement [g]; derived from comfort.threshold_g")
+    measure: str = field("physical", "measure of the comfort test: physical or proxy; derived from comfort.measure")
     workers: int = field(0, "parallel processes; 0 = one per core")
 
     def __post_init__(self) -> None:

@@ -124,7 +124,7 @@ def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True
     seed = cfg.controls.seeds[0]  # one seed per condition in the overlay
     traces = {t: {r: read_json(run / "controls" / f"{r}_{t}_seed{seed:03d}.json")["trajectory"] for r in cfg.controls.rewards}
               for t in cfg.controls.trainers}
-    fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.shaped.comfort_threshold_g,
+    fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.comfort.threshold_g,
                                 floor_g=centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh), seed=seed)
     return ["controls/summary.json", _rel(run, [fig])[0]], {"verdict": res["verdict"]}
 
@@ -215,7 +215,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "course": {"track": cfg.env.track, "length_m": float(_track_length(cfg.env.track)),
                    "target_speed_kmh": cfg.env.target_speed_kmh,
                    "centripetal_floor_g": centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh),
-                   "comfort_threshold_g": cfg.experts.threshold_g},
+                   "comfort_threshold_g": cfg.comfort.threshold_g},
         "experts": {"k_target": experts["k_target"], "count": experts["count"], "attempts": experts["attempts"],
                     "cap_hit": experts.get("cap_hit", False),
                     "accepted": [{"id": f"expert_{m['index']:02d}", "seed": m.get("seed"), "max_lat_acc_g": m["max_abs_lat_acc_g"],
