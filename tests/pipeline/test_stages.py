@@ -180,3 +180,41 @@ def test_outputs_are_relative_to_a_relative_run_directory():
     run = Path("runs/quick")
     assert _rel(run, [run / "figures" / "fig8.png", "irl/history.json"]) == ["figures/fig8.png", "irl/history.json"]
     assert _rel(Path("/abs/run"), [Path("/abs/run/a.json")]) == ["a.json"]
+
+
+def test_transfer_on_a_second_course_reuses_the_own_course_cells(finished_run, tmp_path, capsys):
+    """`comfort-irl transfer` with the run's tiny budget: on the run's own course the shaped and
+    controls cells are copied (same keys); on the straight one both rewards are trained; the
+    report gains the section and results.json the numbers."""
+    import shutil
+
+    from comfort_irl.pipeline.cli import main
+
+    src, cfg, _, _ = finished_run
+    run = tmp_path / "run"
+    shutil.copytree(src, run)
+    assert main(["transfer", "--run", str(run), "--tracks", "zcourse,straight", "--workers", "1", "--no-progress"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [r["track"] for r in out["transfer"]] == ["zcourse", "straight"]
+    t = json.loads((run / "transfer" / "summary.json").read_text())
+    assert t["trained_on"] == "zcourse" and t["control"] == "kai" and t["seeds"] == [5]
+    own, other = t["courses"]
+    assert own["trained_on"] and not other["trained_on"]
+    shaped = json.loads((run / "shaped" / "seed005.json").read_text())["metrics"]
+    kai = json.loads((run / "controls" / "kai_constrained_seed005.json").read_text())["metrics"]
+    assert own["conditions"][0]["seeds"][0]["max_lat_acc_g"] == shaped["max_lat_acc_g"]
+    assert own["conditions"][1]["seeds"][0]["max_lat_acc_g"] == kai["max_lat_acc_g"]
+    assert own["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 500 / 9.80665)
+    assert other["centripetal_floor_g"] == 0.0 and "floor_ratio" not in other["conditions"][0]
+    assert (run / "transfer" / "straight_learned_seed005.json").exists() and (run / "transfer" / "straight_kai_seed005.json").exists()
+    # the lane keeper on the training course stays inside the finders' training range, by construction of the data
+    assert own["sensors"]["lane_keeper_finished"] and own["sensors"]["max_abs_z_course"] <= own["sensors"]["max_abs_z_training"] + 1e-6
+    res = json.loads((run / "results.json").read_text())
+    assert res["transfer"]["courses"][1]["track"] == "straight"
+    assert "Transfer: the reward learned on `zcourse` on other courses" in (run / "report.md").read_text()
+    # a second call trains nothing and leaves the summary as it was
+    before = (run / "transfer" / "summary.json").read_text()
+    assert main(["transfer", "--run", str(run), "--tracks", "zcourse,straight", "--workers", "1", "--no-progress"]) == 0
+    assert (run / "transfer" / "summary.json").read_text() == before
+    assert main(["transfer", "--run", str(run), "--tracks", "zcourse,nosuchtrack"]) == 2
+    assert "--tracks" in capsys.readouterr().err

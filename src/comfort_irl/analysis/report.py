@@ -205,8 +205,41 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
         if name.startswith("fig7"):
             b.append(("img", rel, f"Fig. 7 — lateral acceleration of the shaped-reward policy ({name[5:] or 'all seeds'})"))
 
+    if results.get("transfer"):
+        b.extend(_transfer_blocks(results["transfer"]))
+
     b.append(("h2", "Timings"))
     b.append(_table(["stage", "wall time [s]"], [[k, v] for k, v in results["timings"].items()]))
+    return b
+
+
+def _transfer_blocks(t: Mapping[str, Any]) -> list[Block]:
+    """``comfort-irl transfer``: the reward learned on one course, trained on others."""
+    b: list[Block] = [("h2", f"Transfer: the reward learned on `{t['trained_on']}` on other courses")]
+    b.append(("p", f"Per course, the shaped stage's DDPG with the reward model learned on `{t['trained_on']}` (no new IRL) "
+                   f"and the `{t['control']}` control, {len(t['seeds'])} seeds each, same settings, oracle-free stop and "
+                   f"comfort test ({t['comfort_threshold_g']} g, {t['measure']}). Medians with 95 % bootstrap intervals; "
+                   f"the floor ratio is max physical |a_y| over the course's centripetal floor v²/R_min at "
+                   f"{t['target_speed_kmh']:g} km/h, over finished runs only."))
+    rows = []
+    for c in t["courses"]:
+        for r in c["conditions"]:
+            sm, n = r["summary"], r["n"]
+            rows.append([c["track"] + (" (trained on)" if c.get("trained_on") else ""), f"{c['centripetal_floor_g']:.3f}",
+                         r["reward"], f"{round(sm['success_rate'] * n)}/{n}", f"{round(sm['comfort_rate'] * n)}/{n}",
+                         _ci(sm.get("max_lat_acc_g")), _ci(sm.get("max_lat_acc_proxy_g"), 4), _ci(r.get("floor_ratio"), 2),
+                         _ci(r.get("measures", {}).get("rms_lat_acc_g"), 4)])
+    b.append(_table(["course", "floor [g]", "reward", "finished", "comfortable", "max |a_y| physical [g]",
+                     "max |a_y| proxy [g]", "÷ floor", "RMS a_y [g]"], rows))
+    b.append(("p", "What the reward model sees on each course, driven once by the lane keeper: share of steps with a "
+                   "range finder outside the range it was fitted on, largest normalised |input| there and on the training "
+                   "data, and the learned reward's per-step median there and on the training data."))
+    b.append(_table(["course", "steps outside", "readings above max", "readings below min", "max |z| course / training",
+                     "learned reward median course / training"],
+                    [[c["track"], _pct(s["steps_outside_frac"]), _pct(s["readings_above_max_frac"]),
+                      _pct(s["readings_below_min_frac"]), f"{s['max_abs_z_course']:.2f} / {s['max_abs_z_training']:.2f}",
+                      f"{s['learned_reward_median_course']:.4f} / {s['learned_reward_median_training']:.4f}"]
+                     for c in t["courses"] for s in [c["sensors"]]]))
     return b
 
 

@@ -79,6 +79,23 @@ def _track(text: str) -> str:
     return text
 
 
+def _track_list(text: str) -> list[str]:
+    names = [t.strip() for t in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"expected comma-separated track names or track TOML files, got {text!r}")
+    return [_track(t) for t in names]
+
+
+def _seed_list(text: str) -> list[int]:
+    try:
+        seeds = [int(t) for t in text.split(",")]
+    except ValueError:
+        seeds = []
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"expected distinct comma-separated integers >= 0, e.g. 100,101, got {text!r}")
+    return seeds
+
+
 def _profile(text: str) -> str:
     from importlib import resources
 
@@ -154,6 +171,16 @@ def build_parser() -> argparse.ArgumentParser:
         _add_config_args(p, needs_profile=False)
         p.add_argument("--run", type=_run_dir, required=True, help="run directory written by the stages before")
 
+    p = sub.add_parser("transfer", help="the learned reward on other courses: the shaped stage's DDPG per course, "
+                                        "beside a hand-reward control (no new IRL)")
+    p.add_argument("--run", type=_run_dir, required=True, help="run directory with a trained reward model")
+    p.add_argument("--tracks", type=_track_list, required=True, help="comma-separated track names or track TOML files")
+    p.add_argument("--control", choices=["kai", "tutorial", "survival"], default="kai",
+                   help="the hand-reward control trained beside the learned reward (default kai)")
+    p.add_argument("--seeds", type=_seed_list, default=None, help="comma-separated seeds (default: the shaped stage's)")
+    p.add_argument("--workers", type=_nonnegative_int, default=None, help="parallel processes (default: shaped.workers)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
     p = sub.add_parser("drive", help="drive a course with the built-in lane-keeping controller; write figures")
     p.add_argument("--out", type=_out_dir, default="runs/drive", help="output folder (default runs/drive)")
 
@@ -214,9 +241,29 @@ def _stage(args: argparse.Namespace, name: str) -> int:
     run = Path(args.run)
     cfg = _resolve(args, run)
     upto = STAGE_NAMES.index(name) + 1
-    stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress) if s.name in STAGE_NAMES[:upto]]
+    stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, run=run) if s.name in STAGE_NAMES[:upto]]
     report = run_stages(run, stages, targets=[name])
     print(json.dumps({name: report[name]}, indent=2, default=str))
+    return 0
+
+
+def _transfer(args: argparse.Namespace) -> int:
+    """Train and judge per course; then refresh the report (the analyse stage reads the transfer
+    summary, so its key changes) when the analyse stage had run."""
+    from .config import load_run_config
+    from .manifest import Manifest, run_stages
+    from .stages import STAGE_NAMES, pipeline_stages
+    from .transfer import run_transfer
+
+    run = Path(args.run)
+    cfg = load_run_config(run)
+    res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
+                       seeds=args.seeds, workers=args.workers, progress=not args.no_progress)
+    if (Manifest.open(run).entry("analyse") or {}).get("status") == "complete":
+        run_stages(run, pipeline_stages(cfg, progress=False, run=run), targets=["analyse"], log=lambda line: None)
+    rows = [{"track": c["track"], **{f"{r['reward']}_{k}": r["summary"][k] for r in c["conditions"]
+                                     for k in ("success_rate", "comfort_rate")}} for c in res["courses"]]
+    print(json.dumps({"transfer": rows, "summary": str(run / "transfer" / "summary.json")}, indent=2))
     return 0
 
 
@@ -245,6 +292,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command in ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse"):
             return _stage(args, args.command)
+        if args.command == "transfer":
+            return _transfer(args)
         if args.command == "drive":
             from ..sim.demo import run_demo
 

@@ -204,6 +204,8 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     shaped = read_json(run / "shaped" / "summary.json")
     controls_path = run / "controls" / "summary.json"
     controls = read_json(controls_path) if controls_path.exists() else None
+    transfer_path = run / "transfer" / "summary.json"
+    transfer = read_json(transfer_path) if transfer_path.exists() else None
 
     manifest = Manifest.open(run)
     timings = {name: (manifest.entry(name) or {}).get("wall_s") for name in STAGE_NAMES if name != "analyse"}
@@ -226,6 +228,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "gradients": gradients,
         "shaped": {"seeds": shaped["seeds"], "summary": shaped["summary"], "note": shaped.get("note", "")},
         **({"controls": _controls_entry(controls)} if controls else {}),
+        **({"transfer": transfer} if transfer else {}),
         "timings": timings,
     }
     results = _finite(results)
@@ -264,9 +267,11 @@ STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str
 }
 
 
-def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[str, ...] = STAGE_NAMES) -> list[Stage]:
+def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[str, ...] = STAGE_NAMES,
+                    run: Path | None = None) -> list[Stage]:
     """The stages as ``manifest.Stage`` objects; each key covers the stage's own section plus the
-    environment it runs on (``env.simulator`` included)."""
+    environment it runs on (``env.simulator`` included). Given the run, the analyse key also
+    covers ``transfer/summary.json`` (written by ``comfort-irl transfer``), which the report reads."""
     common = {"env": to_dict(cfg.env)}
     sections = {
         "train-experts": {"experts": to_dict(cfg.experts), **common},
@@ -274,7 +279,7 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
         "irl": {"irl": to_dict(cfg.irl)},
         "train-shaped": {"shaped": to_dict(cfg.shaped), **common},
         "controls": {"controls": to_dict(cfg.controls), "shaped": to_dict(cfg.shaped), "irl": to_dict(cfg.irl), **common},
-        "analyse": {"analysis": to_dict(cfg.analysis)},
+        "analyse": {"analysis": to_dict(cfg.analysis), **_transfer_digest(run)},
     }
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
             "controls": ("train-shaped",),
@@ -282,6 +287,15 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
     stages = [Stage(name, sections[name], (lambda f: (lambda run: f(run, cfg, progress)))(STAGE_FUNCTIONS[name]), deps[name])
               for name in STAGE_NAMES]
     return [s for s in stages if s.name in only]
+
+
+def _transfer_digest(run: Path | None) -> dict[str, str]:
+    import hashlib
+
+    path = None if run is None else Path(run) / "transfer" / "summary.json"
+    if path is None or not path.exists():
+        return {}
+    return {"transfer": hashlib.sha256(path.read_bytes()).hexdigest()[:16]}
 
 
 def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True, log: Callable[[str], None] = print) -> dict[str, Any]:
@@ -293,7 +307,7 @@ def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True
     run.mkdir(parents=True, exist_ok=True)
     save_run_config(run, cfg)
     t0 = time.perf_counter()
-    report = run_stages(run, pipeline_stages(cfg, progress=progress), log=log)
+    report = run_stages(run, pipeline_stages(cfg, progress=progress, run=run), log=log)
     total = time.perf_counter() - t0
     write_json(run / "timings.json", {"total_wall_s": total, "stages": {k: v["wall_s"] for k, v in report.items()},
                                       "skipped": [k for k, v in report.items() if v["skipped"]]})

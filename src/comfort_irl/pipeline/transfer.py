@@ -1,0 +1,172 @@
+"""Does a reward learned on one course carry to others? (``comfort-irl transfer``)
+
+For each listed course, the shaped stage's trainer is run with the reward model learned on the
+run's own course (no new IRL), under the same DDPG settings, seeds and oracle-free stop as the
+shaped stage and the controls (``shaped.train_and_select``), and judged by the same comfort
+test; beside it the same for one hand-reward control (``kai`` by default, normalised as in the
+controls). On the run's own course the cells are the shaped stage's and the controls' (same
+keys, copied, not retrained).
+
+The reward model only saw the training course's sensor readings. For each course the lane
+keeper drives it once, and the summary says how many of its range-finder readings fall outside
+the range the reward model was fitted on, how far outside in the model's normalised units, and
+what the learned reward pays along that drive against the training data: a course whose finders
+see nearer (sharper bends, narrower road) or farther puts the model where it extrapolates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ..config import to_dict
+from ..io import ArtifactError, write_json
+from ..sim.env import EnvConfig
+from ..sim.track import load_track
+from .controls import CONTROLS_DIR, trainer_config
+from .rewards import REWARDS, dataset_transitions, scales_for_run
+from .shaped import REWARD_MODEL_STEM, SHAPED_DIR, ShapedConfig, cell_key, model_digest, run_cells, summarize_cells
+
+__all__ = ["TRANSFER_DIR", "run_transfer", "sensor_coverage", "MEASURE_KEYS"]
+
+TRANSFER_DIR = "transfer"
+# Per-cell comfort measures summarised per course when every cell has them (the judge's metrics).
+MEASURE_KEYS = ("rms_lat_acc_g", "max_lat_jerk_g_s", "rms_lat_jerk_g_s", "iso2631_wd_rms_m_s2",
+                "time_above_threshold_frac", "rms_steer_rate_deg_s", "max_steer_rate_deg_s")
+
+
+def _floor_g(track, speed_kmh: float) -> float:
+    from .stages import centripetal_floor_g
+
+    return centripetal_floor_g(track, speed_kmh)
+
+
+def _lane_keeper(obs: np.ndarray) -> np.ndarray:
+    from ..sim.controller import lane_keeping_steer
+
+    return lane_keeping_steer(obs).reshape(-1, 1)
+
+
+def sensor_coverage(run: Path, env_config: EnvConfig, model=None, reference: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """How the lane keeper's drive of ``env_config``'s course sits against the sensor readings the
+    run's reward model was fitted on (both datasets' states): share of steps with a range finder
+    outside the training [min, max] of that finder, shares above the maximum (sees farther) and
+    below the minimum (sees nearer), the largest |z| in the model's input normalisation on the
+    course against on the training data, and the learned reward's per-step median on both."""
+    from ..irl import RewardModel
+    from ..rollout import rollout_course
+    from ..sim.observation import SENSOR_INDEX
+
+    model = model or RewardModel.load(run / REWARD_MODEL_STEM)
+    ref = reference or dataset_transitions(run)
+    traj = rollout_course(_lane_keeper, env_config, num_cars=1, seed=0, steer_noise=0.0, comfort_info=False)[0]
+    obs = np.asarray(traj.observations, dtype=np.float64)
+    cols = [SENSOR_INDEX[f"track{i}"] for i in range(1, 20)]
+    lo, hi = ref["s"][:, cols].min(axis=0), ref["s"][:, cols].max(axis=0)
+    finders = obs[:, cols]
+    above, below = finders > hi + 1e-6, finders < lo - 1e-6
+
+    def max_z(s):
+        norm = model.normalizer  # the model's input map (obs - offset) / scale, on the finder columns
+        z = (np.asarray(s, np.float64)[:, cols] - norm.offset[cols]) / norm.scale[cols]
+        return float(np.max(np.abs(z)))
+
+    n = len(obs) - 1
+    term = np.zeros(n, dtype=bool)
+    r_course = model.transition_reward(obs[:-1], obs[1:], term, term)
+    r_train = model.transition_reward(ref["s"], ref["s_next"], np.zeros(len(ref["s"]), bool), np.zeros(len(ref["s"]), bool))
+    return {"lane_keeper_finished": bool(traj.success), "steps": int(traj.num_steps),
+            "steps_outside_frac": float(np.mean((above | below).any(axis=1))),
+            "readings_above_max_frac": float(np.mean(above)), "readings_below_min_frac": float(np.mean(below)),
+            "max_abs_z_course": max_z(obs), "max_abs_z_training": max_z(ref["s"]),
+            "finder_range_course_m": [float(finders.min()), float(finders.max())],
+            "finder_range_training_m": [float(lo.min()), float(hi.max())],
+            "learned_reward_median_course": float(np.median(r_course)),
+            "learned_reward_median_training": float(np.median(r_train))}
+
+
+def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, seeds: Sequence[int],
+          control: str, scale: float, progress: bool) -> tuple[list[dict[str, Any]], dict[str, dict[str, Any]]]:
+    ddpg = to_dict(trainer_config("constrained", shaped.ddpg, 1.0))
+    courses: dict[str, dict[str, Any]] = {}
+    jobs = []
+    own_env = to_dict(env_config)
+    for source in tracks:
+        track = load_track(source)
+        if track.name in courses:
+            raise ValueError(f"transfer: two tracks named {track.name!r} ({courses[track.name]['source']!r} and {source!r}); "
+                             f"give each course its own name")
+        env = to_dict(dataclasses.replace(env_config, track=source))
+        courses[track.name] = {"source": source, "env": env, "length_m": float(track.length_m),
+                               "centripetal_floor_g": _floor_g(source, env_config.target_speed_kmh)}
+        out = run / TRANSFER_DIR  # one folder; tags carry the course (run_cells keys its results by tag)
+        for reward, sc in (("learned", 1.0), (control, scale)):
+            digest = model_digest(run, reward)
+            for s in seeds:
+                same = env == own_env  # the run's own course: the shaped stage's and the controls' cells
+                reuse_tag = (f"seed{s:03d}" if reward == "learned" else f"{reward}_constrained_seed{s:03d}") if same else None
+                jobs.append({"stage": "transfer", "run": str(run), "out": str(out), "tag": f"{track.name}_{reward}_seed{s:03d}",
+                             **({"reuse_tag": reuse_tag} if reuse_tag else {}), "course": track.name,
+                             "reward": reward, "trainer": "constrained", "scale": sc, "ddpg": ddpg, "env": env, "seed": s,
+                             "patience": shaped.stop_patience, "threshold_g": shaped.comfort_threshold_g,
+                             "measure": shaped.measure, "progress": progress,
+                             "key": cell_key(reward, sc, ddpg, env, s, shaped.stop_patience, shaped.comfort_threshold_g,
+                                             shaped.measure, digest)})
+    return jobs, courses
+
+
+def _condition(cells: list[dict[str, Any]], reward: str, floor_g: float) -> dict[str, Any]:
+    from ..analysis.stats import summarize
+
+    row = {"reward": reward, "n": len(cells), "summary": summarize_cells(cells),
+           "seeds": [{k: m.get(k) for k in ("seed", "success", "comfortable", "max_lat_acc_g", "max_lat_acc_proxy_g",
+                                             "distance_m", "selected_env_steps", "stop_reason")} for m in cells]}
+    # ratio to the floor only where the car followed the road to the end (a crash's a_y says nothing)
+    if floor_g > 0:
+        ratios = [m["max_lat_acc_g"] / floor_g for m in cells if m["success"]]
+        row["floor_ratio"] = summarize(ratios) if ratios else None
+    row["measures"] = {k: summarize([m[k] for m in cells]) for k in MEASURE_KEYS
+                       if all(isinstance(m.get(k), (int, float)) for m in cells)}
+    return row
+
+
+def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, *,
+                 control: str = "kai", normalisation: str = "learned_rms", seeds: Sequence[int] | None = None,
+                 workers: int | None = None, progress: bool = True,
+                 log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Train, select (no oracle) and judge the learned reward and ``control`` on every course of
+    ``tracks``; write ``RUN/transfer/summary.json`` and return it."""
+    run = Path(run_dir)
+    if not (run / REWARD_MODEL_STEM).with_suffix(".json").exists():
+        raise ArtifactError(f"{run / REWARD_MODEL_STEM}.json: no reward model; run `comfort-irl irl --run {run}` first")
+    if control not in REWARDS or control in ("learned", "permuted"):
+        raise ValueError(f"transfer: control {control!r}: expected a hand reward, one of "
+                         f"{[r for r in REWARDS if r not in ('learned', 'permuted')]}")
+    if not tracks:
+        raise ValueError("transfer: no tracks given")
+    seeds = tuple(shaped.seeds if seeds is None else seeds)
+    scales = scales_for_run(run, ("learned", control), normalisation, shaped.ddpg.gamma, env_config.control_dt)
+    jobs, courses = _jobs(run, tracks, env_config, shaped, seeds, control, scales[control]["scale"], progress)
+    (run / TRANSFER_DIR).mkdir(parents=True, exist_ok=True)
+    done = run_cells(jobs, shaped.workers if workers is None else workers, reuse=[run / SHAPED_DIR, run / CONTROLS_DIR],
+                     **({"log": log} if log else {}))
+    from ..irl import RewardModel
+
+    model, ref = RewardModel.load(run / REWARD_MODEL_STEM), dataset_transitions(run)
+    rows = []
+    for name, c in courses.items():
+        cond = [_condition([done[j["tag"]] for j in jobs if j["course"] == name and j["reward"] == r], r,
+                           c["centripetal_floor_g"]) for r in ("learned", control)]
+        env_c = dataclasses.replace(env_config, track=c["source"])
+        rows.append({"track": name, "source": c["source"], "length_m": c["length_m"],
+                     "centripetal_floor_g": c["centripetal_floor_g"], "trained_on": name == load_track(env_config.track).name,
+                     "conditions": cond, "sensors": sensor_coverage(run, env_c, model, ref)})
+    result = {"courses": rows, "control": control, "reward_scale": {r: scales[r]["scale"] for r in ("learned", control)},
+              "normalisation": normalisation, "seeds": list(seeds), "trained_on": load_track(env_config.track).name,
+              "stop_patience": shaped.stop_patience, "comfort_threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure,
+              "target_speed_kmh": env_config.target_speed_kmh}
+    write_json(run / TRANSFER_DIR / "summary.json", result)
+    return result
