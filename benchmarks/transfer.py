@@ -3,7 +3,7 @@ shaped seeds on each; prints one JSON object (wall time, per-course rates and a_
 model sees there). Target (issue 14): four courses, 5 seeds each, within 10 minutes on 2 cores.
 
     python benchmarks/transfer.py --run runs/paper            # a finished paper-profile run
-    python benchmarks/transfer.py --run runs/paper --tracks zcourse,arc --fresh
+    python benchmarks/transfer.py --run runs/paper --tracks zcourse,arc --fresh   # the own course: cells copied
 
 It writes into RUN/transfer like the command (``--fresh`` first removes the cells of the listed
 courses other than the run's own, so the time is that of training them, not of reading them back).
@@ -16,7 +16,7 @@ import json
 import time
 from pathlib import Path
 
-DEFAULT_TRACKS = "zcourse,multibend,double_bend,bend_r150_left"
+DEFAULT_TRACKS = "multibend,lane_change,bend_r150_left,bend_r300_right"  # none of them the training course
 TARGET_S = 600.0
 
 
