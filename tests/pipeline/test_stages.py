@@ -27,6 +27,8 @@ OVERRIDES = [
     "shaped.ddpg.checkpoint_interval=100",
     "controls.seeds=[5]",
     "controls.workers=1",
+    # not the paper's 0.3 g: test_one_comfort_threshold_reaches_every_stage looks for stray 0.3s
+    "comfort.threshold_g=0.2",
 ]
 
 
@@ -38,15 +40,61 @@ def _fake_expert_stage(run: Path):
     return [f"experts/expert_{i:02d}.safetensors" for i in range(2)] + ["experts/summary.json"], {"count": 2}
 
 
+HLINES: list[float] = []  # every horizontal line a figure of the fixture's run drew
+
+
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
+    from matplotlib.axes import Axes
+
     run = tmp_path_factory.mktemp("run")
     cfg = load_pipeline_config("quick", overrides=OVERRIDES)
     save_run_config(run, cfg)
     stages = pipeline_stages(cfg, progress=False)
     stages[0] = type(stages[0])(stages[0].name, stages[0].config, _fake_expert_stage, ())
-    report = run_stages(run, stages, log=lambda s: None)
+    axhline = Axes.axhline
+
+    def recording_axhline(self, y=0, *args, **kwargs):
+        HLINES.append(float(y))
+        return axhline(self, y, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:  # workers=1: every stage draws in this process
+        mp.setattr(Axes, "axhline", recording_axhline)
+        report = run_stages(run, stages, log=lambda s: None)
     return run, cfg, stages, report
+
+
+def _threshold_values(obj, path=""):
+    """(path, value) of every key naming a threshold, anywhere in a JSON document."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if "threshold" in k and not isinstance(v, (dict, list)):
+                yield f"{path}.{k}", v
+            yield from _threshold_values(v, f"{path}.{k}")
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _threshold_values(v, f"{path}[{i}]")
+
+
+def test_one_comfort_threshold_reaches_every_stage(finished_run):
+    """comfort.threshold_g = 0.2 is what every stage applied: no 0.3 in any JSON the run wrote,
+    no ±0.3 line in any figure, none in the report but the paper's own column."""
+    run, cfg, _, _ = finished_run
+    assert (cfg.experts.threshold_g, cfg.generate.comfort_threshold_g, cfg.shaped.comfort_threshold_g) == (0.2, 0.2, 0.2)
+    found = []
+    for f in sorted(run.rglob("*.json")):
+        found += [(f"{f.relative_to(run)}{p}", v) for p, v in _threshold_values(json.loads(f.read_text()))]
+    assert len(found) > 10  # experts' summary is faked; datasets, shaped, controls, results remain
+    assert {v for _, v in found} == {0.2}, [x for x in found if x[1] != 0.2]
+    csv = (run / "datasets" / "trajectories.csv").read_text().splitlines()
+    col = csv[0].split(",").index("comfort_threshold_g")
+    assert {line.split(",")[col] for line in csv[1:]} == {"0.2"}
+    assert HLINES and not [y for y in HLINES if abs(abs(y) - 0.3) < 1e-9]
+    assert [y for y in HLINES if abs(abs(y) - 0.2) < 1e-9]
+    stray = [ln for ln in (run / "report.md").read_text().splitlines()
+             if any(tok in ln for tok in ("0.3 g", "0.3g", "< 0.3", "0.3)")) or ln.startswith("| comfort threshold")]
+    assert stray == [next(ln for ln in stray if ln.startswith("| comfort threshold"))]
+    assert stray[0].split("|")[2].strip() == "0.3" and stray[0].split("|")[3].strip() == "0.2"
 
 
 def test_every_stage_completes_and_writes_its_outputs(finished_run):
@@ -144,3 +192,41 @@ def test_course_entry_names_a_course_file_by_its_track_name(tmp_path):
     assert c["track"] == "my_course" and c["track_setting"] == str(p)
     assert c["length_m"] == pytest.approx(447.17, abs=0.01) and c["width_m"] == 12.0 and c["min_radius_m"] == 250.0
     assert c["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 250 / 9.80665)
+
+
+def test_transfer_on_a_second_course_reuses_the_own_course_cells(finished_run, tmp_path, capsys):
+    """`comfort-irl transfer` with the run's tiny budget: on the run's own course the shaped and
+    controls cells are copied (same keys); on the straight one both rewards are trained; the
+    report gains the section and results.json the numbers."""
+    import shutil
+
+    from comfort_irl.pipeline.cli import main
+
+    src, cfg, _, _ = finished_run
+    run = tmp_path / "run"
+    shutil.copytree(src, run)
+    assert main(["transfer", "--run", str(run), "--tracks", "zcourse,straight", "--workers", "1", "--no-progress"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [r["track"] for r in out["transfer"]] == ["zcourse", "straight"]
+    t = json.loads((run / "transfer" / "summary.json").read_text())
+    assert t["trained_on"] == "zcourse" and t["control"] == "kai" and t["seeds"] == [5]
+    own, other = t["courses"]
+    assert own["trained_on"] and not other["trained_on"]
+    shaped = json.loads((run / "shaped" / "seed005.json").read_text())["metrics"]
+    kai = json.loads((run / "controls" / "kai_constrained_seed005.json").read_text())["metrics"]
+    assert own["conditions"][0]["seeds"][0]["max_lat_acc_g"] == shaped["max_lat_acc_g"]
+    assert own["conditions"][1]["seeds"][0]["max_lat_acc_g"] == kai["max_lat_acc_g"]
+    assert own["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 500 / 9.80665)
+    assert other["centripetal_floor_g"] == 0.0 and "floor_ratio" not in other["conditions"][0]
+    assert (run / "transfer" / "straight_learned_seed005.json").exists() and (run / "transfer" / "straight_kai_seed005.json").exists()
+    # the lane keeper on the training course stays inside the finders' training range, by construction of the data
+    assert own["sensors"]["lane_keeper_finished"] and own["sensors"]["max_abs_z_course"] <= own["sensors"]["max_abs_z_training"] + 1e-6
+    res = json.loads((run / "results.json").read_text())
+    assert res["transfer"]["courses"][1]["track"] == "straight"
+    assert "Transfer: the reward learned on `zcourse` on other courses" in (run / "report.md").read_text()
+    # a second call trains nothing and leaves the summary as it was
+    before = (run / "transfer" / "summary.json").read_text()
+    assert main(["transfer", "--run", str(run), "--tracks", "zcourse,straight", "--workers", "1", "--no-progress"]) == 0
+    assert (run / "transfer" / "summary.json").read_text() == before
+    assert main(["transfer", "--run", str(run), "--tracks", "zcourse,nosuchtrack"]) == 2
+    assert "--tracks" in capsys.readouterr().err
