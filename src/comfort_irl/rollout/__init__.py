@@ -3,7 +3,9 @@ the learners (agents, data, irl), below the analyses and the pipeline.
 
 - ``course.rollout_course``: N cars down the course in one vector env, one ``Trajectory`` each
   (``steering_noise``, ``evaluate_policy``).
-- ``comfort.comfort_test`` / ``max_abs_after``: the paper's acceptance rule and comfort measures.
+- ``comfort.comfort_test`` / ``max_abs_after``: the paper's acceptance rule and max |a_y|.
+- ``measures.comfort_measures``: RMS a_y, lateral jerk, ISO 2631-1 W_d RMS and comfort band, time
+  above 0.1 g and the threshold, steering rate (``ComfortResult.measures``).
 - ``schema.Trajectory``: one episode of one car, as every stage sees it.
 - ``normalization.ObsNormalizer``: the observation normaliser the policies and reward models share.
 - ``envs.make_env`` / ``make_vector_env``: built-in simulator or SCR clients, by ``EnvConfig.simulator``.
@@ -12,10 +14,12 @@ the learners (agents, data, irl), below the analyses and the pipeline.
 from .comfort import START_TRANSIENT_S, ComfortResult, comfort_test, max_abs_after
 from .course import evaluate_policy, rollout_course, steering_noise
 from .envs import make_env, make_vector_env
+from .measures import MEASURE_KEYS, NUMERIC_MEASURE_KEYS, comfort_measures, measures_from_arrays
 from .normalization import ObsNormalizer
 from .schema import SchemaError, Trajectory
 
 __all__ = [
     "rollout_course", "steering_noise", "evaluate_policy", "comfort_test", "ComfortResult", "max_abs_after",
     "START_TRANSIENT_S", "Trajectory", "SchemaError", "ObsNormalizer", "make_env", "make_vector_env",
+    "comfort_measures", "measures_from_arrays", "MEASURE_KEYS", "NUMERIC_MEASURE_KEYS",
 ]

@@ -2,7 +2,7 @@
 
 ``comfort_test`` is the paper's acceptance rule for an expert: the car reached the end of the
 course and max |a_y| over the run stayed below the threshold (0.3 g by default). It is a pure
-function of a ``Trajectory``. ``max_abs_after`` is the same maximum without the hand-over
+function of a ``Trajectory``, and its result carries the comfort measures of ``measures.py``. ``max_abs_after`` is the same maximum without the hand-over
 transient of a flying start (``START_TRANSIENT_S``).
 """
 
@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .measures import comfort_measures
 from .schema import Trajectory
 
 __all__ = ["ComfortResult", "comfort_test", "max_abs_after", "START_TRANSIENT_S", "Measure"]
@@ -33,6 +34,8 @@ class ComfortResult:
       a_y = v_dot_y + v_x psi_dot and the proxy Δ speedY / Δt.
     distance_m: distRaced at the end [m]; time_s: episode time [s] (None if the control step
       is not recorded in the trajectory's meta); reason: one sentence why it passed or failed.
+    measures: the comfort measures beside max |a_y| (``measures.comfort_measures``: RMS, jerk,
+      ISO 2631-1 W_d RMS and comfort band, time above 0.1 g and the threshold, steering rate).
     """
 
     passed: bool
@@ -45,6 +48,7 @@ class ComfortResult:
     threshold_g: float
     measure: str
     reason: str
+    measures: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -94,6 +98,7 @@ def comfort_test(traj: Trajectory, threshold_g: float = 0.3, measure: Measure = 
         threshold_g=float(threshold_g),
         measure=measure,
         reason=reason,
+        measures=comfort_measures(traj, threshold_g),
     )
 
 
