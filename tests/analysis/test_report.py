@@ -7,6 +7,7 @@ import pytest
 from comfort_irl.analysis.classifier import PAPER_TABLE_II, classifier_indices
 from comfort_irl.analysis.report import PAPER, paper_comparison, validate_results, write_report
 from comfort_irl.analysis.stats import summarize
+from comfort_irl.rollout.measures import measures_from_arrays, summarize_measures
 
 
 def _results():
@@ -76,4 +77,46 @@ def test_schema_rejects_missing_and_wrong_fields():
     bad = copy.deepcopy(r)
     bad["classifier"]["train"]["matrix"] = [[1, 2, 3], [4, 5, 6]]
     with pytest.raises(jsonschema.ValidationError):
+        validate_results(bad)
+
+
+def _with_measures():
+    r = _results()
+    t = np.arange(3000) * 0.02  # 60 s
+    runs = [measures_from_arrays(0.1 * (1 + s) * np.sin(2 * np.pi * 1.0 * t), np.zeros(t.size), 0.01 * np.sin(t), 0.02, 0.3)
+            for s in range(3)]
+    for s, m in zip(r["shaped"]["seeds"], runs):
+        s["measures"] = m
+    r["shaped"]["summary"]["measures"] = summarize_measures(runs, summarize)
+    for cls in ("expert", "baseline"):
+        r["datasets"][cls]["measures"] = summarize_measures(runs)
+    r["experts"]["accepted"][0]["measures"] = runs[0]
+    return r, runs
+
+
+def test_report_shows_the_comfort_measures(tmp_path):
+    r, runs = _with_measures()
+    md = write_report(tmp_path, r, {})["report_md"].read_text()
+    # a 1 Hz sine of amplitude 0.1 g: W_d(1 Hz) = 1.011, a_w = 1.011 × 0.1 × 9.80665 / √2 = 0.701 m/s²
+    # (0.3 % low over 60 s: the filter's start transient)
+    wd = runs[0]["iso2631_wd_rms_m_s2"]
+    assert wd == pytest.approx(0.701, rel=0.005)
+    assert f"| 0 | yes | 0.11 | 0.005 | – | {wd:.3f} (fairly uncomfortable) |" in md
+    assert f"| ISO 2631-1 W_d RMS [m/s²] | {runs[1]['iso2631_wd_rms_m_s2']:.4g} |" in md  # the median run (0.2 g)
+    assert "| time with \\|a_y\\| ≥ 0.1 g | 64.0 % | 0.0 % | 80.0 % |" in md
+    assert "| ISO 2631-1 comfort band of the median | very uncomfortable | very uncomfortable |" in md
+    assert "ISO 2631-1 comfort band of the median W_d RMS: **very uncomfortable**" in md
+
+
+def test_schema_checks_the_measures():
+    r, _ = _with_measures()
+    r["paper_comparison"] = paper_comparison(r)
+    validate_results(r)
+    bad = copy.deepcopy(r)
+    bad["shaped"]["seeds"][0]["measures"]["iso2631_band"] = "rather nice"
+    with pytest.raises(jsonschema.ValidationError, match="rather nice"):
+        validate_results(bad)
+    bad = copy.deepcopy(r)
+    del bad["shaped"]["seeds"][0]["measures"]["rms_steer_rate_deg_s"]
+    with pytest.raises(jsonschema.ValidationError, match="rms_steer_rate_deg_s"):
         validate_results(bad)

@@ -300,3 +300,19 @@ def test_datasets_of_two_courses_are_an_error(written):
     shutil.copytree(ns / "toy", ns / "other")
     with pytest.raises(DatasetError, match=r"datasets of several courses \['other', 'toy'\]; expected those of one"):
         load_irl_arrays(written)
+
+
+def test_generation_summary_carries_the_comfort_measures_per_class(tmp_path, toy_policies):
+    s = _generate(tmp_path, toy_policies, M=2, figures=False)
+    with open(tmp_path / "datasets" / "trajectories.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    for cls in ("expert", "baseline"):
+        mine = [r for r in rows if r["class"] == cls]
+        peak = [float(r["max_abs_lat_acc_g"]) for r in mine]
+        rms = [float(r["rms_lat_acc_g"]) for r in mine]  # the measures are CSV columns
+        m = s["measures"][cls]
+        assert m["max_lat_acc_g"]["max"] == pytest.approx(max(peak)) and m["max_lat_acc_g"]["n"] == 4
+        assert m["rms_lat_acc_g"]["median"] == pytest.approx(float(np.median(rms)))
+        assert all(0.0 <= rr <= pp + 1e-12 for rr, pp in zip(rms, peak))  # RMS never exceeds the maximum
+    # baseline noise makes every run less smooth than the experts' (the premise, by the measures)
+    assert s["measures"]["baseline"]["rms_lat_acc_g"]["median"] > s["measures"]["expert"]["rms_lat_acc_g"]["median"]

@@ -285,3 +285,26 @@ def test_verdict_counts_rates_before_maxima():
     few = [dict(r, n=1) for r in (row("learned", 5, 5, 0.13), crashed, close)]
     text = verdict(few, 0.3)[0]
     assert "this is no verdict" in text and "Clearly" not in text and "Not clearly" not in text
+
+
+def test_a_cell_written_before_the_measures_gets_them_from_its_trajectory(tmp_path, monkeypatch):
+    """A finished cell without comfort measures is not retrained: they come from its stored arrays."""
+    from comfort_irl.io import read_json, write_json
+    from comfort_irl.rollout import measures_from_arrays
+
+    def never(job):
+        raise AssertionError("a finished cell was retrained")
+
+    monkeypatch.setattr(S, "_run_cell", never)
+    lat = [0.0, 0.05, 0.12, 0.12, 0.05, 0.0, 0.0, 0.0]
+    traj = {"dist_raced": list(range(8)), "lat_acc_g": lat, "lat_acc_proxy_g": [0.0] * 8, "steer": [0.0, 0.01] * 4}
+    m = {"seed": 1, "success": True, "max_lat_acc_g": 0.12, "max_lat_acc_proxy_g": 0.0, "selected_env_steps": 10,
+         "train_wall_s": 1.0}
+    write_json(tmp_path / "c1.json", {"cell_key": "k1", "metrics": m, "trajectory": traj})
+    job = {"stage": "t", "out": str(tmp_path), "tag": "c1", "seed": 1, "key": "k1", "env": {"control_dt": 0.02},
+           "threshold_g": 0.3}
+    done = S.run_cells([job], workers=1, log=lambda s: None)
+    want = measures_from_arrays(lat, [0.0] * 8, [0.0, 0.01] * 4, 0.02, 0.3)
+    assert done["c1"]["measures"] == want
+    assert done["c1"]["measures"]["time_above_0p1g_frac"] == 0.25
+    assert read_json(tmp_path / "c1.json")["metrics"]["measures"] == want  # written back

@@ -90,6 +90,26 @@ def test_results_carry_the_measured_numbers(finished_run):
     assert res["course"]["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 500 / 9.80665)
 
 
+
+def test_results_and_report_carry_the_comfort_measures(finished_run):
+    run, _, _, _ = finished_run
+    res = json.loads((run / "results.json").read_text())
+    seed = res["shaped"]["seeds"][0]
+    assert seed["measures"]["max_lat_acc_g"] == seed["max_lat_acc_g"]  # the same run, measured twice
+    assert seed["measures"]["iso2631_wd_rms_m_s2"] is not None and seed["measures"]["iso2631_band"]
+    assert res["shaped"]["summary"]["measures"]["rms_lat_jerk_g_s"]["n"] == 1
+    ds = res["datasets"]
+    # ±0.2 steering noise sways the car: the baseline's weighted RMS and steering rate exceed the experts'
+    for k in ("iso2631_wd_rms_m_s2", "rms_steer_rate_deg_s", "rms_lat_jerk_g_s"):
+        assert ds["baseline"]["measures"][k]["median"] > ds["expert"]["measures"][k]["median"], k
+    for c in res["controls"]["conditions"]:
+        assert c["summary"]["measures"]["iso2631_band_of_median"], c["reward"]
+        assert c["seeds"][0]["measures"]["max_lat_acc_g"] == c["seeds"][0]["max_lat_acc_g"]
+    report = (run / "report.md").read_text()
+    assert "The same conditions by the comfort measures" in report and "Comfort measures per class" in report
+    assert "ISO 2631-1 W_d RMS [m/s²] (band)" in report
+
+
 def test_second_run_skips_and_a_changed_setting_reruns_downstream(finished_run):
     run, cfg, stages, _ = finished_run
     again = run_stages(run, stages, log=lambda s: None)

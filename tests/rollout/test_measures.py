@@ -177,3 +177,17 @@ def test_comfort_test_carries_the_measures():
     assert r.measures["time_above_threshold_frac"] == pytest.approx(200 / 300)
     assert r.measures["max_lat_acc_g"] == r.max_abs_lat_acc_g
     assert r.to_dict()["measures"] == r.measures
+
+
+def test_summarize_measures_over_runs():
+    from comfort_irl.rollout.measures import summarize_measures
+
+    runs = [{"max_lat_acc_g": v, "rms_lat_acc_g": None if i == 1 else v / 2, "iso2631_wd_rms_m_s2": w,
+             "iso2631_band": iso2631_band(w)} for i, (v, w) in enumerate([(0.1, 0.2), (0.3, 0.6), (0.2, 0.4)])]
+    s = summarize_measures(runs)
+    assert s["max_lat_acc_g"] == {"n": 3, "median": 0.2, "min": 0.1, "max": 0.3, "mean": pytest.approx(0.2)}
+    assert "rms_lat_acc_g" not in s  # one run has none
+    assert s["iso2631_band_of_median"] == "a little uncomfortable"  # median 0.4 m/s²
+    assert s["iso2631_bands"] == {"not uncomfortable": 1, "a little uncomfortable": 1, "fairly uncomfortable": 1}
+    assert summarize_measures([]) == {}
+    assert summarize_measures(runs, summarize=lambda v: {"median": max(v)})["max_lat_acc_g"] == {"median": 0.3}

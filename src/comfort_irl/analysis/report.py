@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 
 from ..io import atomic_write_text, write_json
 
-__all__ = ["PAPER", "load_schema", "validate_results", "paper_comparison", "build_blocks", "write_report"]
+__all__ = ["PAPER", "MEASURE_LABELS", "load_schema", "validate_results", "paper_comparison", "build_blocks", "write_report"]
 
 PAPER: dict[str, Any] = {
     "experts_k": 10,
@@ -66,6 +66,59 @@ def _fmt(v: Any, digits: int = 3) -> str:
 
 def _pct(v: float | None) -> str:
     return "–" if v is None else f"{100 * v:.2f} %"
+
+
+MEASURE_LABELS = {  # the comfort measures of rollout/measures.py, as the report names them
+    "max_lat_acc_g": "max |a_y| physical [g]",
+    "rms_lat_acc_g": "RMS a_y physical [g]",
+    "max_lat_acc_proxy_g": "max |a_y| proxy [g]",
+    "rms_lat_acc_proxy_g": "RMS a_y proxy [g]",
+    "rms_lat_jerk_g_s": "RMS lateral jerk, filtered [g/s]",
+    "max_lat_jerk_g_s": "max lateral jerk, filtered [g/s]",
+    "iso2631_wd_rms_m_s2": "ISO 2631-1 W_d RMS [m/s²]",
+    "time_above_0p1g_frac": "time with |a_y| ≥ 0.1 g",
+    "time_above_threshold_frac": "time with |a_y| ≥ threshold",
+    "rms_steer_rate_deg_s": "RMS steering rate [°/s]",
+    "max_steer_rate_deg_s": "max steering rate [°/s]",
+}
+MEASURES_NOTE = (
+    "Comfort measures (`rollout/measures.py`; choices and sources in docs/decisions.md): lateral jerk from the "
+    "physical a_y after a 0.1 s centred moving average (the controls table's max jerk is the unfiltered one-step "
+    "difference); the ISO 2631-1 W_d-weighted RMS of the lateral acceleration (band limiting 0.4–100 Hz, a-v "
+    "transition at 2 Hz): its high-pass removes the quasi-static arcs, so it reads the sway a passenger feels, not "
+    "the centripetal floor, and its band is the Annex C comfort reaction whose lower limit is the greatest at or "
+    "below the value (< 0.315 m/s² not uncomfortable); time shares count control steps with |a_y| physical at or "
+    "above 0.1 g and the threshold; the steering rate is the road-wheel angle's (command × 21°, rate-limited as "
+    "the simulator does).")
+
+
+def _share(v: float | None) -> str:
+    return "–" if v is None else f"{100 * v:.1f} %"
+
+
+def _wd(m: Mapping[str, Any] | None) -> str:
+    """W_d RMS of one run with its comfort band, e.g. '0.052 (not uncomfortable)'."""
+    if not m or m.get("iso2631_wd_rms_m_s2") is None:
+        return "–"
+    return f"{m['iso2631_wd_rms_m_s2']:.3f} ({m.get('iso2631_band')})"
+
+
+def _median(sm: Mapping[str, Any] | None, key: str, digits: int = 3) -> str:
+    """The median of one measure in a measures summary, '–' if absent."""
+    v = (sm or {}).get(key)
+    if not v:
+        return "–"
+    if key.startswith("time_above"):
+        return _share(v["median"])
+    return f"{v['median']:.{digits}g}"
+
+
+def _measure_row(label: str, v: Mapping[str, Any], share: bool) -> list[Any]:
+    """measure, median, min, max, CI of a measure's summary; a time share in per cent."""
+    if share:
+        return [label, _share(v["median"]), _share(v["min"]), _share(v["max"]),
+                f"{_share(v['ci95'][0])}–{_share(v['ci95'][1])}"]
+    return [label, v["median"], v["min"], v["max"], f"{v['ci95'][0]:.4g}–{v['ci95'][1]:.4g}"]
 
 
 def paper_comparison(results: Mapping[str, Any]) -> list[dict[str, Any]]:
@@ -143,8 +196,10 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
     b.append(("p", f"{ex['count']} of {ex['k_target']} wanted experts accepted after {ex['attempts']} attempts"
                + (" (attempt cap reached)." if ex.get("cap_hit") else ".")))
     if ex["accepted"]:
-        b.append(_table(["expert", "seed", "max |a_y| physical [g]", "max |a_y| proxy [g]", "distance [m]", "time [s]"],
-                        [[e["id"], e.get("seed"), e["max_lat_acc_g"], e["max_lat_acc_proxy_g"], e.get("distance_m"), e.get("time_s")]
+        b.append(_table(["expert", "seed", "max |a_y| physical [g]", "max |a_y| proxy [g]", "ISO 2631-1 W_d RMS [m/s²]",
+                         "RMS lateral jerk [g/s]", "distance [m]", "time [s]"],
+                        [[e["id"], e.get("seed"), e["max_lat_acc_g"], e["max_lat_acc_proxy_g"], _wd(e.get("measures")),
+                          (e.get("measures") or {}).get("rms_lat_jerk_g_s"), e.get("distance_m"), e.get("time_s")]
                          for e in ex["accepted"]]))
 
     ds = results["datasets"]
@@ -153,6 +208,12 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
                     [[c, ds[c]["episodes"], ds[c]["transitions"], _pct(ds[c].get("comfort_rate"))] for c in ("expert", "baseline")]))
     b.append(("p", "The paper's premise is that expert trajectories satisfy the comfort condition and baseline ones do not; "
                    "the last column says how often that holds here."))
+    if all(ds[c].get("measures") for c in ("expert", "baseline")):
+        me, mb = ds["expert"]["measures"], ds["baseline"]["measures"]
+        b.append(("p", "**Comfort measures per class** (median over the class's episodes)"))
+        b.append(_table(["measure", "expert", "baseline"],
+                        [[label, _median(me, k, 4), _median(mb, k, 4)] for k, label in MEASURE_LABELS.items() if k in me or k in mb]
+                        + [["ISO 2631-1 comfort band of the median", me.get("iso2631_band_of_median"), mb.get("iso2631_band_of_median")]]))
     for name, cap in (("fig5_expert", "Fig. 5 — lateral acceleration in an expert trajectory"),
                       ("fig6_baseline", "Fig. 6 — lateral acceleration in a baseline trajectory"),
                       ("trajectories_overlay", "All trajectories")):
@@ -193,14 +254,23 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
     if sh.get("note"):
         b.append(("p", sh["note"]))
     b.append(_table(["seed", "finished", "max |a_y| physical [g]", "max |a_y| proxy [g]", "proxy after the first 1 s [g]",
+                     "ISO 2631-1 W_d RMS [m/s²] (band)", "RMS lateral jerk [g/s]", "time with |a_y| ≥ 0.1 g",
                      "distance [m]", "comfortable"],
                     [[s["seed"], s["success"], s["max_lat_acc_g"], s["max_lat_acc_proxy_g"],
-                      s.get("max_lat_acc_proxy_after_start_g"), s["distance_m"], s.get("comfortable")]
+                      s.get("max_lat_acc_proxy_after_start_g"), _wd(s.get("measures")),
+                      (s.get("measures") or {}).get("rms_lat_jerk_g_s"), _share((s.get("measures") or {}).get("time_above_0p1g_frac")),
+                      s["distance_m"], s.get("comfortable")]
                      for s in sh["seeds"]]))
     sm = sh["summary"]
+    ms = sm.get("measures", {})
     b.append(_table(["measure", "median", "min", "max", "95 % CI of the median"],
                     [[k, sm[k]["median"], sm[k]["min"], sm[k]["max"], f"{sm[k]['ci95'][0]:.4f}–{sm[k]['ci95'][1]:.4f}"]
-                     for k in ("max_lat_acc_g", "max_lat_acc_proxy_g", "max_lat_acc_proxy_after_start_g") if k in sm]))
+                     for k in ("max_lat_acc_g", "max_lat_acc_proxy_g", "max_lat_acc_proxy_after_start_g") if k in sm]
+                    + [_measure_row(label, ms[k], k.startswith("time_above")) for k, label in MEASURE_LABELS.items()
+                       if k in ms and k not in ("max_lat_acc_g", "max_lat_acc_proxy_g")]))
+    if ms:
+        b.append(("p", f"ISO 2631-1 comfort band of the median W_d RMS: **{ms.get('iso2631_band_of_median')}**."
+                   + ("" if results.get("controls") else " " + MEASURES_NOTE)))  # else stated under the controls
     for name, rel in figures.items():
         if name.startswith("fig7"):
             b.append(("img", rel, f"Fig. 7 — lateral acceleration of the shaped-reward policy ({name[5:] or 'all seeds'})"))
@@ -247,6 +317,15 @@ def _controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: M
     b.append(_table(["trainer", "reward", "finished", "comfortable", "max |a_y| physical [g]", "max |a_y| proxy [g]",
                      "max lateral jerk [g/s]", "Δ max |a_y| vs learned [g]", "Δ jerk vs learned [g/s]",
                      "env steps to the reported policy", "training wall time [s]"], rows))
+    if any(r["summary"].get("measures") for r in c["conditions"]):
+        b.append(("p", "**The same conditions by the comfort measures** (medians over seeds; per-seed values and "
+                       "intervals in results.json)"))
+        keys = ("rms_lat_acc_g", "iso2631_wd_rms_m_s2", "rms_lat_jerk_g_s", "max_lat_jerk_g_s", "time_above_0p1g_frac",
+                "time_above_threshold_frac", "rms_steer_rate_deg_s", "max_steer_rate_deg_s")
+        b.append(_table(["trainer", "reward"] + [MEASURE_LABELS[k] for k in keys] + ["ISO 2631-1 band of the median"],
+                        [[r["trainer"], r["reward"]] + [_median(r["summary"].get("measures"), k) for k in keys]
+                         + [(r["summary"].get("measures") or {}).get("iso2631_band_of_median")] for r in c["conditions"]]))
+        b.append(("p", MEASURES_NOTE))
     b.append(("p", "Max lateral jerk is the largest one-step difference of the physical a_y divided by the 20 ms "
                    "control step, unfiltered: a steering step shows as one large value. A run that left the road "
                    "early has a low max |a_y| because it never reached the arcs: read the finished column first. "

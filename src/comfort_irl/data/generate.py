@@ -12,9 +12,10 @@ Outputs (all written atomically; a re-run replaces them):
   ``comfort-irl/<track>/expert-v0`` and ``.../baseline-v0`` (``minari_io`` documents the layout,
   including the ``episodes.json`` sidecar).
 - ``RUN/datasets/trajectories.csv``: one row per trajectory (model, class, noise, steps,
-  distance, success, max |a_y| both measures, comfort satisfied).
-- ``RUN/datasets/summary.json``: totals (transitions per class, comfort rates per class) and
-  the table.
+  distance, success, max |a_y| both measures, comfort satisfied, then the comfort measures of
+  ``rollout/measures.py``).
+- ``RUN/datasets/summary.json``: totals (transitions per class, comfort rates per class, per-class
+  summaries of the comfort measures under ``"measures"``) and the table.
 - ``RUN/figures/fig5_expert_example.png``, ``fig6_baseline_example.png``,
   ``trajectories_overlay.png``: lateral acceleration against distRaced (paper Figs. 5–6).
 """
@@ -35,6 +36,7 @@ import numpy as np
 from ..config import field, to_dict
 from ..io import atomic_write_text, read_json, write_json
 from .minari_io import CLASS_LABELS, dataset_id, datasets_root, write_datasets
+from ..rollout.measures import MEASURE_KEYS, summarize_measures
 from ..rollout.schema import Trajectory
 
 __all__ = [
@@ -52,6 +54,8 @@ TABLE_COLUMNS = (
     "max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g", "comfort_measure", "comfort_threshold_g",
     "comfort_satisfied", "comfort_reason",
 )
+# the comfort measures (rollout/measures.py) as further CSV columns; the two maxima are the columns above
+CSV_MEASURE_COLUMNS = tuple(k for k in MEASURE_KEYS if k not in ("max_lat_acc_g", "max_lat_acc_proxy_g"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,16 +186,17 @@ def _table_rows(episodes, config, track) -> list[dict[str, Any]]:
                 "max_abs_lat_acc_g": res.max_abs_lat_acc_g, "max_abs_lat_acc_proxy_g": res.max_abs_lat_acc_proxy_g,
                 "comfort_measure": config.comfort_measure, "comfort_threshold_g": config.comfort_threshold_g,
                 "comfort_satisfied": bool(res.passed), "comfort_reason": res.reason,
+                "measures": res.measures,
             })
     return rows
 
 
 def _csv_text(rows: Sequence[Mapping[str, Any]]) -> str:
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(TABLE_COLUMNS), lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=list(TABLE_COLUMNS + CSV_MEASURE_COLUMNS), lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: r[k] for k in TABLE_COLUMNS})
+        w.writerow({**{k: r[k] for k in TABLE_COLUMNS}, **{k: r["measures"].get(k) for k in CSV_MEASURE_COLUMNS}})
     return buf.getvalue()
 
 
@@ -208,6 +213,8 @@ def _totals(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             "median": float(np.median([r["max_abs_lat_acc_g"] for r in rs])) if n else float("nan"),
             "max": float(np.max([r["max_abs_lat_acc_g"] for r in rs])) if n else float("nan"),
         }
+    # per class: median, min, max, mean of each comfort measure over the episodes
+    out["measures"] = {cls: summarize_measures([r["measures"] for r in rows if r["class"] == cls]) for cls in CLASSES}
     # The paper's premise: experts satisfy the comfort condition, baselines violate it.
     out["premise"] = {
         "expert_satisfy_rate": out["comfort_satisfied_rate"]["expert"],
@@ -264,8 +271,9 @@ def generate_trajectories(
       ``env_config`` is a vector env without one).
 
     Returns the summary (also ``RUN/datasets/summary.json``): ``"totals"`` per class
-    (transitions, episodes, success rate, comfort-satisfied rate, the premise rates; the same
-    keys also at the top level), ``"table"`` (one row per trajectory, ``TABLE_COLUMNS``),
+    (transitions, episodes, success rate, comfort-satisfied rate, the premise rates, ``"measures"``: per class the
+    comfort measures' median, min, max, mean; the same keys also at the top level), ``"table"`` (one row per
+    trajectory, ``TABLE_COLUMNS`` and its ``"measures"``),
     ``"outputs"`` (written paths relative to ``run_dir``, for the manifest) and ``"timings"``.
     """
     from tqdm.auto import tqdm

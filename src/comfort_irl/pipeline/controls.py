@@ -14,7 +14,8 @@ The learned × constrained cell is the shaped stage's own result when its key ma
 copied, not retrained). Each cell is written when it finishes, so a killed stage resumes with
 the cells still missing. ``RUN/controls/summary.json`` holds per condition the finished and
 comfort rates, median max |a_y| (physical, proxy) and max lateral jerk with 95 % bootstrap
-intervals, the difference to the learned reward with its interval, and training wall time.
+intervals, the comfort measures of rollout/measures.py (``summary["measures"]``), the difference
+to the learned reward with its interval, and training wall time.
 """
 
 from __future__ import annotations
@@ -140,7 +141,8 @@ def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: Sha
             row = {"trainer": trainer, "reward": reward, "n": len(ms), "reward_scale": scales[reward]["scale"],
                    "reward_rms": scales[reward]["rms"], "summary": summarize_cells(ms),
                    "seeds": [{k: m.get(k) for k in ("seed", "success", "comfortable", "max_lat_acc_g", "max_lat_acc_proxy_g",
-                                                     "max_lat_jerk_g_s", "distance_m", "selected_env_steps", "train_wall_s", "stop_reason")}
+                                                     "max_lat_jerk_g_s", "distance_m", "selected_env_steps", "train_wall_s", "stop_reason",
+                                                     "measures")}
                              for m in ms]}
             jerk = jerks(ms)
             if jerk is not None:

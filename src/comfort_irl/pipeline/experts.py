@@ -148,7 +148,8 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
                               "wall_s": history.summary["wall_s"], **last})
         history.to_csv(adir / "curves.csv")
     metrics = {k: last.get(k) for k in ("passed", "success", "max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g",
-                                        "distance_m", "time_s", "num_steps", "threshold_g", "measure", "reason")}
+                                        "distance_m", "time_s", "num_steps", "threshold_g", "measure", "reason",
+                                        "measures")}
     policy.meta["metrics"] = metrics
     policy.meta["search"] = {"threshold_g": config.threshold_g, "measure": config.measure, "eval_seed": config.eval_seed}
     policy.meta["env_config"] = to_dict(config.env)
@@ -231,7 +232,10 @@ def _settle(out_dir: Path, config: ExpertSearchConfig, results: dict[int, dict[s
                             "max_lat_acc_g": m["max_abs_lat_acc_g"], "max_lat_acc_proxy_g": m["max_abs_lat_acc_proxy_g"],
                             "distance_m": m["distance_m"],
                             "time_s": m["time_s"], "train_wall_s": rec["training"]["wall_s"],
-                            "env_steps": rec["training"]["env_steps"]})
+                            "env_steps": rec["training"]["env_steps"],
+                            # comfort measures of the accepting run (rollout/measures.py); None in attempts
+                            # written before they existed
+                            "measures": m.get("measures")})
         seed += 1
     return experts
 

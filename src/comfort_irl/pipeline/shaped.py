@@ -197,6 +197,8 @@ def judge(policy, env_config: EnvConfig, seed: int, threshold_g: float, measure:
         "max_lat_jerk_g_s": _finite_or_none(float(np.max(np.abs(np.diff(traj.lat_acc_g)))) / env_config.control_dt
                                             if traj.num_steps > 1 else float("nan")),
         "rms_lat_acc_g": _finite_or_none(float(np.sqrt(np.mean(np.square(traj.lat_acc_g))))),
+        # the comfort measures (rollout/measures.py); their max_lat_jerk_g_s is filtered, the one above is not
+        "measures": res.measures,
     }
     return metrics, traj
 
@@ -262,6 +264,19 @@ def _cell_record(path: Path, key: str) -> dict[str, Any] | None:
     return rec if rec.get("cell_key") == key else None
 
 
+def _with_measures(rec: dict[str, Any], job: dict[str, Any]) -> bool:
+    """Add the comfort measures to a cell record written before they existed, from the trajectory
+    it stores (a_y physical and proxy, applied steering); True if the record changed."""
+    from ..rollout import measures_from_arrays
+
+    if "measures" in rec["metrics"] or "trajectory" not in rec:
+        return False
+    tr = rec["trajectory"]
+    rec["metrics"]["measures"] = measures_from_arrays(tr["lat_acc_g"], tr["lat_acc_proxy_g"], tr["steer"],
+                                                      float(job["env"]["control_dt"]), float(job["threshold_g"]))
+    return True
+
+
 def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = _print,
               reuse: Iterable[Path] = ()) -> dict[str, dict[str, Any]]:
     """Run every job whose ``OUT/TAG.json`` is missing or has another key (a finished cell is kept:
@@ -276,7 +291,8 @@ def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], Non
         if found is None:
             todo.append(job)
             continue
-        if own is None:
+        backfilled = _with_measures(found, job)
+        if own is None or backfilled:
             write_json(Path(job["out"]) / f"{job['tag']}.json", found)  # a reused cell is copied into this stage's folder
         done[job["tag"]] = found["metrics"]
     if todo:
@@ -328,6 +344,10 @@ def summarize_cells(cells: list[dict[str, Any]]) -> dict[str, Any]:
     after = [m.get("max_lat_acc_proxy_after_start_g") for m in cells]
     if all(v is not None for v in after):  # a run shorter than the start transient has none
         out["max_lat_acc_proxy_after_start_g"] = summarize(after)
+    if all(m.get("measures") for m in cells):
+        from ..rollout.measures import summarize_measures
+
+        out["measures"] = summarize_measures([m["measures"] for m in cells], summarize)
     return out
 
 

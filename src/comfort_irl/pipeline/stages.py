@@ -198,7 +198,8 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     experts = read_json(run / "experts" / "summary.json")
     ds = read_json(run / "datasets" / "summary.json")["totals"]
     datasets = {c: {"episodes": ds["episodes"][c], "transitions": ds["transitions"][c],
-                    "comfort_rate": ds["comfort_satisfied_rate"][c], "success_rate": ds["success_rate"][c]}
+                    "comfort_rate": ds["comfort_satisfied_rate"][c], "success_rate": ds["success_rate"][c],
+                    **({"measures": ds["measures"][c]} if ds.get("measures", {}).get(c) else {})}
                 for c in ("expert", "baseline")}
     datasets["premise"] = ds.get("premise")
     shaped = read_json(run / "shaped" / "summary.json")
@@ -220,7 +221,8 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
                     "cap_hit": experts.get("cap_hit", False),
                     "accepted": [{"id": f"expert_{m['index']:02d}", "seed": m.get("seed"), "max_lat_acc_g": m["max_abs_lat_acc_g"],
                                   "max_lat_acc_proxy_g": m["max_abs_lat_acc_proxy_g"], "distance_m": m.get("distance_m"),
-                                  "time_s": m.get("time_s")} for m in experts["accepted"]]},
+                                  "time_s": m.get("time_s"), **({"measures": m["measures"]} if m.get("measures") else {})}
+                                 for m in experts["accepted"]]},
         "datasets": datasets,
         "classifier": classifier,
         "gradients": gradients,

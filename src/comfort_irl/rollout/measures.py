@@ -37,6 +37,7 @@ __all__ = [
     "MEASURE_KEYS", "NUMERIC_MEASURE_KEYS", "JERK_WINDOW", "WD_TAPER_S", "WD_PAD_S", "ISO2631_BANDS",
     "rms", "max_abs", "share_at_or_above", "lateral_jerk", "wd_weighting", "wd_weighted", "wd_weighted_rms",
     "iso2631_band", "steering_angle_deg", "steering_rate_deg_s", "comfort_measures", "measures_from_arrays",
+    "summarize_measures",
 ]
 
 NUMERIC_MEASURE_KEYS = (
@@ -256,3 +257,30 @@ def comfort_measures(traj: Trajectory, threshold_g: float) -> dict[str, Any]:
     dt = traj.meta.get("control_dt_s")
     return measures_from_arrays(traj.lat_acc_g, traj.lat_acc_proxy_g, np.asarray(traj.actions)[:, 0],
                                 None if dt is None else float(dt), threshold_g)
+
+
+def _basic_summary(values: list[float]) -> dict[str, Any]:
+    x = np.asarray(values, dtype=np.float64)
+    return {"n": int(x.size), "median": float(np.median(x)), "min": float(x.min()), "max": float(x.max()),
+            "mean": float(x.mean())}
+
+
+def summarize_measures(measures: list[dict[str, Any]], summarize: Any = None) -> dict[str, Any]:
+    """Per numeric measure over several runs' ``comfort_measures`` dicts: ``summarize(values)``
+    (default: n, median, min, max, mean); a measure missing or None in any run is left out.
+    ``iso2631_band_of_median``: the comfort band of the median W_d RMS; ``iso2631_bands``: how
+    many runs fell in each band. Empty for no runs."""
+    if not measures:
+        return {}
+    fn = summarize or _basic_summary
+    out: dict[str, Any] = {}
+    for key in NUMERIC_MEASURE_KEYS:
+        values = [m.get(key) for m in measures]
+        if all(v is not None for v in values):
+            out[key] = fn([float(v) for v in values])
+    wd = out.get("iso2631_wd_rms_m_s2")
+    if wd is not None:
+        out["iso2631_band_of_median"] = iso2631_band(wd["median"])
+        bands = [m.get("iso2631_band") for m in measures]
+        out["iso2631_bands"] = {name: bands.count(name) for _, name in ISO2631_BANDS if name in bands}
+    return out
