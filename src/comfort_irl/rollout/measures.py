@@ -153,7 +153,7 @@ def wd_weighted(acc: Any, control_dt_s: float) -> np.ndarray:
     to the Nyquist frequency (1/(2 dt), 25 Hz at 50 Hz), inverse FFT, first ``len(acc)`` samples.
     This is the analog filter (causal, with the standard's phase) acting on the sampled record,
     as if the car had no lateral acceleration before it; no bilinear transform, so no frequency
-    warping (3 % at 4 Hz, 9 % at 8 Hz at this rate) and no pre-warping problem with f₂ = 100 Hz
+    warping (2 % at 4 Hz, 9 % at 8 Hz at this rate) and no pre-warping problem with f₂ = 100 Hz
     above Nyquist: its in-band effect (|H_l| >= 0.998 below 25 Hz) is kept, and what lies above
     Nyquist is not in a 50 Hz record to weight."""
     dt = _dt(control_dt_s)
