@@ -64,7 +64,7 @@ filter: W_d still passes 8 % at the 25 Hz Nyquist frequency, and the band-limite
 that ringing out of the record's last samples. The zeros let the filter's slowest pole (the
 0.4 Hz high-pass, decay time 1/(ζ ω₁) = 0.56 s) decay by e⁻⁵³ before the circular FFT wraps."""
 
-# ISO 2631-1:1997 Annex A (Table A.1; the same parameters in ISO 8041): W_d, x and y axes
+# ISO 2631-1:1997 Annex A (the same parameters in ISO 8041's table of weightings): W_d, x and y axes
 _WD_F1, _WD_F2 = 0.4, 100.0   # band limiting: 2nd-order Butterworth high- and low-pass [Hz], Q = 1/√2
 _WD_F3, _WD_F4, _WD_Q4 = 2.0, 2.0, 0.63  # acceleration-velocity transition; W_d has no upward step
 
