@@ -317,6 +317,10 @@ def _controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: M
     b.append(_table(["trainer", "reward", "finished", "comfortable", "max |a_y| physical [g]", "max |a_y| proxy [g]",
                      "max lateral jerk [g/s]", "Δ max |a_y| vs learned [g]", "Δ jerk vs learned [g/s]",
                      "env steps to the reported policy", "training wall time [s]"], rows))
+    b.append(("p", "Max lateral jerk is the largest one-step difference of the physical a_y divided by the 20 ms "
+                   "control step, unfiltered: a steering step shows as one large value. A run that left the road "
+                   "early has a low max |a_y| because it never reached the arcs: read the finished column first. "
+                   "Why each setting: docs/decisions.md."))
     if any(r["summary"].get("measures") for r in c["conditions"]):
         b.append(("p", "**The same conditions by the comfort measures** (medians over seeds; per-seed values and "
                        "intervals in results.json)"))
@@ -326,10 +330,6 @@ def _controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: M
                         [[r["trainer"], r["reward"]] + [_median(r["summary"].get("measures"), k) for k in keys]
                          + [(r["summary"].get("measures") or {}).get("iso2631_band_of_median")] for r in c["conditions"]]))
         b.append(("p", MEASURES_NOTE))
-    b.append(("p", "Max lateral jerk is the largest one-step difference of the physical a_y divided by the 20 ms "
-                   "control step, unfiltered: a steering step shows as one large value. A run that left the road "
-                   "early has a low max |a_y| because it never reached the arcs: read the finished column first. "
-                   "Why each setting: docs/decisions.md."))
     if "controls_overlay" in figures:
         b.append(("img", figures["controls_overlay"], "Physical lateral acceleration of one seed per condition and trainer"))
     return b
