@@ -2,6 +2,7 @@
 shaped-reward DDPG budget: the plumbing, the manifest and the report, in the default run."""
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -65,10 +66,10 @@ def finished_run(tmp_path_factory):
 
 
 def _threshold_values(obj, path=""):
-    """(path, value) of every key naming a threshold, anywhere in a JSON document."""
+    """(path, value) of every key naming a threshold in g (…threshold_g), anywhere in a JSON document."""
     if isinstance(obj, dict):
         for k, v in obj.items():
-            if "threshold" in k and not isinstance(v, (dict, list)):
+            if k.endswith("threshold_g") and not isinstance(v, (dict, list)):
                 yield f"{path}.{k}", v
             yield from _threshold_values(v, f"{path}.{k}")
     elif isinstance(obj, list):
@@ -92,7 +93,7 @@ def test_one_comfort_threshold_reaches_every_stage(finished_run):
     assert HLINES and not [y for y in HLINES if abs(abs(y) - 0.3) < 1e-9]
     assert [y for y in HLINES if abs(abs(y) - 0.2) < 1e-9]
     stray = [ln for ln in (run / "report.md").read_text().splitlines()
-             if any(tok in ln for tok in ("0.3 g", "0.3g", "< 0.3", "0.3)")) or ln.startswith("| comfort threshold")]
+             if re.search(r"(?<![\d.])0\.30*(?![\d])", ln)]  # 0.3, not 0.315 or 10.3
     assert stray == [next(ln for ln in stray if ln.startswith("| comfort threshold"))]
     assert stray[0].split("|")[2].strip() == "0.3" and stray[0].split("|")[3].strip() == "0.2"
 
@@ -136,6 +137,26 @@ def test_results_carry_the_measured_numbers(finished_run):
     assert report.index("What the controls show") < report.index("The paper's numbers beside ours")
     assert res["course"]["centripetal_floor_g"] == pytest.approx(centripetal_floor_g("zcourse", 80.0))
     assert res["course"]["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 500 / 9.80665)
+
+
+
+def test_results_and_report_carry_the_comfort_measures(finished_run):
+    run, _, _, _ = finished_run
+    res = json.loads((run / "results.json").read_text())
+    seed = res["shaped"]["seeds"][0]
+    assert seed["measures"]["max_lat_acc_g"] == seed["max_lat_acc_g"]  # the same run, measured twice
+    assert seed["measures"]["iso2631_wd_rms_m_s2"] is not None and seed["measures"]["iso2631_band"]
+    assert res["shaped"]["summary"]["measures"]["rms_lat_jerk_g_s"]["n"] == 1
+    ds = res["datasets"]
+    # ±0.2 steering noise sways the car: the baseline's weighted RMS and steering rate exceed the experts'
+    for k in ("iso2631_wd_rms_m_s2", "rms_steer_rate_deg_s", "rms_lat_jerk_g_s"):
+        assert ds["baseline"]["measures"][k]["median"] > ds["expert"]["measures"][k]["median"], k
+    for c in res["controls"]["conditions"]:
+        assert c["summary"]["measures"]["iso2631_band_of_median"], c["reward"]
+        assert c["seeds"][0]["measures"]["max_lat_acc_g"] == c["seeds"][0]["max_lat_acc_g"]
+    report = (run / "report.md").read_text()
+    assert "The same conditions by the comfort measures" in report and "Comfort measures per class" in report
+    assert "ISO 2631-1 W_d RMS [m/s²] (band)" in report
 
 
 def test_second_run_skips_and_a_changed_setting_reruns_downstream(finished_run):

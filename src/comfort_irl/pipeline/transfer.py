@@ -31,12 +31,9 @@ from .controls import CONTROLS_DIR, trainer_config
 from .rewards import REWARDS, dataset_transitions, scales_for_run
 from .shaped import REWARD_MODEL_STEM, SHAPED_DIR, ShapedConfig, cell_key, model_digest, run_cells, summarize_cells
 
-__all__ = ["TRANSFER_DIR", "run_transfer", "sensor_coverage", "course_env", "MEASURE_KEYS"]
+__all__ = ["TRANSFER_DIR", "run_transfer", "sensor_coverage", "course_env"]
 
 TRANSFER_DIR = "transfer"
-# Per-cell comfort measures summarised per course when every cell has them (the judge's metrics).
-MEASURE_KEYS = ("rms_lat_acc_g", "max_lat_jerk_g_s", "rms_lat_jerk_g_s", "iso2631_wd_rms_m_s2",
-                "time_above_threshold_frac", "rms_steer_rate_deg_s", "max_steer_rate_deg_s")
 
 
 def course_env(env_config: EnvConfig, source: str) -> EnvConfig:
@@ -135,9 +132,7 @@ def _condition(cells: list[dict[str, Any]], reward: str, floor_g: float) -> dict
     if floor_g > 0:
         ratios = [m["max_lat_acc_g"] / floor_g for m in cells if m["success"]]
         row["floor_ratio"] = summarize(ratios) if ratios else None
-    row["measures"] = {k: summarize([m[k] for m in cells]) for k in MEASURE_KEYS
-                       if all(isinstance(m.get(k), (int, float)) for m in cells)}
-    return row
+    return row  # the comfort measures' medians are in summary["measures"] (summarize_cells)
 
 
 def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, *,
