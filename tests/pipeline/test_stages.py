@@ -2,6 +2,7 @@
 shaped-reward DDPG budget: the plumbing, the manifest and the report, in the default run."""
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -27,6 +28,8 @@ OVERRIDES = [
     "shaped.ddpg.checkpoint_interval=100",
     "controls.seeds=[5]",
     "controls.workers=1",
+    # not the paper's 0.3 g: test_one_comfort_threshold_reaches_every_stage looks for stray 0.3s
+    "comfort.threshold_g=0.2",
 ]
 
 
@@ -38,15 +41,61 @@ def _fake_expert_stage(run: Path):
     return [f"experts/expert_{i:02d}.safetensors" for i in range(2)] + ["experts/summary.json"], {"count": 2}
 
 
+HLINES: list[float] = []  # every horizontal line a figure of the fixture's run drew
+
+
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
+    from matplotlib.axes import Axes
+
     run = tmp_path_factory.mktemp("run")
     cfg = load_pipeline_config("quick", overrides=OVERRIDES)
     save_run_config(run, cfg)
     stages = pipeline_stages(cfg, progress=False)
     stages[0] = type(stages[0])(stages[0].name, stages[0].config, _fake_expert_stage, ())
-    report = run_stages(run, stages, log=lambda s: None)
+    axhline = Axes.axhline
+
+    def recording_axhline(self, y=0, *args, **kwargs):
+        HLINES.append(float(y))
+        return axhline(self, y, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:  # workers=1: every stage draws in this process
+        mp.setattr(Axes, "axhline", recording_axhline)
+        report = run_stages(run, stages, log=lambda s: None)
     return run, cfg, stages, report
+
+
+def _threshold_values(obj, path=""):
+    """(path, value) of every key naming a threshold in g (…threshold_g), anywhere in a JSON document."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if k.endswith("threshold_g") and not isinstance(v, (dict, list)):
+                yield f"{path}.{k}", v
+            yield from _threshold_values(v, f"{path}.{k}")
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _threshold_values(v, f"{path}[{i}]")
+
+
+def test_one_comfort_threshold_reaches_every_stage(finished_run):
+    """comfort.threshold_g = 0.2 is what every stage applied: no 0.3 in any JSON the run wrote,
+    no ±0.3 line in any figure, none in the report but the paper's own column."""
+    run, cfg, _, _ = finished_run
+    assert (cfg.experts.threshold_g, cfg.generate.comfort_threshold_g, cfg.shaped.comfort_threshold_g) == (0.2, 0.2, 0.2)
+    found = []
+    for f in sorted(run.rglob("*.json")):
+        found += [(f"{f.relative_to(run)}{p}", v) for p, v in _threshold_values(json.loads(f.read_text()))]
+    assert len(found) > 10  # experts' summary is faked; datasets, shaped, controls, results remain
+    assert {v for _, v in found} == {0.2}, [x for x in found if x[1] != 0.2]
+    csv = (run / "datasets" / "trajectories.csv").read_text().splitlines()
+    col = csv[0].split(",").index("comfort_threshold_g")
+    assert {line.split(",")[col] for line in csv[1:]} == {"0.2"}
+    assert HLINES and not [y for y in HLINES if abs(abs(y) - 0.3) < 1e-9]
+    assert [y for y in HLINES if abs(abs(y) - 0.2) < 1e-9]
+    stray = [ln for ln in (run / "report.md").read_text().splitlines()
+             if re.search(r"(?<![\d.])0\.30*(?![\d])", ln)]  # 0.3, not 0.315 or 10.3
+    assert stray == [next(ln for ln in stray if ln.startswith("| comfort threshold"))]
+    assert stray[0].split("|")[2].strip() == "0.3" and stray[0].split("|")[3].strip() == "0.2"
 
 
 def test_every_stage_completes_and_writes_its_outputs(finished_run):
@@ -88,6 +137,26 @@ def test_results_carry_the_measured_numbers(finished_run):
     assert report.index("What the controls show") < report.index("The paper's numbers beside ours")
     assert res["course"]["centripetal_floor_g"] == pytest.approx(centripetal_floor_g("zcourse", 80.0))
     assert res["course"]["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 500 / 9.80665)
+
+
+
+def test_results_and_report_carry_the_comfort_measures(finished_run):
+    run, _, _, _ = finished_run
+    res = json.loads((run / "results.json").read_text())
+    seed = res["shaped"]["seeds"][0]
+    assert seed["measures"]["max_lat_acc_g"] == seed["max_lat_acc_g"]  # the same run, measured twice
+    assert seed["measures"]["iso2631_wd_rms_m_s2"] is not None and seed["measures"]["iso2631_band"]
+    assert res["shaped"]["summary"]["measures"]["rms_lat_jerk_g_s"]["n"] == 1
+    ds = res["datasets"]
+    # ±0.2 steering noise sways the car: the baseline's weighted RMS and steering rate exceed the experts'
+    for k in ("iso2631_wd_rms_m_s2", "rms_steer_rate_deg_s", "rms_lat_jerk_g_s"):
+        assert ds["baseline"]["measures"][k]["median"] > ds["expert"]["measures"][k]["median"], k
+    for c in res["controls"]["conditions"]:
+        assert c["summary"]["measures"]["iso2631_band_of_median"], c["reward"]
+        assert c["seeds"][0]["measures"]["max_lat_acc_g"] == c["seeds"][0]["max_lat_acc_g"]
+    report = (run / "report.md").read_text()
+    assert "The same conditions by the comfort measures" in report and "Comfort measures per class" in report
+    assert "ISO 2631-1 W_d RMS [m/s²] (band)" in report
 
 
 def test_second_run_skips_and_a_changed_setting_reruns_downstream(finished_run):
@@ -132,3 +201,53 @@ def test_outputs_are_relative_to_a_relative_run_directory():
     run = Path("runs/quick")
     assert _rel(run, [run / "figures" / "fig8.png", "irl/history.json"]) == ["figures/fig8.png", "irl/history.json"]
     assert _rel(Path("/abs/run"), [Path("/abs/run/a.json")]) == ["a.json"]
+
+
+def test_course_entry_names_a_course_file_by_its_track_name(tmp_path):
+    from comfort_irl.pipeline.stages import course_entry
+    from comfort_irl.sim.track import load_track
+
+    p = tmp_path / "my_file.toml"
+    p.write_text(Path(load_track("lane_change").source).read_text().replace('name = "lane_change"', 'name = "my_course"'))
+    c = course_entry(load_pipeline_config("quick", overrides=[f"env.track={p}"]))
+    assert c["track"] == "my_course" and c["track_setting"] == str(p)
+    assert c["length_m"] == pytest.approx(447.17, abs=0.01) and c["width_m"] == 12.0 and c["min_radius_m"] == 250.0
+    assert c["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 250 / 9.80665)
+
+
+def test_transfer_on_a_second_course_reuses_the_own_course_cells(finished_run, tmp_path, capsys):
+    """`comfort-irl transfer` with the run's tiny budget: on the run's own course the shaped and
+    controls cells are copied (same keys); on the straight one both rewards are trained; the
+    report gains the section and results.json the numbers."""
+    import shutil
+
+    from comfort_irl.pipeline.cli import main
+
+    src, cfg, _, _ = finished_run
+    run = tmp_path / "run"
+    shutil.copytree(src, run)
+    assert main(["transfer", "--run", str(run), "--tracks", "zcourse,straight", "--workers", "1", "--no-progress"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [r["track"] for r in out["transfer"]] == ["zcourse", "straight"]
+    t = json.loads((run / "transfer" / "summary.json").read_text())
+    assert t["trained_on"] == "zcourse" and t["control"] == "kai" and t["seeds"] == [5]
+    own, other = t["courses"]
+    assert own["trained_on"] and not other["trained_on"]
+    shaped = json.loads((run / "shaped" / "seed005.json").read_text())["metrics"]
+    kai = json.loads((run / "controls" / "kai_constrained_seed005.json").read_text())["metrics"]
+    assert own["conditions"][0]["seeds"][0]["max_lat_acc_g"] == shaped["max_lat_acc_g"]
+    assert own["conditions"][1]["seeds"][0]["max_lat_acc_g"] == kai["max_lat_acc_g"]
+    assert own["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 500 / 9.80665)
+    assert other["centripetal_floor_g"] == 0.0 and "floor_ratio" not in other["conditions"][0]
+    assert (run / "transfer" / "straight_learned_seed005.json").exists() and (run / "transfer" / "straight_kai_seed005.json").exists()
+    # the lane keeper on the training course stays inside the finders' training range, by construction of the data
+    assert own["sensors"]["lane_keeper_finished"] and own["sensors"]["max_abs_z_course"] <= own["sensors"]["max_abs_z_training"] + 1e-6
+    res = json.loads((run / "results.json").read_text())
+    assert res["transfer"]["courses"][1]["track"] == "straight"
+    assert "Transfer: the reward learned on `zcourse` on other courses" in (run / "report.md").read_text()
+    # a second call trains nothing and leaves the summary as it was
+    before = (run / "transfer" / "summary.json").read_text()
+    assert main(["transfer", "--run", str(run), "--tracks", "zcourse,straight", "--workers", "1", "--no-progress"]) == 0
+    assert (run / "transfer" / "summary.json").read_text() == before
+    assert main(["transfer", "--run", str(run), "--tracks", "zcourse,nosuchtrack"]) == 2
+    assert "--tracks" in capsys.readouterr().err

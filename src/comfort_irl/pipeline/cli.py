@@ -8,13 +8,15 @@
     comfort-irl controls --run RUN                             # controls: other rewards, a plain trainer
     comfort-irl analyse --run RUN                              # stage 5: tables, figures, report
     comfort-irl sweep --run RUN --grid GRID.toml               # a grid of settings x seeds (sweep/)
-    comfort-irl drive --out DIR                                # the simulator with a built-in lane keeper
+    comfort-irl drive --out DIR [--track NAME]                 # the simulator with a built-in lane keeper
     comfort-irl serve --track zcourse --port 3001              # the simulator as an SCR server
     comfort-irl config --profile quick                         # print a resolved configuration
+    comfort-irl tracks [--speed 80]                            # the courses, their floors v²/R_min
+    comfort-irl tracks generate --seed 7 --out c.toml          # a seeded random course
 
 Every stage command takes ``--set section.key=value`` overrides and ``--simulator
 scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator. The
-commands that train independent jobs (reproduce, train-experts, train-shaped, controls, sweep)
+commands that train independent jobs (reproduce, train-experts, train-shaped, controls, sweep, transfer)
 take ``--executor local|ray`` and ``--ray-address auto|HOST:PORT`` (or ``RAY_ADDRESS``): the
 same jobs, the same records, on this machine's cores or a Ray cluster.
 
@@ -32,6 +34,9 @@ import math
 import sys
 from pathlib import Path
 from typing import Callable, NoReturn, Sequence
+
+from .sweep_cli import add_executor_args, add_sweep_parser, executor_from_args, run_sweep_command
+from .tracks_cli import add_tracks_parser, run_tracks
 
 __all__ = ["main", "build_parser"]
 
@@ -81,6 +86,23 @@ def _track(text: str) -> str:
     except TrackError as exc:
         raise argparse.ArgumentTypeError(f"expected a track name or track TOML file: {exc}") from None
     return text
+
+
+def _track_list(text: str) -> list[str]:
+    names = [t.strip() for t in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"expected comma-separated track names or track TOML files, got {text!r}")
+    return [_track(t) for t in names]
+
+
+def _seed_list(text: str) -> list[int]:
+    try:
+        seeds = [int(t) for t in text.split(",")]
+    except ValueError:
+        seeds = []
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"expected distinct comma-separated integers >= 0, e.g. 100,101, got {text!r}")
+    return seeds
 
 
 def _profile(text: str) -> str:
@@ -137,38 +159,18 @@ def _add_config_args(p: argparse.ArgumentParser, *, needs_profile: bool) -> None
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
-def _add_executor_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="where the independent jobs run: local processes (default) or Ray tasks (pip install 'comfort-irl[ray]')")
-    p.add_argument("--ray-address", default=None, metavar="auto|HOST:PORT",
-                   help="the Ray cluster to use (default: RAY_ADDRESS, else a Ray instance started for this command)")
-    p.add_argument("--ray-max-retries", type=_nonnegative_int, default=3,
-                   help="times a Ray task whose worker died is retried (default 3)")
-
-
-def _executor(args: argparse.Namespace):
-    """The executor the options ask for; None for the local default (each stage's ``workers``)."""
-    from .executor import make_executor
-
-    if args.executor == "local":
-        if args.ray_address:
-            raise ValueError(f"--ray-address {args.ray_address}: only with --executor ray")
-        return None
-    return make_executor("ray", address=args.ray_address, max_retries=args.ray_max_retries)
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog=PROG, description="Comfortable driving learned with LogReg-IRL, end to end.")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("reproduce", help="run every stage of the paper into a run directory (resumable)")
     _add_config_args(p, needs_profile=True)
-    _add_executor_args(p)
+    add_executor_args(p, _nonnegative_int)
     p.add_argument("--out", type=_out_dir, required=True, help="run directory")
 
     p = sub.add_parser("train-experts", help="stage 1: DDPG experts with the hand-written reward")
     _add_config_args(p, needs_profile=True)
-    _add_executor_args(p)
+    add_executor_args(p, _nonnegative_int)
     p.add_argument("--out", "--run", dest="run", type=_out_dir, required=True, help="run directory")
 
     for name, text in (("generate", "stage 2: expert and baseline trajectories as Minari datasets"),
@@ -180,18 +182,24 @@ def build_parser() -> argparse.ArgumentParser:
         _add_config_args(p, needs_profile=False)
         p.add_argument("--run", type=_run_dir, required=True, help="run directory written by the stages before")
         if name in ("train-shaped", "controls"):
-            _add_executor_args(p)
+            add_executor_args(p, _nonnegative_int)
 
-    p = sub.add_parser("sweep", help="a grid of settings x seeds over a run (sweep/results.csv, summary, figures)")
-    p.add_argument("--run", type=_run_dir, required=True, help="run directory whose completed stages the grid points start from")
-    p.add_argument("--grid", required=True, help="grid TOML file (see benchmarks/grids/baseline_noise.toml)")
-    p.add_argument("--points", default=None, metavar="I,J,...",
-                   help="run only these points of the grid (numbers as in RUN/sweep/points/NN_...); default all")
+    add_sweep_parser(sub, _run_dir, _nonnegative_int)
+
+    p = sub.add_parser("transfer", help="the learned reward on other courses: the shaped stage's DDPG per course, "
+                                        "beside a hand-reward control (no new IRL)")
+    p.add_argument("--run", type=_run_dir, required=True, help="run directory with a trained reward model")
+    p.add_argument("--tracks", type=_track_list, required=True, help="comma-separated track names or track TOML files")
+    p.add_argument("--control", choices=["kai", "tutorial", "survival"], default="kai",
+                   help="the hand-reward control trained beside the learned reward (default kai)")
+    p.add_argument("--seeds", type=_seed_list, default=None, help="comma-separated seeds (default: the shaped stage's)")
+    p.add_argument("--workers", type=_nonnegative_int, default=None, help="parallel processes (default: shaped.workers)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    _add_executor_args(p)
+    add_executor_args(p, _nonnegative_int)
 
     p = sub.add_parser("drive", help="drive a course with the built-in lane-keeping controller; write figures")
     p.add_argument("--out", type=_out_dir, default="runs/drive", help="output folder (default runs/drive)")
+    p.add_argument("--track", type=_track, default="zcourse", help="track name or track TOML file (default zcourse)")
 
     p = sub.add_parser("serve", help="serve the built-in simulator over the SCR protocol (UDP)")
     p.add_argument("--track", type=_track, default="zcourse", help="track name or track TOML file (default zcourse)")
@@ -205,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 0.01 as TORCS's scr_server; use ~1 when a learning client pauses for updates)")
     p.add_argument("--client-timeout", type=_positive_float, default=None, help="seconds of silence after which a car is parked (default 5)")
     p.add_argument("--seed", type=_nonnegative_int, default=None, help="seed of the episode starts (car i uses seed + i)")
+
+    add_tracks_parser(sub, positive_float=_positive_float, nonnegative_int=_nonnegative_int, track=_track)
 
     p = sub.add_parser("config", help="print the resolved configuration of a profile (JSON) or the field reference")
     _add_config_args(p, needs_profile=True)
@@ -246,20 +256,44 @@ def _resolve(args: argparse.Namespace, run: Path | None):
 def _stage(args: argparse.Namespace, name: str) -> int:
     from .manifest import run_stages
     from .stages import STAGE_NAMES, pipeline_stages
-    from .sweep import sweep_digest
 
     run = Path(args.run)
     cfg = _resolve(args, run)
     upto = STAGE_NAMES.index(name) + 1
-    executor = _executor(args) if hasattr(args, "executor") else None
+    executor = executor_from_args(args) if hasattr(args, "executor") else None
     try:
-        stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, executor=executor,
-                                             sweep_digest=sweep_digest(run)) if s.name in STAGE_NAMES[:upto]]
+        stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, run=run, executor=executor)
+                  if s.name in STAGE_NAMES[:upto]]
         report = run_stages(run, stages, targets=[name])
     finally:
         if executor is not None:
             executor.close()
     print(json.dumps({name: report[name]}, indent=2, default=str))
+    return 0
+
+
+def _transfer(args: argparse.Namespace) -> int:
+    """Train and judge per course; then refresh the report (the analyse stage reads the transfer
+    summary, so its key changes) when the analyse stage had run."""
+    from .config import load_run_config
+    from .manifest import Manifest, run_stages
+    from .stages import STAGE_NAMES, pipeline_stages
+    from .transfer import run_transfer
+
+    run = Path(args.run)
+    cfg = load_run_config(run)
+    executor = executor_from_args(args)
+    try:
+        res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
+                           seeds=args.seeds, workers=args.workers, progress=not args.no_progress, executor=executor)
+    finally:
+        if executor is not None:
+            executor.close()
+    if (Manifest.open(run).entry("analyse") or {}).get("status") == "complete":
+        run_stages(run, pipeline_stages(cfg, progress=False, run=run), targets=["analyse"], log=lambda line: None)
+    rows = [{"track": c["track"], **{f"{r['reward']}_{k}": r["summary"][k] for r in c["conditions"]
+                                     for k in ("success_rate", "comfort_rate")}} for c in res["courses"]]
+    print(json.dumps({"transfer": rows, "summary": str(run / "transfer" / "summary.json")}, indent=2))
     return 0
 
 
@@ -283,7 +317,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             run = Path(args.out)
             cfg = _resolve(args, None)
-            executor = _executor(args)
+            executor = executor_from_args(args)
             try:
                 res = reproduce(run, cfg, progress=not args.no_progress, executor=executor)
             finally:
@@ -294,27 +328,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command in ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse"):
             return _stage(args, args.command)
         if args.command == "sweep":
-            from .sweep import load_grid, run_sweep
-
-            grid = load_grid(args.grid)
-            executor = _executor(args)
-            try:
-                only = None
-                if args.points is not None:
-                    try:
-                        only = [int(x) for x in args.points.split(",")]
-                    except ValueError:
-                        return _error(f"argument --points: expected comma-separated point numbers, got {args.points!r}")
-                res = run_sweep(Path(args.run), grid, progress=not args.no_progress, executor=executor, only=only)
-            finally:
-                if executor is not None:
-                    executor.close()
-            print(json.dumps({k: res[k] for k in ("points", "results_csv", "summary_json", "figures")}, indent=2, default=str))
-            return 0
+            return run_sweep_command(args, _error)
+        if args.command == "transfer":
+            return _transfer(args)
         if args.command == "drive":
             from ..sim.demo import run_demo
+            from ..sim.env import EnvConfig
+            from ..sim.track import load_track
 
-            summary = run_demo(Path(args.out))
+            env = EnvConfig(track=args.track)
+            need = math.ceil(1.5 * load_track(args.track).length_m / (env.target_speed_kmh / 3.6) / env.control_dt)
+            env = EnvConfig(track=args.track, max_episode_steps=max(env.max_episode_steps, need))  # long courses
+            summary = run_demo(Path(args.out), env)
             print(json.dumps(summary, indent=2, default=str))
             return 0
         if args.command == "serve":
@@ -337,6 +362,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 kwargs["env_config"] = EnvConfig(track=args.track, target_speed_kmh=args.target_speed)
             serve(**kwargs)
             return 0
+        if args.command == "tracks":
+            return run_tracks(args, _error)
         if args.command == "config":
             from ..config import describe, to_dict
             from .config import PipelineConfig

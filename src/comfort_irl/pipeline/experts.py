@@ -65,9 +65,9 @@ class ExpertSearchConfig:
     k: int = field(10, "number of experts to find (paper: 10)")
     max_attempts: int = field(40, "cap on seeds tried; the search stops there and says so")
     first_seed: int = field(0, "seed of the first attempt; attempts use consecutive seeds")
-    threshold_g: float = field(0.3, "comfort threshold on max |a_y| over the course run [g] (paper: 0.3)")
+    threshold_g: float = field(0.3, "comfort threshold [g]; in a pipeline derived from comfort.threshold_g")
     measure: Literal["physical", "proxy"] = field(
-        "physical", "lateral acceleration the threshold applies to: physical a_y or the Δ speedY/Δt proxy")
+        "physical", "physical a_y or the Δ speedY/Δt proxy; in a pipeline derived from comfort.measure")
     eval_seed: int = field(0, "env seed of the deterministic comfort run")
     workers: int = field(0, "parallel attempt processes (0: one per CPU core)")
     start_method: Literal["spawn", "forkserver"] = field("spawn", "multiprocessing start method")
@@ -162,7 +162,8 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
                               "wall_s": history.summary["wall_s"], **last})
         history.to_csv(adir / "curves.csv")
     metrics = {k: last.get(k) for k in ("passed", "success", "max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g",
-                                        "distance_m", "time_s", "num_steps", "threshold_g", "measure", "reason")}
+                                        "distance_m", "time_s", "num_steps", "threshold_g", "measure", "reason",
+                                        "measures")}
     policy.meta["metrics"] = metrics
     policy.meta["search"] = {"threshold_g": config.threshold_g, "measure": config.measure, "eval_seed": config.eval_seed}
     policy.meta["env_config"] = to_dict(config.env)
@@ -233,7 +234,10 @@ def _settle(out_dir: Path, config: ExpertSearchConfig, results: dict[int, dict[s
                             "max_lat_acc_g": m["max_abs_lat_acc_g"], "max_lat_acc_proxy_g": m["max_abs_lat_acc_proxy_g"],
                             "distance_m": m["distance_m"],
                             "time_s": m["time_s"], "train_wall_s": rec["training"]["wall_s"],
-                            "env_steps": rec["training"]["env_steps"]})
+                            "env_steps": rec["training"]["env_steps"],
+                            # comfort measures of the accepting run (rollout/measures.py); None in attempts
+                            # written before they existed
+                            "measures": m.get("measures")})
         seed += 1
     return experts
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..config import config_hash, to_dict
 from ..io import read_json, write_json
+from ..sim.track import centripetal_floor_g, load_track  # re-exported: the one implementation is sim.track's
 from .config import PipelineConfig
 from .manifest import Manifest, Stage, run_stages
 
@@ -45,10 +46,10 @@ __all__ = [
     "reproduce",
     "STAGE_NAMES",
     "centripetal_floor_g",
+    "course_entry",
 ]
 
 STAGE_NAMES = ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse")
-G = 9.80665
 
 
 def _rel(run: Path, paths) -> list[str]:
@@ -142,22 +143,9 @@ def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True
     seed = cfg.controls.seeds[0]  # one seed per condition in the overlay
     traces = {t: {r: read_json(run / "controls" / f"{r}_{t}_seed{seed:03d}.json")["trajectory"] for r in cfg.controls.rewards}
               for t in cfg.controls.trainers}
-    fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.shaped.comfort_threshold_g,
+    fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.comfort.threshold_g,
                                 floor_g=centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh), seed=seed)
     return ["controls/summary.json", _rel(run, [fig])[0]], {"verdict": res["verdict"]}
-
-
-def centripetal_floor_g(track_name: str, speed_kmh: float) -> float:
-    """v²/R_min of the track's tightest arc at ``speed_kmh``, in g: the least physical lateral
-    acceleration a car that follows the road can have (0 for a track without arcs)."""
-    from ..sim.track import load_track
-
-    track = load_track(track_name)
-    radii = [seg.radius_m for seg in track.segments if getattr(seg, "radius_m", None)]
-    if not radii:
-        return 0.0
-    v = speed_kmh / 3.6
-    return v * v / min(radii) / G
 
 
 def _confusion_entry(res: dict[str, Any]) -> dict[str, Any]:
@@ -216,12 +204,15 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     experts = read_json(run / "experts" / "summary.json")
     ds = read_json(run / "datasets" / "summary.json")["totals"]
     datasets = {c: {"episodes": ds["episodes"][c], "transitions": ds["transitions"][c],
-                    "comfort_rate": ds["comfort_satisfied_rate"][c], "success_rate": ds["success_rate"][c]}
+                    "comfort_rate": ds["comfort_satisfied_rate"][c], "success_rate": ds["success_rate"][c],
+                    **({"measures": ds["measures"][c]} if ds.get("measures", {}).get(c) else {})}
                 for c in ("expert", "baseline")}
     datasets["premise"] = ds.get("premise")
     shaped = read_json(run / "shaped" / "summary.json")
     controls_path = run / "controls" / "summary.json"
     controls = read_json(controls_path) if controls_path.exists() else None
+    transfer_path = run / "transfer" / "summary.json"
+    transfer = read_json(transfer_path) if transfer_path.exists() else None
 
     sweep_path = run / "sweep" / "summary.json"
     sweep = _sweep_entry(read_json(sweep_path)) if sweep_path.exists() else None
@@ -233,20 +224,19 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "profile": cfg.profile,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "config_hash": config_hash(to_dict(cfg)),
-        "course": {"track": cfg.env.track, "length_m": float(_track_length(cfg.env.track)),
-                   "target_speed_kmh": cfg.env.target_speed_kmh,
-                   "centripetal_floor_g": centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh),
-                   "comfort_threshold_g": cfg.experts.threshold_g},
+        "course": course_entry(cfg),
         "experts": {"k_target": experts["k_target"], "count": experts["count"], "attempts": experts["attempts"],
                     "cap_hit": experts.get("cap_hit", False),
                     "accepted": [{"id": f"expert_{m['index']:02d}", "seed": m.get("seed"), "max_lat_acc_g": m["max_abs_lat_acc_g"],
                                   "max_lat_acc_proxy_g": m["max_abs_lat_acc_proxy_g"], "distance_m": m.get("distance_m"),
-                                  "time_s": m.get("time_s")} for m in experts["accepted"]]},
+                                  "time_s": m.get("time_s"), **({"measures": m["measures"]} if m.get("measures") else {})}
+                                 for m in experts["accepted"]]},
         "datasets": datasets,
         "classifier": classifier,
         "gradients": gradients,
         "shaped": {"seeds": shaped["seeds"], "summary": shaped["summary"], "note": shaped.get("note", "")},
         **({"controls": _controls_entry(controls)} if controls else {}),
+        **({"transfer": transfer} if transfer else {}),
         **({"sweep": sweep} if sweep else {}),
         "timings": timings,
     }
@@ -268,6 +258,17 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     return ["results.json", "report.md", "report.html", _rel(run, [fig8])[0]], {"report": "report.md"}
 
 
+def course_entry(cfg: PipelineConfig) -> dict[str, Any]:
+    """results.json's ``course``: the course by its track name (the TOML's ``name``), with
+    ``env.track`` as configured (a name or a file path) beside it, and its geometry and floor."""
+    track = load_track(cfg.env.track)
+    return {"track": track.name, "track_setting": cfg.env.track, "length_m": float(track.length_m),
+            "width_m": track.width_m, "min_radius_m": track.min_radius_m,
+            "target_speed_kmh": cfg.env.target_speed_kmh,
+            "centripetal_floor_g": track.centripetal_floor_g(cfg.env.target_speed_kmh),
+            "comfort_threshold_g": cfg.comfort.threshold_g}
+
+
 def _controls_entry(c: dict[str, Any]) -> dict[str, Any]:
     """The controls summary as results.json carries it (per-seed rows kept, trajectories left in RUN/controls)."""
     return {k: c[k] for k in ("conditions", "normalisation", "stop_patience", "comfort_threshold_g", "measure", "verdict")}
@@ -276,12 +277,6 @@ def _controls_entry(c: dict[str, Any]) -> dict[str, Any]:
 def _sweep_entry(sw: dict[str, Any]) -> dict[str, Any]:
     """The sweep summary as results.json carries it (the per-cell rows stay in RUN/sweep/results.csv)."""
     return {k: sw[k] for k in ("grid", "points", "points_run", "figures", "note", "comfort_threshold_g", "wall_s") if k in sw}
-
-
-def _track_length(name: str) -> float:
-    from ..sim.track import load_track
-
-    return float(load_track(name).length_m)
 
 
 JOB_STAGES = ("train-experts", "train-shaped", "controls")  # the stages that take an executor
@@ -296,13 +291,13 @@ STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str
 
 
 def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[str, ...] = STAGE_NAMES,
-                    executor: Any = None, sweep_digest: str | None = None) -> list[Stage]:
+                    run: Path | None = None, executor: Any = None) -> list[Stage]:
     """The stages as ``manifest.Stage`` objects; each key covers the stage's own section plus the
-    environment it runs on (``env.simulator`` included). The stages of independent jobs (experts,
-    shaped seeds, controls) run them on ``executor`` (None: local processes); where they ran is
-    not part of any key, so a run started on one executor finishes on another. ``sweep_digest``
-    (``sweep.sweep_digest(RUN)``) enters the analyse stage's key when RUN has a sweep, whose table
-    the report shows."""
+    environment it runs on (``env.simulator`` included). Given the run, the analyse key also
+    covers ``transfer/summary.json`` (written by ``comfort-irl transfer``) and
+    ``sweep/summary.json`` (``comfort-irl sweep``), which the report reads. The stages of
+    independent jobs (experts, shaped seeds, controls) run them on ``executor`` (None: local
+    processes); where they ran is in no key, so a run started on one executor finishes on another."""
     common = {"env": to_dict(cfg.env)}
     sections = {
         "train-experts": {"experts": to_dict(cfg.experts), **common},
@@ -310,7 +305,7 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
         "irl": {"irl": to_dict(cfg.irl)},
         "train-shaped": {"shaped": to_dict(cfg.shaped), **common},
         "controls": {"controls": to_dict(cfg.controls), "shaped": to_dict(cfg.shaped), "irl": to_dict(cfg.irl), **common},
-        "analyse": {"analysis": to_dict(cfg.analysis), **({"sweep": sweep_digest} if sweep_digest else {})},
+        "analyse": {"analysis": to_dict(cfg.analysis), **_transfer_digest(run), **_sweep_digest(run)},
     }
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
             "controls": ("train-shaped",),
@@ -325,6 +320,22 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
     return [s for s in stages if s.name in only]
 
 
+def _transfer_digest(run: Path | None) -> dict[str, str]:
+    import hashlib
+
+    path = None if run is None else Path(run) / "transfer" / "summary.json"
+    if path is None or not path.exists():
+        return {}
+    return {"transfer": hashlib.sha256(path.read_bytes()).hexdigest()[:16]}
+
+
+def _sweep_digest(run: Path | None) -> dict[str, str]:
+    from .sweep import sweep_digest
+
+    digest = None if run is None else sweep_digest(run)
+    return {"sweep": digest} if digest else {}
+
+
 def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True, log: Callable[[str], None] = print,
               executor: Any = None) -> dict[str, Any]:
     """Run the whole chain into ``run_dir``, skipping stages already complete; returns per-stage
@@ -335,9 +346,7 @@ def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True
     run.mkdir(parents=True, exist_ok=True)
     save_run_config(run, cfg)
     t0 = time.perf_counter()
-    from .sweep import sweep_digest
-
-    report = run_stages(run, pipeline_stages(cfg, progress=progress, executor=executor, sweep_digest=sweep_digest(run)), log=log)
+    report = run_stages(run, pipeline_stages(cfg, progress=progress, run=run, executor=executor), log=log)
     total = time.perf_counter() - t0
     write_json(run / "timings.json", {"total_wall_s": total, "stages": {k: v["wall_s"] for k, v in report.items()},
                                       "skipped": [k for k, v in report.items() if v["skipped"]]})

@@ -251,7 +251,7 @@ def _refresh_report(run: Path, cfg: PipelineConfig, progress: bool, log: Callabl
     from .stages import pipeline_stages
 
     try:
-        run_stages(run, pipeline_stages(cfg, progress=progress, sweep_digest=sweep_digest(run)), targets=["analyse"],
+        run_stages(run, pipeline_stages(cfg, progress=progress, run=run), targets=["analyse"],
                    log=lambda line: log(f"[sweep: RUN] {line}"))
     except StageNotComplete as exc:
         log(f"[sweep] RUN's report not refreshed ({exc}); the sweep's table and figures are in {run / SWEEP_DIR}")
