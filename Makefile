@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # tests/scr/conftest.py reads it from there and pins it by SHA-256.
 GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
-.PHONY: setup quick test test-slow bench clean
+.PHONY: setup quick test test-slow bench clean peers-env test-peers
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -39,5 +39,23 @@ BENCHES := sim_throughput ddpg_experts shaped_update generate irl irl_terminal s
 bench: $(STAMP)
 	set -e; for b in $(BENCHES); do $(BIN)/python benchmarks/$$b.py; done
 
+## The peers of issue 16 (imitation 1.0.1's AIRL, GAIL, BC) in their own pinned environment
+## (gymnasium 0.29): benchmarks/peers/.venv, this project installed into it without its deps.
+PEERS_VENV := benchmarks/peers/.venv
+PEERS_STAMP := $(PEERS_VENV)/.installed
+$(PEERS_STAMP): benchmarks/peers/requirements.txt
+	$(PY) -m venv $(PEERS_VENV)
+	$(PEERS_VENV)/bin/pip install -q --upgrade pip
+	$(PEERS_VENV)/bin/pip install -q -r benchmarks/peers/requirements.txt
+	$(PEERS_VENV)/bin/pip install -q --no-deps -e .
+	touch $(PEERS_STAMP)
+
+peers-env: $(PEERS_STAMP)
+
+## Each peer trained a few hundred env steps on this project's env, inside the peers' environment
+## (slow; its own CI step). The comparison itself: python benchmarks/peers.py --run RUN.
+test-peers: $(PEERS_STAMP)
+	$(PEERS_VENV)/bin/python -m pytest -q -p no:cacheprovider benchmarks/peers/test_peers.py
+
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) $(PEERS_VENV) runs .pytest_cache

@@ -19,7 +19,12 @@ import gymnasium as gym
 import numba
 import numpy as np
 from gymnasium.utils import seeding
-from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector import VectorEnv
+
+try:
+    from gymnasium.vector import AutoresetMode
+except ImportError:  # gymnasium 0.29 (imitation 1.0.1's pin, benchmarks/peers): the single env only
+    AutoresetMode = None
 
 from ..config import field
 from .controller import ControllerParams, speed_gear_scalar
@@ -380,10 +385,13 @@ class ZCourseVectorEnv(VectorEnv):
     cars match N single envs seeded alike.
     """
 
-    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP if AutoresetMode is not None else "same-step"}
 
     def __init__(self, num_envs: int = 1, cfg: EnvConfig | None = None, max_episode_steps: int | None = None,
                  render_mode: str | None = None, **overrides: Any) -> None:
+        if AutoresetMode is None:
+            raise RuntimeError(f"ZCourseVectorEnv needs gymnasium >= 1.0 (its vector API); this is gymnasium "
+                               f"{gym.__version__}, where only the single env ZCourseEnv works")
         self.cfg = _config(cfg, overrides)
         if render_mode is not None:
             raise ValueError("ZCourseVectorEnv has no render modes")
