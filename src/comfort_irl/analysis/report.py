@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 
 from ..io import atomic_write_text, write_json
 
-__all__ = ["PAPER", "load_schema", "validate_results", "paper_comparison", "build_blocks", "write_report"]
+__all__ = ["PAPER", "load_schema", "validate_results", "paper_comparison", "build_blocks", "peers_blocks", "write_report"]
 
 PAPER: dict[str, Any] = {
     "experts_k": 10,
@@ -256,6 +256,42 @@ def _controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: M
     return b
 
 
+PEERS_RESULTS = "peers/results.json"  # written by benchmarks/peers.py (issue 16)
+
+
+def peers_blocks(run_dir: str | Path) -> list[Block]:
+    """"Compared with other methods": the table of ``RUN/peers/results.json`` if it exists, else nothing."""
+    path = Path(run_dir) / PEERS_RESULTS
+    if not path.exists():
+        return []
+    p = json.loads(path.read_text())
+    v = p.get("versions") or {}
+    b: list[Block] = [("h2", "Compared with other methods")]
+    b.append(("p", f"LogReg-IRL beside imitation {v.get('imitation', '?')}'s AIRL, GAIL and behavioural cloning "
+                   f"(Stable-Baselines3 {v.get('stable_baselines3', '?')}, gymnasium {v.get('gymnasium', '?')}, in their own "
+                   f"pinned environment) on this run's expert dataset, seeds {', '.join(map(str, p['seeds']))}, judged by the "
+                   f"same comfort test ({p['threshold_g']} g, {p['measure']}). AIRL and GAIL train PPO generators with the "
+                   f"settings of imitation's documentation for {p['env_step_budget']:,} env steps (this run's DDPG budget); "
+                   f"their reward nets see states only, and those rewards also train this project's DDPG under the controls' "
+                   f"trainers, normalisation and oracle-free stop. Every peer steers within ±{p.get('action_scale')} of the "
+                   f"lock and reads the same normalised sensors. Wall time to the reported policy includes its reward "
+                   f"learning; reward-learning wall time is the reward's updates alone. `python benchmarks/peers.py --run RUN` "
+                   f"wrote this (benchmarks/peers/; docs/decisions.md, \"Peers\")."))
+    rows = []
+    for r in p["rows"]:
+        n = r["n"]
+        steps, wall, rw = (r.get(k) for k in ("env_steps_to_policy", "wall_to_policy_s", "reward_wall_s"))
+        rows.append([r["method"], r["trainer"], f"{r['finished']}/{n}", f"{r['comfortable']}/{n}",
+                     _ci(r.get("max_lat_acc_g")), _ci(r.get("max_lat_acc_proxy_g"), 4),
+                     f"{steps['median']:,.0f}" if steps else "–", f"{wall['median']:.0f}" if wall else "–",
+                     f"{rw['median']:.1f}" if rw else "–"])
+    b.append(_table(["method", "trainer", "finished", "comfortable", "max |a_y| physical [g]", "max |a_y| proxy [g]",
+                     "env steps to the reported policy", "wall time to it [s]", "reward-learning wall time [s]"], rows))
+    if p.get("figure"):
+        b.append(("img", p["figure"], "Max |a_y| physical per seed and method (benchmarks/peers.py)"))
+    return b
+
+
 def _render_md(blocks: Sequence[Block]) -> str:
     out = []
     for blk in blocks:
@@ -320,7 +356,7 @@ def write_report(run_dir: str | Path, results: dict[str, Any], figures: Mapping[
     run_dir = Path(run_dir)
     results.setdefault("paper_comparison", paper_comparison(results))
     validate_results(results)
-    blocks = build_blocks(results, figures)
+    blocks = build_blocks(results, figures) + peers_blocks(run_dir)
     return {
         "results": write_json(run_dir / "results.json", results),
         "report_md": atomic_write_text(run_dir / "report.md", _render_md(blocks)),

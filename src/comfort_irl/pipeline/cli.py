@@ -214,7 +214,7 @@ def _stage(args: argparse.Namespace, name: str) -> int:
     run = Path(args.run)
     cfg = _resolve(args, run)
     upto = STAGE_NAMES.index(name) + 1
-    stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress) if s.name in STAGE_NAMES[:upto]]
+    stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, run_dir=run) if s.name in STAGE_NAMES[:upto]]
     report = run_stages(run, stages, targets=[name])
     print(json.dumps({name: report[name]}, indent=2, default=str))
     return 0

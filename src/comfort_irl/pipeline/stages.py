@@ -264,9 +264,11 @@ STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str
 }
 
 
-def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[str, ...] = STAGE_NAMES) -> list[Stage]:
+def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[str, ...] = STAGE_NAMES,
+                    run_dir: str | Path | None = None) -> list[Stage]:
     """The stages as ``manifest.Stage`` objects; each key covers the stage's own section plus the
-    environment it runs on (``env.simulator`` included)."""
+    environment it runs on (``env.simulator`` included). With ``run_dir``, the analyse key also
+    covers ``RUN/peers/results.json`` (benchmarks/peers.py), which the report reads when present."""
     common = {"env": to_dict(cfg.env)}
     sections = {
         "train-experts": {"experts": to_dict(cfg.experts), **common},
@@ -276,6 +278,11 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
         "controls": {"controls": to_dict(cfg.controls), "shaped": to_dict(cfg.shaped), "irl": to_dict(cfg.irl), **common},
         "analyse": {"analysis": to_dict(cfg.analysis)},
     }
+    peers = Path(run_dir) / "peers" / "results.json" if run_dir is not None else None
+    if peers is not None and peers.exists():
+        import hashlib
+
+        sections["analyse"]["peers_results"] = hashlib.sha256(peers.read_bytes()).hexdigest()[:16]
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
             "controls": ("train-shaped",),
             "analyse": ("train-experts", "generate", "irl", "train-shaped", "controls")}  # it reads experts/summary.json too
@@ -293,7 +300,7 @@ def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True
     run.mkdir(parents=True, exist_ok=True)
     save_run_config(run, cfg)
     t0 = time.perf_counter()
-    report = run_stages(run, pipeline_stages(cfg, progress=progress), log=log)
+    report = run_stages(run, pipeline_stages(cfg, progress=progress, run_dir=run), log=log)
     total = time.perf_counter() - t0
     write_json(run / "timings.json", {"total_wall_s": total, "stages": {k: v["wall_s"] for k, v in report.items()},
                                       "skipped": [k for k, v in report.items() if v["skipped"]]})
