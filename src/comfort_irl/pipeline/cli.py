@@ -248,7 +248,7 @@ def _stage(args: argparse.Namespace, name: str) -> int:
     run = Path(args.run)
     cfg = _resolve(args, run)
     upto = STAGE_NAMES.index(name) + 1
-    stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, run=run) if s.name in STAGE_NAMES[:upto]]
+    stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, run_dir=run) if s.name in STAGE_NAMES[:upto]]
     report = run_stages(run, stages, targets=[name])
     print(json.dumps({name: report[name]}, indent=2, default=str))
     return 0
@@ -267,7 +267,7 @@ def _transfer(args: argparse.Namespace) -> int:
     res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
                        seeds=args.seeds, workers=args.workers, progress=not args.no_progress)
     if (Manifest.open(run).entry("analyse") or {}).get("status") == "complete":
-        run_stages(run, pipeline_stages(cfg, progress=False, run=run), targets=["analyse"], log=lambda line: None)
+        run_stages(run, pipeline_stages(cfg, progress=False, run_dir=run), targets=["analyse"], log=lambda line: None)
     rows = [{"track": c["track"], **{f"{r['reward']}_{k}": r["summary"][k] for r in c["conditions"]
                                      for k in ("success_rate", "comfort_rate")}} for c in res["courses"]]
     print(json.dumps({"transfer": rows, "summary": str(run / "transfer" / "summary.json")}, indent=2))
