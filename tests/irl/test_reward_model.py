@@ -211,3 +211,35 @@ def test_load_rejects_wrong_files(tmp_path):
         RewardModel.load(tmp_path / "other")
     with pytest.raises(ArtifactError, match="file not found"):
         RewardModel.load(tmp_path / "missing")
+
+
+def test_direct_kernel_calls_give_the_modules_bits(monkeypatch):
+    # RewardModel._run calls the networks' linear and SELU kernels directly (no module calls):
+    # the same bits as the eval-mode modules, on the paper's layout and on a linear net; a
+    # network in training mode, or another layout, goes through the module
+    import comfort_irl.irl.reward_model as rm
+
+    m = random_model(3)
+    s = np.random.default_rng(2).normal(3, 2, (7, D)).astype(np.float32)
+    x = torch.from_numpy(m.normalizer(s))
+    with torch.inference_mode():
+        for net in (m.density_ratio_net, m.state_cost_net, m.state_value_net):
+            assert torch.equal(m._run(net, x), net(x))
+        lin = linear_model()
+        assert torch.equal(lin._run(lin.state_cost_net, x[:, :D]), lin.state_cost_net(x[:, :D]))
+    direct = m.transition_reward(s, s[::-1], np.array([0, 0, 1, 0, 0, 0, 1], bool))
+    monkeypatch.setattr(rm, "_eval_ops", lambda net: None)  # every network through its module
+    via_modules = rm.RewardModel(m.density_ratio_net, m.state_cost_net, m.state_value_net, gamma=m.gamma,
+                                 normalizer=m.normalizer, architecture=m.architecture, terminal=m.terminal)
+    assert np.array_equal(direct, via_modules.transition_reward(s, s[::-1], np.array([0, 0, 1, 0, 0, 0, 1], bool)))
+    monkeypatch.undo()
+    assert rm._eval_ops(nn.Sequential(nn.Linear(D, 1), nn.Tanh())) is None
+    net = m.state_cost_net
+    net.train()
+    try:
+        torch.manual_seed(0)
+        a = m._run(net, x)
+        torch.manual_seed(0)
+        assert torch.equal(a, net(x)) and not torch.equal(a, net.eval()(x))
+    finally:
+        net.eval()

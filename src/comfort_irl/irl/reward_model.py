@@ -42,7 +42,7 @@ from torch import nn
 from ..rollout.normalization import ObsNormalizer
 from ..io import ArtifactError, load_model, save_model
 from .losses import shaped_reward
-from .networks import NETWORK_NAMES, build_networks
+from .networks import NETWORK_NAMES, FastDropout, build_networks
 
 __all__ = ["RewardModel", "TerminalPricing", "TerminalMode", "TERMINAL_MODES", "DEFAULT_TERMINAL_PRICING", "FORMAT"]
 
@@ -92,6 +92,22 @@ class TerminalPricing:
             raise ValueError(f"TerminalPricing.from_dict: {exc}") from exc
 
 
+def _eval_ops(net: nn.Module) -> tuple[tuple[torch.Tensor, torch.Tensor, bool], ...] | None:
+    """An eval-mode ``networks.mlp`` as (weight, bias, SELU after) per Linear (dropout is the
+    identity in eval mode); None for any other module layout (then the module is called)."""
+    if not isinstance(net, nn.Sequential):
+        return None
+    ops: list[list[Any]] = []
+    for m in net:
+        if isinstance(m, nn.Linear):
+            ops.append([m.weight, m.bias, False])
+        elif isinstance(m, nn.SELU) and ops and not ops[-1][2] and not m.inplace:
+            ops[-1][2] = True
+        elif not isinstance(m, (FastDropout, nn.Dropout)):
+            return None
+    return tuple((w, b, selu) for w, b, selu in ops) if ops else None
+
+
 class RewardModel:
     """F(s), q̃(s), Ṽ(s) and the shaped reward r(s, s′) = −(q̃(s) + γṼ(s′) − Ṽ(s)) (eq. 24).
 
@@ -137,6 +153,7 @@ class RewardModel:
             raise ValueError("RewardModel: 'absorbing' terminal pricing needs gamma < 1 (its tail is γ/(1−γ))")
         self.meta = dict(meta or {})
         self._scale = torch.as_tensor(1.0 / normalizer.scale, dtype=torch.float32)
+        self._ops: dict[int, tuple[tuple[torch.Tensor, torch.Tensor, bool], ...]] = {}
 
     # ------------------------------------------------------------------ evaluation
     @property
@@ -153,12 +170,26 @@ class RewardModel:
     def _inputs(self, s: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(self.normalizer(s))
 
+    def _run(self, net: nn.Module, x: torch.Tensor) -> torch.Tensor:
+        """``net(x)`` in eval mode: the same kernels on the same tensors, called directly
+        (``_eval_ops``), where the module calls cost more than the arithmetic on a few rows."""
+        ops = self._ops.get(id(net)) if not net.training else None
+        if ops is None:
+            if net.training or (ops := _eval_ops(net)) is None:
+                return net(x)
+            self._ops[id(net)] = ops
+        for weight, bias, selu in ops:
+            x = torch._C._nn.linear(x, weight, bias)
+            if selu:
+                x = torch.selu(x)
+        return x
+
     @torch.inference_mode()
     def _apply(self, net: nn.Module, s: np.ndarray, name: str = "s") -> np.ndarray:
         flat, lead = self._flat(s, name)
         out = np.empty(flat.shape[0], dtype=np.float32)
         for a in range(0, flat.shape[0], _CHUNK):
-            out[a : a + _CHUNK] = net(self._inputs(flat[a : a + _CHUNK]))[:, 0].numpy()
+            out[a : a + _CHUNK] = self._run(net, self._inputs(flat[a : a + _CHUNK]))[:, 0].numpy()
         return out.reshape(lead)
 
     def density_ratio(self, s: np.ndarray) -> np.ndarray:
@@ -185,8 +216,8 @@ class RewardModel:
             x = self._inputs(flat[a : a + _CHUNK])
             x_next = self._inputs(flat_next[a : a + _CHUNK])
             n = x.shape[0]
-            v = self.state_value_net(torch.cat([x, x_next]))[:, 0]
-            q = self.state_cost_net(x)[:, 0]
+            v = self._run(self.state_value_net, torch.cat([x, x_next]))[:, 0]
+            q = self._run(self.state_cost_net, x)[:, 0]
             out[a : a + n] = shaped_reward(q, v[:n], v[n:], self.gamma).numpy()
         return out.reshape(lead)
 
