@@ -122,3 +122,33 @@ def test_real_search_finds_comfortable_experts_in_parallel(tmp_path):
     # a second run is a no-op that keeps the same experts
     again = train_experts(tmp_path, config, progress=False)
     assert [e["seed"] for e in again["accepted"]] == [e["seed"] for e in summary["accepted"]]
+
+
+def test_worker_processes_serve_several_attempts_with_the_same_results(tmp_path, monkeypatch):
+    """Three short real attempts on two spawned worker processes: the pool starts two processes,
+    not three, and every attempt's policy has the same bits as in the one-process search."""
+    import dataclasses
+
+    from comfort_irl.pipeline.config import load_pipeline_config
+
+    base = load_pipeline_config("quick").experts
+    config = dataclasses.replace(base, k=3, max_attempts=3, workers=2,
+                                 ddpg=dataclasses.replace(base.ddpg, total_env_steps=1600, eval_interval=800))
+    started = []
+    real_worker = experts._Worker
+
+    def counting(*args, **kwargs):
+        started.append(args[-1])
+        return real_worker(*args, **kwargs)
+
+    monkeypatch.setattr(experts, "_Worker", counting)
+    pooled = train_experts(tmp_path / "pool", config, progress=False)
+    alone = train_experts(tmp_path / "alone", dataclasses.replace(config, workers=1), progress=False)
+    assert started == [0, 1]
+    assert pooled["attempts"] == alone["attempts"] == 3
+    for seed in range(3):
+        a = experts._attempt_dir(tmp_path / "pool", seed) / "policy.safetensors"
+        b = experts._attempt_dir(tmp_path / "alone", seed) / "policy.safetensors"
+        assert a.read_bytes() == b.read_bytes()
+        ra, rb = (json.loads((p.parent / "result.json").read_text()) for p in (a, b))
+        assert ra["status"] == rb["status"] and ra["metrics"] == rb["metrics"]

@@ -172,22 +172,44 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
     return record
 
 
-def _attempt_process(out_dir: str, config_data: dict[str, Any], seed: int, progress_queue: Any,
-                     stop_event: Any) -> None:
+def _attempt_worker(out_dir: str, config_data: dict[str, Any], tasks: Any, messages: Any, stop_event: Any) -> None:
+    """A worker process of the search: runs the attempts whose seeds arrive on ``tasks`` one after
+    the other (None: exit), each announced on ``messages`` when its result is written. One process
+    serves several attempts, so torch's and Numba's start-up (about 2 s) is paid once per worker,
+    not once per attempt; an attempt depends only on its seed (``train_ddpg`` seeds everything
+    it draws from), so which process runs it changes nothing."""
     import torch
 
     torch.set_num_threads(1)
     config = from_dict(ExpertSearchConfig, config_data, source="expert search (worker)")
-    run_attempt(out_dir, config, seed, progress_queue, stop_event=stop_event)
+    while (seed := tasks.get()) is not None:
+        rec = run_attempt(out_dir, config, seed, messages, stop_event=stop_event)
+        messages.put({"seed": seed, "event": "attempt_done", "status": rec["status"]})  # blocking: never dropped
 
 
-def _stop(proc: Any, event: Any, grace_s: float = 30.0) -> None:
-    """Ask a worker to stop at its next episode end; terminate it only if it does not."""
-    event.set()
-    proc.join(grace_s)
-    if proc.is_alive():
-        proc.terminate()
-        proc.join()
+class _Worker:
+    """One worker process with its own task queue and stop event; ``seed`` is its running attempt."""
+
+    def __init__(self, ctx: Any, out_dir: Path, cfg_data: dict[str, Any], messages: Any, index: int):
+        self.tasks, self.stop_event, self.seed = ctx.SimpleQueue(), ctx.Event(), None
+        self.proc = ctx.Process(target=_attempt_worker, args=(str(out_dir), cfg_data, self.tasks, messages, self.stop_event),
+                                name=f"expert-worker-{index}", daemon=True)
+        self.proc.start()
+
+    def run(self, seed: int) -> None:
+        self.seed = seed
+        self.tasks.put(seed)
+
+    def close(self, cancel: bool, grace_s: float = 30.0) -> None:
+        """Exit after the running attempt, stopping it at its next episode end first if ``cancel``;
+        terminated only if it does not exit within ``grace_s``."""
+        if cancel:
+            self.stop_event.set()
+        self.tasks.put(None)
+        self.proc.join(grace_s)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join()
 
 
 # ---------------------------------------------------------------------------- the search
@@ -270,23 +292,25 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: 
     cfg_data = to_dict(config)
     workers = config.num_workers
     ctx = mp.get_context(config.start_method)
-    progress_queue = ctx.Queue(maxsize=10_000) if workers > 1 else None
-    running: dict[int, Any] = {}
-    stop_events: dict[int, Any] = {}
+    messages = ctx.Queue(maxsize=10_000) if workers > 1 else None  # progress and finished attempts
+    pool: list[_Worker] = []
     cancelled: set[int] = set()
     bar = tqdm(total=config.k, disable=not progress, desc="experts", unit="expert", dynamic_ncols=True)
     live: dict[int, dict[str, Any]] = {}
+
+    def running() -> list[int]:
+        return sorted(w.seed for w in pool if w.seed is not None)
 
     def write_attempts() -> list[dict[str, Any]]:
         experts = _settle(out_dir, config, results)
         rows = [dict(results[s]) for s in sorted(results)]
         for r in rows:
             r.pop("format", None)
-        running_rows = [{"seed": s, "status": "running"} for s in sorted(running)]
+        running_rows = [{"seed": s, "status": "running"} for s in running()]
         write_json(out_dir / "experts" / "attempts.json", {"attempts": rows + running_rows,
                                                               "experts": [e["seed"] for e in experts]})
         bar.n = len(experts)
-        bar.set_postfix(tried=len(results), running=len(running), refresh=True)
+        bar.set_postfix(tried=len(results), running=len(running_rows), refresh=True)
         return experts
 
     def show(msg: dict[str, Any]) -> None:
@@ -297,54 +321,59 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: 
                             done=len(results), refresh=False)
             bar.refresh()
 
+    def collect(seed: int) -> None:
+        rp = _attempt_dir(out_dir, seed) / "result.json"
+        results[seed] = read_json(rp)
+        write_attempts()
+
     try:
         write_attempts()
         todo = [s for s in seeds if s not in results]
+        if workers > 1:
+            pool = [_Worker(ctx, out_dir, cfg_data, messages, i) for i in range(min(workers, len(todo)))]
         while True:
             finished, kth = _done(config, results)
             if finished:  # attempts above the K-th passing seed cannot change the expert set
-                for s, p in list(running.items()):
-                    if s > kth:
-                        _stop(p, stop_events.pop(s))
-                        cancelled.add(s)
-                        del running[s]
-            if (finished or not todo) and not running:
+                for w in pool:
+                    if w.seed is not None and w.seed > kth:
+                        cancelled.add(w.seed)
+                        w.close(cancel=True)
+                        w.seed = None
+            if (finished or not todo) and not running():
                 break
             if workers == 1:
                 s = todo.pop(0)
                 results[s] = run_attempt(out_dir, config, s, None, progress)
                 write_attempts()
                 continue
-            while not finished and todo and len(running) < workers:
-                s = todo.pop(0)
-                stop_events[s] = ctx.Event()
-                p = ctx.Process(target=_attempt_process, args=(str(out_dir), cfg_data, s, progress_queue, stop_events[s]),
-                                name=f"expert-seed-{s}", daemon=True)
-                p.start()
-                running[s] = p
-            deadline = time.monotonic() + 0.5  # drain progress for at most 0.5 s, then look at the workers
-            try:
-                while (left := deadline - time.monotonic()) > 0:
-                    show(progress_queue.get(timeout=left))
+            for w in pool:
+                if not finished and todo and w.seed is None and w.proc.is_alive():
+                    w.run(todo.pop(0))
+            try:  # progress until an attempt finishes, or 0.5 s, then look at the workers
+                msg = messages.get(timeout=0.5)
+                while True:
+                    if msg.get("event") == "attempt_done" and msg["seed"] not in cancelled:
+                        for w in pool:
+                            if w.seed == msg["seed"]:
+                                w.seed = None
+                        collect(msg["seed"])
+                    elif msg.get("event") != "attempt_done":
+                        show(msg)
+                    msg = messages.get_nowait()
             except queue.Empty:
                 pass
-            for s, p in list(running.items()):
-                if not p.is_alive():
-                    p.join()
-                    del running[s]
-                    stop_events.pop(s, None)
-                    rp = _attempt_dir(out_dir, s) / "result.json"
-                    if not rp.exists():
-                        raise RuntimeError(f"expert attempt seed {s} died (exit code {p.exitcode}) without "
-                                           f"writing {rp}; its checkpoint is kept, re-run to resume")
-                    results[s] = read_json(rp)
-                    write_attempts()
+            for w in pool:
+                if w.seed is not None and not w.proc.is_alive():
+                    rp = _attempt_dir(out_dir, w.seed) / "result.json"
+                    raise RuntimeError(f"expert attempt seed {w.seed} died (exit code {w.proc.exitcode}) without "
+                                       f"writing {rp}; its checkpoint is kept, re-run to resume")
     finally:
-        for s, p in running.items():
-            _stop(p, stop_events[s], grace_s=10.0)
-        if progress_queue is not None:
-            progress_queue.close()
-            progress_queue.join_thread()
+        for w in pool:
+            if w.proc.is_alive():
+                w.close(cancel=w.seed is not None, grace_s=10.0)
+        if messages is not None:
+            messages.close()
+            messages.join_thread()
         bar.close()
 
     experts = write_attempts()
