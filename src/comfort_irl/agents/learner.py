@@ -210,9 +210,9 @@ class Learner:
         self._grad = torch.zeros(self.flat.shape[1])  # the compiled update's gradients, laid out as flat
         self.compiled = cfg.activation in ("relu", "tanh") and _nbu.enabled()
         self._nb_spaces: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._nb_rows: dict[int, np.ndarray] = {}
-        self._nb_multi: dict[tuple[int, int], torch.Tensor] = {}
-        self._nb_noise: dict[int, torch.Tensor] = {}
+        # per (batch size, count): the batch rows, the spatial term's ε (None without it) and
+        # every argument of ``fused_updates``, bound once (see ``_numba_plan``)
+        self._nb_plans: dict[tuple[int, int], tuple[torch.Tensor, torch.Tensor | None, tuple]] = {}
         if self.compiled:  # compile (or load from Numba's cache) now, in the setup
             meta, ws = self._nb_spaces[cfg.batch_size] = self._numba_workspace(cfg.batch_size)
             _nbu.fused_updates(*self._nb_args, np.zeros(0, np.float32), 0, ws, meta, self._nb_hp, self._nb_vec,
@@ -270,15 +270,15 @@ class Learner:
             return
         s, a, r, s2, d = batch
         B = s.shape[0]
-        rows = self._numba_rows(B, 1)
+        plan = self._nb_plans.get((B, 1)) or self._numba_plan(B, 1)
+        rows = plan[0]
         D, A, c = self.obs_dim, self.act_dim, self._cols
         rows[:, :D].copy_(s)
         rows[:, D:D + A].copy_(a)
         rows[:, c["r"]:c["r"] + 1].copy_(r)
         rows[:, c["s2"]:c["s2"] + D].copy_(s2)
         rows[:, c["nd"]:c["nd"] + 1].copy_(1.0 - d)
-        with _denormals_flushed():
-            self._update_numba(rows, B, 1)
+        self._run_plan(plan)
 
     def update_sampled(self, buffer, generator: torch.Generator, batch_size: int, count: int = 1) -> None:
         """``count`` DDPG updates, one after the other, each on a batch drawn from ``buffer`` (a
@@ -295,37 +295,42 @@ class Learner:
             return
         if buffer.row_width != self.row_width or buffer.slot_col != self._cols["slot"]:
             raise ValueError("Learner.update_sampled: the buffer's row layout is not the learner's")
-        rows = self._numba_rows(batch_size, count)
-        buffer.sample_rows(count * batch_size, generator, out=rows)
-        with _denormals_flushed():
-            self._update_numba(rows, batch_size, count)
+        plan = self._nb_plans.get((batch_size, count)) or self._numba_plan(batch_size, count)
+        buffer.sample_rows(count * batch_size, generator, out=plan[0])
+        self._run_plan(plan)
 
-    def _update_numba(self, rows: torch.Tensor, B: int, count: int) -> None:
-        """``count`` updates with soft updates (``_numba_update.fused_updates``) on the
-        consecutive B-row batches of ``rows`` (a contiguous tensor kept by the caller: its NumPy
-        view is cached by address). The spatial term's ε of each update is drawn here, from
-        torch's global generator, in the order and shape of the reference's ``randn_like(s)``."""
+    def _run_plan(self, plan: tuple[torch.Tensor, torch.Tensor | None, tuple]) -> None:
+        """The updates of a plan (``_numba_plan``) on the rows it holds: ε for each update's
+        spatial term drawn here, from torch's global generator, in the order and shape of the
+        reference's ``randn_like(s)``, then one ``fused_updates`` call with denormals flushed
+        (as ``_denormals_flushed``, without the context manager's cost per update)."""
+        noise = plan[1]
+        if noise is not None:
+            if noise.shape[0] == 1:
+                noise.normal_()  # the same draws as noise[0].normal_(): one contiguous fill
+            else:
+                for k in range(noise.shape[0]):
+                    noise[k].normal_()
+        torch.set_flush_denormal(True)
+        try:
+            _nbu.fused_updates(*plan[2])
+        finally:
+            torch.set_flush_denormal(False)
+
+    def _numba_plan(self, B: int, count: int) -> tuple[torch.Tensor, torch.Tensor | None, tuple]:
+        """The kept buffers and the bound arguments of ``count`` compiled updates on batches of B:
+        (rows, ε or None, arguments of ``fused_updates``); rows and ε are torch tensors whose
+        NumPy views the arguments hold, so they are filled in place."""
         space = self._nb_spaces.get(B)
         if space is None:
             space = self._nb_spaces[B] = self._numba_workspace(B)
-        rows_np = self._nb_rows.get(rows.data_ptr())
-        if rows_np is None or rows_np.shape[0] != rows.numel():
-            rows_np = self._nb_rows[rows.data_ptr()] = rows.numpy().reshape(-1)
-        noise = self._numba_noise(B, count)
         meta, ws = space
-        _nbu.fused_updates(*self._nb_args, rows_np, count, ws, meta, self._nb_hp, self._nb_vec, noise)
-
-    def _numba_noise(self, B: int, count: int) -> np.ndarray:
-        """N(0, 1) draws for ``count`` updates' spatial terms, (B, D) each (empty without the term)."""
-        if self.cfg.smooth_spatial <= 0:
-            return self._nb_vec[:0]
-        n = count * B * self.obs_dim
-        buf = self._nb_noise.get(n)
-        if buf is None:
-            buf = self._nb_noise[n] = torch.zeros((count, B, self.obs_dim))
-        for k in range(count):
-            buf[k].normal_()  # = torch.randn_like(s) of the reference, update by update
-        return buf.numpy().reshape(-1)
+        rows = torch.zeros((count * B, self.row_width))
+        noise = torch.zeros((count, B, self.obs_dim)) if self.cfg.smooth_spatial > 0 else None
+        noise_np = noise.numpy().reshape(-1) if noise is not None else self._nb_vec[:0]
+        args = (*self._nb_args, rows.numpy().reshape(-1), count, ws, meta, self._nb_hp, self._nb_vec, noise_np)
+        plan = self._nb_plans[(B, count)] = (rows, noise, args)
+        return plan
 
     def _numba_workspace(self, B: int) -> tuple[np.ndarray, np.ndarray]:
         if not hasattr(self, "_nb_args"):
@@ -350,13 +355,6 @@ class Learner:
                               perm=perm, temporal=self.cfg.smooth_temporal > 0, spatial=self.cfg.smooth_spatial > 0)
         assert meta[11] == self.flat.shape[1] and meta[10] == self.actor_opt.flat.numel()
         return meta, torch.zeros(max(n, 1)).numpy()  # torch's allocator: 64-byte aligned
-
-    def _numba_rows(self, B: int, count: int) -> torch.Tensor:
-        """The compiled path's batch rows for ``count`` batches of B (kept: cached by address)."""
-        rows = self._nb_multi.get((B, count))
-        if rows is None:
-            rows = self._nb_multi[(B, count)] = torch.zeros((count * B, self.row_width))
-        return rows
 
     def soft_update(self) -> None:
         """θ' ← θ' + τ (θ − θ') for all four networks at once."""
