@@ -57,12 +57,27 @@ class Actor(nn.Module):
             self.register_buffer("mirror_obs_sign", torch.tensor(osign, dtype=torch.float32), persistent=False)
             self.register_buffer("mirror_act_sign", torch.tensor(asign, dtype=torch.float32), persistent=False)
 
+    def _mlp(self, x: torch.Tensor) -> torch.Tensor:
+        """``self.net(x)``, for ReLU and tanh MLPs as direct calls of the same kernels (the module
+        calls cost more than the arithmetic on the one row of a course run; autograd sees the
+        same operations)."""
+        ops = self.__dict__.get("_ops")
+        if ops is None:
+            ops = self.__dict__["_ops"] = _direct_ops(self.net)
+        if not ops:
+            return self.net(x)
+        for weight, bias, act in ops:
+            x = torch._C._nn.linear(x, weight, bias)
+            if act is not None:
+                x = act(x)
+        return x
+
     def pre(self, obs: torch.Tensor) -> torch.Tensor:
         """The pre-tanh output: f(s), or ½ (f(s) + act_sign · f(M s)) with a mirror."""
-        out = self.net(obs)
+        out = self._mlp(obs)
         if self.mirror is None:
             return out
-        return 0.5 * (out + self.mirror_act_sign * self.net(self.mirror_obs(obs)))
+        return 0.5 * (out + self.mirror_act_sign * self._mlp(self.mirror_obs(obs)))
 
     def mirror_obs(self, obs: torch.Tensor) -> torch.Tensor:
         """M s = obs_sign · s[obs_perm] (a new tensor); needs a mirror."""
@@ -76,6 +91,20 @@ class Actor(nn.Module):
         if self.action_scale == 1.0:
             return torch.tanh(self.pre(obs))
         return self.action_scale * torch.tanh(self.pre(obs))
+
+
+def _direct_ops(net: nn.Sequential) -> tuple:
+    """(weight, bias, activation function or None) per Linear of an ``mlp`` with ReLU or tanh
+    (what their modules' forward calls); () for another layout (then the module is called)."""
+    ops: list[list] = []
+    for m in net:
+        if isinstance(m, nn.Linear):
+            ops.append([m.weight, m.bias, None])
+        elif type(m) in (nn.ReLU, nn.Tanh) and ops and ops[-1][2] is None and not getattr(m, "inplace", False):
+            ops[-1][2] = torch.relu if isinstance(m, nn.ReLU) else torch.tanh
+        else:
+            return ()
+    return tuple(tuple(o) for o in ops)
 
 
 def check_mirror(mirror, obs_dim: int, act_dim: int) -> tuple[tuple[int, ...], tuple[float, ...], tuple[float, ...]]:

@@ -218,7 +218,8 @@ class RewardModel:
             n = x.shape[0]
             v = self._run(self.state_value_net, torch.cat([x, x_next]))[:, 0]
             q = self._run(self.state_cost_net, x)[:, 0]
-            out[a : a + n] = shaped_reward(q, v[:n], v[n:], self.gamma).numpy()
+            v, q = v.numpy(), q.numpy()  # eq. 24 on NumPy float32: the same four operations, less overhead
+            out[a : a + n] = shaped_reward(q, v[:n], v[n:], self.gamma)
         return out.reshape(lead)
 
     def terminal_tails(self) -> tuple[float, float]:
