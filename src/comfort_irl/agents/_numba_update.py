@@ -436,6 +436,16 @@ def _adam(flat, lo, grad, m, v, step, lr, beta1, beta2, eps, weight_decay, grad_
     b1, b2 = np.float32(beta1), np.float32(beta2)
     c1, c2 = np.float32(1.0 - beta1), np.float32(1.0 - beta2)
     e, wd, gs = np.float32(eps), np.float32(weight_decay), np.float32(grad_scale)
+    if grad_scale != 1.0 and weight_decay == 0.0:  # the division in the same pass
+        for k in range(n):
+            gk = g[k] / gs
+            g[k] = gk
+            mk = m[k] * b1 + gk * c1
+            vk = v[k] * b2 + gk * gk * c2
+            m[k] = mk
+            v[k] = vk
+            p[k] = p[k] - step_size * mk / (np.sqrt(vk) / bc2_sqrt + e)
+        return
     if grad_scale != 1.0:
         for k in range(n):
             g[k] = g[k] / gs
@@ -670,11 +680,17 @@ def _update(fn, flat, grad, ma, va, mc, vc, step_a, step_c, rows, r0, ws, meta, 
     row = c0 + FIELDS * (nC - 2)
     H = meta[row + _OUT]
     sg, sh, wl = meta[row + _SG], meta[row + _SH], meta[last_c + _W]
-    sgv, wlv = _block(ws, sg, B, H), flat[wl:wl + H]
-    for b in range(B):
-        for j in range(H):
-            sgv[b, j] = wlv[j]
-    _act_grad(ws, sg, sh, B * H, relu)
+    sgv, shv, wlv = _block(ws, sg, B, H), _block(ws, sh, B, H), flat[wl:wl + H]
+    if relu:  # the last weight row, times act'(z) (as ``_act_grad``), in one pass
+        for b in range(B):
+            for j in range(H):
+                wj = wlv[j]
+                sgv[b, j] = _ZERO if shv[b, j] <= _ZERO else wj
+    else:
+        for b in range(B):
+            for j in range(H):
+                hk = shv[b, j]
+                sgv[b, j] = wlv[j] * (_ONE - hk * hk)
     for i in range(nC - 2, 0, -1):
         row = c0 + FIELDS * i
         prev = row - FIELDS
