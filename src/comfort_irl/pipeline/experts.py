@@ -1,7 +1,8 @@
 """Stage 1 of the paper: train DDPG seeds until K models pass the comfort test.
 
 ``train_experts(out_dir, config)`` tries seeds ``first_seed, first_seed + 1, ...`` (at most
-``max_attempts``), several at once in separate processes (spawn), each a ``train_ddpg`` run on
+``max_attempts``), several at once in a pool of worker processes (spawn; each runs attempts one
+after the other, so start-up is paid once per worker), each attempt a ``train_ddpg`` run on
 the hand-written reward that stops at its first passing evaluation (a noise-free course run:
 end reached, max |a_y| < threshold). The accepted experts are the first K passing seeds *in seed
 order*, so the result does not depend on the number of workers or on which process finished
