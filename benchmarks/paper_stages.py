@@ -69,18 +69,27 @@ def _digest(run: Path, pattern: str) -> str:
     return h.hexdigest()[:16]
 
 
+def _children_cpu() -> float:
+    """User + system CPU seconds of this process's finished children and theirs (the stages'
+    worker processes are joined, so they count): less sensitive to other load than wall time."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _once(src: str, profile: str, keep: Path | None) -> dict:
     run = Path(tempfile.mkdtemp(prefix="paper-stages-")) / "run"
     env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), _children_cpu()
     out = subprocess.run([sys.executable, __file__, "--child", str(run), "--profile", profile], env=env,
                          capture_output=True, text=True)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     if out.returncode != 0:
         raise RuntimeError(f"stages failed for {src}:\n{out.stderr[-3000:]}")
     stages = json.loads(out.stdout.strip().splitlines()[-1])
     rec = {"stage_wall_s": {k: round(v, 1) for k, v in stages.items()}, "four_stages_s": round(sum(stages.values()), 1),
-           "process_wall_s": round(wall, 1), "experts_digest": _digest(run, "experts/expert_*.safetensors"),
+           "process_wall_s": round(wall, 1), "process_cpu_s": round(cpu, 1), "experts_digest": _digest(run, "experts/expert_*.safetensors"),
            "shaped_digest": _digest(run, "shaped/policy_*.safetensors"),
            "shaped_train_wall_s": {p.stem: json.loads(p.read_text())["metrics"]["train_wall_s"]
                                    for p in sorted((run / "shaped").glob("seed*.json"))},
@@ -123,6 +132,7 @@ def main() -> None:
             runs[k].append(_once(src, args.profile, keep))
     result = {"profile": args.profile, "stages": list(STAGES), "srcs": sides, "load_before": load_before, "load_after": os.getloadavg()[0],
               "runs": runs, "median_four_stages_s": {k: statistics.median(r["four_stages_s"] for r in v) for k, v in runs.items()}}
+    result["median_process_cpu_s"] = {k: statistics.median(r["process_cpu_s"] for r in v) for k, v in runs.items()}
     if "baseline" in runs:
         result["median_ratio_current_over_baseline"] = statistics.median(
             c["four_stages_s"] / b["four_stages_s"] for c, b in zip(runs["current"], runs["baseline"]))
