@@ -89,7 +89,8 @@ def _once(src: str, profile: str, keep: Path | None) -> dict:
         raise RuntimeError(f"stages failed for {src}:\n{out.stderr[-3000:]}")
     stages = json.loads(out.stdout.strip().splitlines()[-1])
     rec = {"stage_wall_s": {k: round(v, 1) for k, v in stages.items()}, "four_stages_s": round(sum(stages.values()), 1),
-           "process_wall_s": round(wall, 1), "process_cpu_s": round(cpu, 1), "experts_digest": _digest(run, "experts/expert_*.safetensors"),
+           "process_wall_s": round(wall, 1), "process_cpu_s": round(cpu, 1),
+           "experts_digest": _digest(run, "experts/expert_*.safetensors"),
            "shaped_digest": _digest(run, "shaped/policy_*.safetensors"),
            "shaped_train_wall_s": {p.stem: json.loads(p.read_text())["metrics"]["train_wall_s"]
                                    for p in sorted((run / "shaped").glob("seed*.json"))},
@@ -130,8 +131,9 @@ def main() -> None:
     for _ in range(args.rounds):
         for k, src in sides.items():
             runs[k].append(_once(src, args.profile, keep))
-    result = {"profile": args.profile, "stages": list(STAGES), "srcs": sides, "load_before": load_before, "load_after": os.getloadavg()[0],
-              "runs": runs, "median_four_stages_s": {k: statistics.median(r["four_stages_s"] for r in v) for k, v in runs.items()}}
+    result = {"profile": args.profile, "stages": list(STAGES), "srcs": sides, "load_before": load_before,
+              "load_after": os.getloadavg()[0], "runs": runs,
+              "median_four_stages_s": {k: statistics.median(r["four_stages_s"] for r in v) for k, v in runs.items()}}
     result["median_process_cpu_s"] = {k: statistics.median(r["process_cpu_s"] for r in v) for k, v in runs.items()}
     if "baseline" in runs:
         result["median_ratio_current_over_baseline"] = statistics.median(

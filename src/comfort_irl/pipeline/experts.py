@@ -368,6 +368,9 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: 
                     rp = _attempt_dir(out_dir, w.seed) / "result.json"
                     raise RuntimeError(f"expert attempt seed {w.seed} died (exit code {w.proc.exitcode}) without "
                                        f"writing {rp}; its checkpoint is kept, re-run to resume")
+            if todo and not running() and not any(w.proc.is_alive() for w in pool) and not _done(config, results)[0]:
+                raise RuntimeError(f"every expert worker process exited (exit codes {[w.proc.exitcode for w in pool]}) "
+                                   f"with seeds {todo} still to try; re-run to resume")
     finally:
         for w in pool:
             if w.proc.is_alive():
