@@ -35,7 +35,7 @@ test-slow: $(STAMP) $(GYM_TORCS_WHEEL)
 
 ## The speed and reproduction benchmarks (the research scripts controls_grid, reward_extrapolation and
 ## last_steer need a run directory: see docs/decisions.md).
-BENCHES := sim_throughput ddpg_experts shaped_update generate irl irl_terminal scr reproduce paper_stages
+BENCHES := sim_throughput ddpg_experts shaped_update generate irl irl_terminal scr reproduce paper_stages per_step_calls
 bench: $(STAMP)
 	set -e; for b in $(BENCHES); do $(BIN)/python benchmarks/$$b.py; done
 
