@@ -262,7 +262,7 @@ def _stage(args: argparse.Namespace, name: str) -> int:
     upto = STAGE_NAMES.index(name) + 1
     executor = executor_from_args(args) if hasattr(args, "executor") else None
     try:
-        stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, run=run, executor=executor)
+        stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, run_dir=run, executor=executor)
                   if s.name in STAGE_NAMES[:upto]]
         report = run_stages(run, stages, targets=[name])
     finally:
@@ -290,7 +290,7 @@ def _transfer(args: argparse.Namespace) -> int:
         if executor is not None:
             executor.close()
     if (Manifest.open(run).entry("analyse") or {}).get("status") == "complete":
-        run_stages(run, pipeline_stages(cfg, progress=False, run=run), targets=["analyse"], log=lambda line: None)
+        run_stages(run, pipeline_stages(cfg, progress=False, run_dir=run), targets=["analyse"], log=lambda line: None)
     rows = [{"track": c["track"], **{f"{r['reward']}_{k}": r["summary"][k] for r in c["conditions"]
                                      for k in ("success_rate", "comfort_rate")}} for c in res["courses"]]
     print(json.dumps({"transfer": rows, "summary": str(run / "transfer" / "summary.json")}, indent=2))

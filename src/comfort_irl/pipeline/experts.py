@@ -1,8 +1,9 @@
 """Stage 1 of the paper: train DDPG seeds until K models pass the comfort test.
 
 ``train_experts(out_dir, config)`` tries seeds ``first_seed, first_seed + 1, ...`` (at most
-``max_attempts``), several at once in separate processes (spawn), each a ``train_ddpg`` run on
-the hand-written reward that stops at its first passing evaluation (a noise-free course run:
+``max_attempts``), several at once on an executor (``executor.py``: by default a pool of spawned
+worker processes, each running attempts one after the other, so start-up is paid once per
+worker; or Ray tasks), each attempt a ``train_ddpg`` run on the hand-written reward that stops at its first passing evaluation (a noise-free course run:
 end reached, max |a_y| < threshold). The accepted experts are the first K passing seeds *in seed
 order*, so the result does not depend on the number of workers or on which process finished
 first; an attempt still running on a seed above the K-th passing one is stopped.

@@ -291,11 +291,10 @@ STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str
 
 
 def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[str, ...] = STAGE_NAMES,
-                    run: Path | None = None, executor: Any = None) -> list[Stage]:
+                    run_dir: str | Path | None = None, executor: Any = None) -> list[Stage]:
     """The stages as ``manifest.Stage`` objects; each key covers the stage's own section plus the
-    environment it runs on (``env.simulator`` included). Given the run, the analyse key also
-    covers ``transfer/summary.json`` (written by ``comfort-irl transfer``) and
-    ``sweep/summary.json`` (``comfort-irl sweep``), which the report reads. The stages of
+    environment it runs on (``env.simulator`` included). With ``run_dir``, the analyse key also
+    covers the optional inputs the report reads when present (``_report_inputs``). The stages of
     independent jobs (experts, shaped seeds, controls) run them on ``executor`` (None: local
     processes); where they ran is in no key, so a run started on one executor finishes on another."""
     common = {"env": to_dict(cfg.env)}
@@ -305,7 +304,7 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
         "irl": {"irl": to_dict(cfg.irl)},
         "train-shaped": {"shaped": to_dict(cfg.shaped), **common},
         "controls": {"controls": to_dict(cfg.controls), "shaped": to_dict(cfg.shaped), "irl": to_dict(cfg.irl), **common},
-        "analyse": {"analysis": to_dict(cfg.analysis), **_transfer_digest(run), **_sweep_digest(run)},
+        "analyse": {"analysis": to_dict(cfg.analysis), **_report_inputs(run_dir)},
     }
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
             "controls": ("train-shaped",),
@@ -320,20 +319,20 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
     return [s for s in stages if s.name in only]
 
 
-def _transfer_digest(run: Path | None) -> dict[str, str]:
+# Files other commands write that the report reads when they exist: comfort-irl transfer's and
+# comfort-irl sweep's summaries and benchmarks/peers.py's results. Their digests are part of the analyse key, so
+# `comfort-irl analyse` re-renders the report after either has run.
+REPORT_INPUTS = {"transfer": "transfer/summary.json", "peers_results": "peers/results.json",
+                 "sweep": "sweep/summary.json"}
+
+
+def _report_inputs(run_dir: str | Path | None) -> dict[str, str]:
     import hashlib
 
-    path = None if run is None else Path(run) / "transfer" / "summary.json"
-    if path is None or not path.exists():
+    if run_dir is None:
         return {}
-    return {"transfer": hashlib.sha256(path.read_bytes()).hexdigest()[:16]}
-
-
-def _sweep_digest(run: Path | None) -> dict[str, str]:
-    from .sweep import sweep_digest
-
-    digest = None if run is None else sweep_digest(run)
-    return {"sweep": digest} if digest else {}
+    paths = {k: Path(run_dir) / rel for k, rel in REPORT_INPUTS.items()}
+    return {k: hashlib.sha256(p.read_bytes()).hexdigest()[:16] for k, p in paths.items() if p.exists()}
 
 
 def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True, log: Callable[[str], None] = print,
@@ -346,7 +345,7 @@ def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True
     run.mkdir(parents=True, exist_ok=True)
     save_run_config(run, cfg)
     t0 = time.perf_counter()
-    report = run_stages(run, pipeline_stages(cfg, progress=progress, run=run, executor=executor), log=log)
+    report = run_stages(run, pipeline_stages(cfg, progress=progress, run_dir=run, executor=executor), log=log)
     total = time.perf_counter() - t0
     write_json(run / "timings.json", {"total_wall_s": total, "stages": {k: v["wall_s"] for k, v in report.items()},
                                       "skipped": [k for k, v in report.items() if v["skipped"]]})
