@@ -4,6 +4,7 @@
     base      io, config, vector (and the package root, which only registers sim's envs)
     sim       tracks, vehicle, kernel, sensors, rewards and episode ends
     scr       the SCR protocol, beside sim: may import sim, sim never imports scr
+    torcs     TORCS 1.3.7 with this project's SCR robot, beside scr: may import sim and scr
     rollout   course rollout, Trajectory, comfort test, normaliser, env choice (sim or scr)
     agents, data, irl   the learners; no imports between them except data -> agents (it loads Policy)
     analysis  tables, figures, the report
@@ -29,12 +30,13 @@ ALLOWED: dict[str, set[str]] = {
     "root": {"sim"},  # comfort_irl/__init__.py registers the Gymnasium ids
     "sim": set(),
     "scr": {"sim"},
+    "torcs": {"sim", "scr"},  # TORCS 1.3.7 with our SCR robot, beside scr
     "rollout": {"sim", "scr"},
     "agents": {"rollout", "sim"},
     "irl": {"rollout", "sim"},
     "data": {"rollout", "sim", "agents"},  # data/generate.py loads the experts' Policy; agents never import data
     "analysis": {"agents", "data", "irl", "rollout", "sim"},
-    "pipeline": {"analysis", "agents", "data", "irl", "rollout", "sim", "scr"},
+    "pipeline": {"analysis", "agents", "data", "irl", "rollout", "sim", "scr", "torcs"},
 }
 
 
