@@ -15,19 +15,35 @@ keys. What differs is where the numbers come from:
 * Between episodes the env asks for a restart, ``(meta 1)``, waits (bounded) for
   ``***restart***`` and identifies again; after ``***shutdown***`` (the race is over) it just
   identifies again, retrying until ``connect_timeout_s`` so that a supervisor may restart TORCS.
+* The course coordinate ``s`` is ``distFromStart`` where that lies on the course or its
+  run-off (``[0, length + RUNOFF_M]``: always on our server, and on a TORCS export of the
+  course once the car has crossed the start line, where both agree), else ``distRaced``: TORCS's
+  car starts on the grid behind the line, where ``distFromStart`` is about the loop's length and
+  ``distRaced`` slightly negative. The course ends at ``s >= course length``, whatever track
+  the server runs (on a TORCS track that is not the course's export ``s`` is still the distance
+  raced from the line, so a first step no longer reads as the course's end).
 * ``info["lat_acc_g"]``, the physical a_y = dvy/dt + vx r, needs the yaw rate, which SCR does
   not send: it is estimated as dvy/dt + vx (d heading_track / dt - d angle / dt), the track's
-  heading taken at ``distFromStart`` on the configured track (``EnvConfig.track``); with
+  heading taken at ``s`` on the configured track (``EnvConfig.track``; a TORCS track
+  exported from it by ``comfort_irl.torcs`` has the same geometry from the start line on); with
   ``track=None`` (an unknown TORCS track) it is NaN. ``lat_acc_proxy_g`` (Delta speedY / Delta
-  t) is exact. ``x`` and ``y`` are not in the protocol, so not in ``info``.
+  t) is exact.  ``x`` and ``y`` are not in the protocol, so not in ``info``.
+* Delta t is the server's clock, the change of ``curLapTime`` between the two states (TORCS
+  calls its robots when at least 0.02 s of its 0.002 s steps have passed, which in float
+  arithmetic gives 0.020 and 0.022 s alternately); where that change is not usable (a new lap
+  resets the clock) it is ``control_dt`` times the control steps the transition spans.
 * TORCS timing: when our reply is late (the server waits ``reply_timeout`` for it, TORCS 10 ms)
   the server steps on with the last controls; the env then reads past the queued states, uses
   the newest, computes the lateral accelerations over the steps it spans, and reports how many
   it skipped in ``info["scr_skipped_states"]``. Serve with a long reply timeout for training.
-* ``success``: the configured track's end reached (distFromStart >= its length), or, with
-  ``track=None``, the server's ``***shutdown***`` at the end of the race. When distFromStart
+* ``success``: the configured course's end reached (``s >= its length``), or, with
+  ``track=None``, the server's ``***shutdown***`` at the end of the race. When ``s``
   is within its printed precision of the end, the env waits up to ``finish_wait_s`` for the
   ``***shutdown***`` our server sends right after the final state, and decides by it.
+* The built-in "behind the start" end (distRaced < 0) counts from the episode's first state
+  when that lies behind the line (TORCS's grid), so the start itself is not an end.
+* Off the road TORCS's robot and our server send every range finder as -1; the episode then
+  ends as in the built-in env (|trackPos| > 1: failed).
 
 Every wait is bounded: no answer to the identification within ``connect_timeout_s`` raises
 :class:`~comfort_irl.scr.connection.SCRConnectionError` naming host:port; no state within
@@ -51,6 +67,7 @@ from ..sim.env import EnvConfig, observation_space
 # the built-in env's rewards and episode-end rule itself, so both faces cannot drift apart
 from ..sim.episode import FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, REWARD_KINDS, end_reward, episode_end, kai_reward, tutorial_reward
 from ..sim.layout import KMH
+from ..sim.track import RUNOFF_M
 from ..sim.observation import IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_SPEED_Y, IDX_TRACK_POS
 from ..sim.vehicle import GRAVITY
 from . import codec
@@ -66,6 +83,13 @@ __all__ = [
     "make_scr_vector_env",
 ]
 
+
+
+def _step_dt(t0: float, t1: float, nominal: float) -> float:
+    """The time between two states: the server's clock (curLapTime) when it advanced by a
+    plausible amount (more than 0, at most twice the nominal span), else ``nominal``."""
+    dt = t1 - t0
+    return dt if 0.0 < dt <= 2.0 * nominal else nominal
 
 
 def is_scr_uri(simulator: str | None) -> bool:
@@ -123,6 +147,14 @@ class SCRClientEnv(gym.Env):
     def address(self) -> str:
         return self._conn.where
 
+    def _course_s(self, state: CarState) -> float:
+        """The car's arc length on the course (module docstring): distFromStart on the course
+        and its run-off, else distRaced (TORCS's grid behind the line)."""
+        d = float(state.distFromStart)
+        if self.track is not None and 0.0 <= d <= self.track.length_m + RUNOFF_M:
+            return d
+        return float(state.distRaced)
+
     def _heading(self, s: float) -> float:
         return float(self.track.pose_at(np.array([s]))[2][0]) if self.track is not None else math.nan
 
@@ -134,7 +166,10 @@ class SCRClientEnv(gym.Env):
         self._ended = False
         self._steps = 0
         self._set(state)
-        self._prev_heading = self._heading(state.distFromStart)
+        self._prev_heading = self._heading(self._course_s(state))
+        # the "behind the start" rule counts from where the episode started: the grid, which
+        # on TORCS lies behind the line (distRaced < 0 there)
+        self._d0 = min(0.0, float(state.distRaced))
         info = {"distRaced": state.distRaced, "lat_acc_g": 0.0, "lat_acc_proxy_g": 0.0, "success": False,
                 "time": state.curLapTime}
         return self._obs.copy(), info
@@ -143,7 +178,8 @@ class SCRClientEnv(gym.Env):
         self._state = state
         self._obs = state.observation()
 
-    _prev_heading = math.nan  # track heading at the last state's distFromStart [rad]
+    _prev_heading = math.nan  # track heading at the last state's course coordinate [rad]
+    _d0 = 0.0  # distRaced at the episode's start when negative (TORCS's grid), else 0 [m]
 
     def step(self, action: Any):
         if self._ended or self._obs is None:
@@ -167,11 +203,12 @@ class SCRClientEnv(gym.Env):
         # TORCS timing: a late reply lets the server step on with the old controls; the states
         # read past since the last one tell how many control steps this transition spans
         skipped = self._conn.last_skipped
-        dt = cfg.control_dt * (1 + skipped)
+        dt = _step_dt(float(s0.curLapTime), float(state.curLapTime), cfg.control_dt * (1 + skipped))
 
         proxy_g = (float(obs[IDX_SPEED_Y]) - float(o0[IDX_SPEED_Y])) / KMH / dt / GRAVITY
         if self.track is not None:
-            heading = self._heading(state.distFromStart)
+            s_course = self._course_s(state)
+            heading = self._heading(s_course)
             d_track = heading - self._prev_heading
             self._prev_heading = heading
             d_angle = math.remainder(float(obs[IDX_ANGLE]) - float(o0[IDX_ANGLE]), 2 * math.pi)
@@ -179,21 +216,21 @@ class SCRClientEnv(gym.Env):
             vx = 0.5 * (float(obs[IDX_SPEED_X]) + float(o0[IDX_SPEED_X])) / KMH
             lat_g = proxy_g + vx * yaw_rate / GRAVITY
             length = self.track.length_m
-            if event is None and abs(state.distFromStart - length) <= 10.0 ** (math.floor(math.log10(length)) - 5):
+            if event is None and abs(s_course - length) <= 10.0 ** (math.floor(math.log10(length)) - 5):
                 # within the printed precision of the course end: our server says it with the
                 # ***shutdown*** it sends right after the final state (TORCS: the race end)
                 event = self._conn.peek_event(self.finish_wait_s)
                 server_ended = event is not None
                 finished = event == "shutdown"
             else:
-                finished = state.distFromStart >= length
+                finished = s_course >= length
         else:
             lat_g = math.nan
             finished = event == "shutdown"
 
         angle = float(obs[IDX_ANGLE])
         progress = float(obs[IDX_SPEED_X]) * math.cos(angle)
-        failed, success = episode_end(float(obs[IDX_TRACK_POS]), 1.0, angle, float(state.distRaced), self._steps,
+        failed, success = episode_end(float(obs[IDX_TRACK_POS]), 1.0, angle, float(state.distRaced) - self._d0, self._steps,
                                       progress, int(cfg.no_progress_steps), float(cfg.no_progress_kmh), bool(finished))
         failed, success = bool(failed), bool(success)
         if cfg.reward == "kai":
