@@ -2,7 +2,13 @@
 
 :func:`race_xml` writes a one-race file (TORCS 1.3.7's results-only mode, ``-r race.xml``):
 N cars of the ``comfort_scr`` robot (car i on port BASE + i), one lap of the chosen track, one
-grid row, the first car ``grid_distance_m`` behind the start line.
+grid row, the first car ``grid_distance_m`` behind the start line (standing; TORCS's
+"initial speed" only coasts through the 2 s pre-start, so it is left at 0).
+
+By default the robot gives a rolling start (``rolling_start_kmh``, 80 km/h as the built-in
+env's flying start): it drives the car itself from the grid, on the axis, up to that speed and
+hands it to the client at the start line (distRaced >= 0); the client's first state is there.
+``rolling_start_kmh = 0``: the client gets the car standing on the grid, distRaced < 0.
 
 :class:`TorcsServer` runs the race under a run directory: a per-race local dir (``-l``, where
 TORCS writes its config copies and results), stdout/stderr to ``torcs.log``, the process in its
@@ -87,7 +93,7 @@ class TorcsServer:
 
     def __init__(self, install: TorcsInstall, run_dir: str | Path, track: str, *, port: int = 3001, cars: int = 1,
                  category: str = CATEGORY, reply_timeout_ms: float = 10.0, connect_timeout_s: float = 600.0,
-                 grid_distance_m: float = 1.0, initial_speed_kmh: float = 0.0, laps: int = 1,
+                 grid_distance_m: float = 150.0, rolling_start_kmh: float = 80.0, laps: int = 1,
                  restart: bool = True) -> None:
         self.install = install
         self.run_dir = Path(run_dir)
@@ -98,14 +104,17 @@ class TorcsServer:
         self.reply_timeout_ms, self.connect_timeout_s = float(reply_timeout_ms), float(connect_timeout_s)
         self.restart = restart
         self.races = 0
+        self.exit_codes: list[int] = []
+        self.failed: str | None = None
+        self._launched = 0.0
         self._proc: subprocess.Popen | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.local = self.run_dir / "local"
         self.race_file = self.run_dir / "race.xml"
         self.log_path = self.run_dir / "torcs.log"
-        self._xml = race_xml(track, cars, category=category, laps=laps, grid_distance_m=grid_distance_m,
-                             initial_speed_kmh=initial_speed_kmh)
+        self.rolling_start_kmh = float(rolling_start_kmh)
+        self._xml = race_xml(track, cars, category=category, laps=laps, grid_distance_m=grid_distance_m)
 
     def _prepare(self) -> None:
         (self.local / "config").mkdir(parents=True, exist_ok=True)
@@ -118,6 +127,7 @@ class TorcsServer:
         env["COMFORT_SCR_PORT"] = str(self.port)
         env["COMFORT_SCR_TIMEOUT_MS"] = repr(self.reply_timeout_ms)
         env["COMFORT_SCR_CONNECT_TIMEOUT_S"] = repr(self.connect_timeout_s)
+        env["COMFORT_SCR_ROLLING_START_KMH"] = repr(self.rolling_start_kmh)
         env.pop("DISPLAY", None)
         return env
 
@@ -130,14 +140,24 @@ class TorcsServer:
             proc = subprocess.Popen(cmd, cwd=self.install.data, env=self._env(), stdout=log, stderr=subprocess.STDOUT,
                                     stdin=subprocess.DEVNULL, start_new_session=True)
         self.races += 1
+        self._launched = time.monotonic()
         return proc
 
     def _supervise(self) -> None:
         while not self._stop.is_set():
             proc = self._proc
             if proc is None or proc.poll() is not None:
-                if proc is not None and (not self.restart or self._stop.is_set()):
-                    return
+                if proc is not None:
+                    self.exit_codes.append(proc.returncode)
+                    with open(self.log_path, "a") as log:
+                        log.write(f"=== race {self.races} ended: exit status {proc.returncode}\n")
+                    if not self.restart or self._stop.is_set():
+                        return
+                    # a race that ends at once, again and again, is a broken setup, not a restart
+                    if len(self.exit_codes) >= 5 and time.monotonic() - self._launched < 1.0 and \
+                            all(c != 0 for c in self.exit_codes[-5:]):
+                        self.failed = f"TORCS exited with {self.exit_codes[-5:]} five times in a row; see {self.log_path}"
+                        return
                 self._proc = self._launch()
                 continue
             self._stop.wait(0.01)

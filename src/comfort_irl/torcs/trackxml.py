@@ -38,7 +38,7 @@ CATEGORY = "comfort"
 """TORCS track category (``tracks/comfort/NAME/NAME.xml``) of exported tracks."""
 RUNOFF_M = 300.0
 RETURN_RADIUS_M = 200.0
-LEAD_IN_M = 100.0
+LEAD_IN_M = 200.0
 SIDE_WIDTH_M = 30.0
 _MIN_HALF_CIRCLE_R = 30.0
 

@@ -9,13 +9,16 @@
 //   rbNewRace  bind the port, wait for "SCR...(init a1 .. a19)" (COMFORT_SCR_CONNECT_TIMEOUT_S,
 //              default 600 s), answer "***identified***".  An init without 19 numbers selects
 //              the fallback angles -90, -80, ..., 90.
-//   rbDrive    (from the race start on; the 2 s pre-start is held silently) send the state
-//              groups, wait COMFORT_SCR_TIMEOUT_MS (default 10 ms) for the controls; when none
+//   rbDrive    (from the race start on; the 2 s pre-start is held silently; with a rolling
+//              start, COMFORT_SCR_ROLLING_START_KMH > 0, the robot itself drives the car from
+//              the grid on the axis up to that speed and hands it over at the start line,
+//              distRaced >= 0, as the built-in env starts an episode) send the state groups, wait COMFORT_SCR_TIMEOUT_MS (default 10 ms) for the controls; when none
 //              come, the last controls are applied again.  "(meta 1)" answers "***restart***"
 //              and ends the race for every car (vanilla TORCS has no in-race restart: the
 //              launcher, comfort-irl torcs serve, starts the race again); a client may then
 //              identify again.
-//   rbEndRace  send "***shutdown***".
+//   rbShutdown (TORCS 1.3.7 calls it at the race end; it never calls rbEndRace) send
+//              "***shutdown***" unless a restart was asked, print the car's counts, close.
 // Sensors are in SCR's units and signs (see comfort_irl.sim.observation): angle = track axis
 // - car heading, trackPos = toMiddle / (width/2), range finders at heading - a (positive angles
 // look right), computed from TORCS's own track data (robottools' localisation), -1 when the car
@@ -62,11 +65,11 @@ struct Bot {
     int gear, focus;
     long steps, timeouts, dropped;
     bool restartAsked;
+    bool handedOver;  // the client drives (after the rolling start, if any)
 };
 
 static Bot bots[NBOTS];
 static tTrack *curTrack = NULL;
-static char names[NBOTS][32];
 
 static double envNum(const char *name, double def) {
     const char *v = getenv(name);
@@ -289,6 +292,23 @@ static std::string stateMessage(Bot &b, tCarElt *car, tSituation *s) {
 
 // ----------------------------------------------------------------------------- robot interface
 
+// The rolling start: on the axis, aligned, up to `target` [m/s] by the start line.
+static void rollingStart(tCarElt *car, double target) {
+    double angle = RtTrackSideTgAngleL(&car->_trkPos) - car->_yaw;
+    NORM_PI_PI(angle);
+    double steer = (angle - 0.3 * car->_trkPos.toMiddle / (0.5 * car->_trkPos.seg->width)) / car->_steerLock;
+    car->_steerCmd = clip(steer, -1, 1);
+    double v = car->_speed_x;
+    car->_accelCmd = clip(2.0 * (target - v), 0, 1);
+    car->_brakeCmd = clip(0.5 * (v - target) - 0.5, 0, 1);
+    // shift by engine speed: up above 90 % of the rev limiter, down below 40 %
+    int gear = car->_gear < 1 ? 1 : car->_gear;
+    double w = car->_enginerpm, wmax = car->_enginerpmRedLine;
+    if (w > 0.9 * wmax && gear < 6) gear++;
+    else if (w < 0.4 * wmax && gear > 1) gear--;
+    car->_gearCmd = gear;
+}
+
 static void endRaceForAll(tSituation *s) {
     for (int k = 0; k < s->_ncars; k++) s->cars[k]->_state |= RM_CAR_STATE_FINISH;
 }
@@ -354,6 +374,14 @@ static void drive(int index, tCarElt *car, tSituation *s) {
         car->_gearCmd = 0;
         return;
     }
+    if (!b.handedOver) {
+        double target = envNum("COMFORT_SCR_ROLLING_START_KMH", 0.0) / 3.6;
+        if (target > 0.0 && car->_distRaced < 0.0) {
+            rollingStart(car, target);
+            return;
+        }
+        b.handedOver = true;
+    }
     sendText(b, stateMessage(b, car, s));
     b.steps++;
     double timeout = envNum("COMFORT_SCR_TIMEOUT_MS", 10.0) * 1e-3;
@@ -395,17 +423,17 @@ static void drive(int index, tCarElt *car, tSituation *s) {
     car->_gearCmd = b.gear;
 }
 
-static void endRace(int index, tCarElt *car, tSituation *s) {
-    Bot &b = bots[index];
-    if (!b.restartAsked) sendText(b, "***shutdown***");
-    printf("%s %d: race over after %ld control steps, %ld without a reply in time, %ld datagrams dropped\n",
-           MODNAME, index, b.steps, b.timeouts, b.dropped);
-    fflush(stdout);
-}
+static void endRace(int index, tCarElt *car, tSituation *s) {}
 
 static void shutdownBot(int index) {
     Bot &b = bots[index];
-    if (b.sock >= 0) close(b.sock);
+    if (b.sock >= 0) {
+        if (!b.restartAsked) sendText(b, "***shutdown***");
+        printf("%s %d: race over after %ld control steps, %ld without a reply in time, %ld datagrams dropped\n",
+               MODNAME, index, b.steps, b.timeouts, b.dropped);
+        fflush(stdout);
+        close(b.sock);
+    }
     b.sock = -1;
     b.identified = false;
 }
@@ -427,9 +455,10 @@ static int initFuncPt(int index, void *pt) {
 extern "C" int comfort_scr(tModInfo *modInfo) {
     memset(modInfo, 0, NBOTS * sizeof(tModInfo));
     for (int i = 0; i < NBOTS; i++) {
-        snprintf(names[i], sizeof(names[i]), "comfort_scr %d", i);
-        modInfo[i].name = names[i];
-        modInfo[i].desc = names[i];
+        char name[32];
+        snprintf(name, sizeof(name), "comfort_scr %d", i);
+        modInfo[i].name = strdup(name);  // TORCS frees them when it unloads the module
+        modInfo[i].desc = strdup(name);
         modInfo[i].fctInit = initFuncPt;
         modInfo[i].gfId = ROB_IDENT;
         modInfo[i].index = i;
