@@ -10,6 +10,7 @@
     comfort-irl drive --out DIR                                # the simulator with a built-in lane keeper
     comfort-irl serve --track zcourse --port 3001              # the simulator as an SCR server
     comfort-irl config --profile quick                         # print a resolved configuration
+    comfort-irl torcs build | export-track T | serve --track zcourse --port 3001   # real TORCS 1.3.7
 
 Every stage command takes ``--set section.key=value`` overrides and ``--simulator
 scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator.
@@ -170,6 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--client-timeout", type=_positive_float, default=None, help="seconds of silence after which a car is parked (default 5)")
     p.add_argument("--seed", type=_nonnegative_int, default=None, help="seed of the episode starts (car i uses seed + i)")
 
+    from ..torcs.commands import add_parser as add_torcs_parser
+
+    add_torcs_parser(sub, _port, _track)
+
     p = sub.add_parser("config", help="print the resolved configuration of a profile (JSON) or the field reference")
     _add_config_args(p, needs_profile=True)
     p.add_argument("--describe", action="store_true", help="list every field with its default and help text")
@@ -271,6 +276,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 kwargs["env_config"] = EnvConfig(track=args.track, target_speed_kmh=args.target_speed)
             serve(**kwargs)
             return 0
+        if args.command == "torcs":
+            from ..torcs.commands import run as run_torcs
+
+            return run_torcs(args)
         if args.command == "config":
             from ..config import describe, to_dict
             from .config import PipelineConfig

@@ -14,7 +14,8 @@ keys. What differs is where the numbers come from:
   continues its ``np_random``. TORCS ignores the group (its starts do not depend on a seed).
 * Between episodes the env asks for a restart, ``(meta 1)``, waits (bounded) for
   ``***restart***`` and identifies again; after ``***shutdown***`` (the race is over) it just
-  identifies again, retrying until ``connect_timeout_s`` so that a supervisor may restart TORCS.
+  identifies again, retrying (every ``retry_s``, 0.1 s) until ``connect_timeout_s`` so that a
+  supervisor may restart TORCS (``comfort-irl torcs serve`` starts a new race after each end).
 * The course coordinate ``s`` is ``distFromStart`` where that lies on the course or its
   run-off (``[0, length + RUNOFF_M]``: always on our server, and on a TORCS export of the
   course once the car has crossed the start line, where both agree), else ``distRaced``: TORCS's
@@ -114,7 +115,7 @@ class SCRClientEnv(gym.Env):
     def __init__(self, host: str = "127.0.0.1", port: int = codec.DEFAULT_PORT, cfg: EnvConfig | None = None, *,
                  track: str | None | bool = True, controller: ControllerParams | None = None,
                  client_id: str = codec.CLIENT_ID, connect_timeout_s: float = 10.0, step_timeout_s: float = 10.0,
-                 restart_timeout_s: float = 5.0, finish_wait_s: float = 0.02) -> None:
+                 restart_timeout_s: float = 5.0, finish_wait_s: float = 0.02, retry_s: float = 0.1) -> None:
         self.cfg = cfg or EnvConfig()
         self.controller = controller or ControllerParams()
         self.observation_space = observation_space()
@@ -130,7 +131,8 @@ class SCRClientEnv(gym.Env):
         self.restart_timeout_s = float(restart_timeout_s)
         self.finish_wait_s = float(finish_wait_s)
         self._conn = SCRConnection(host, port, angles_deg=self.cfg.track_angles_deg, client_id=client_id,
-                                   connect_timeout_s=connect_timeout_s, step_timeout_s=step_timeout_s)
+                                   connect_timeout_s=connect_timeout_s, step_timeout_s=step_timeout_s,
+                                   retry_s=retry_s)
         # compile / load the controller and reward now: a slow first step would let a server
         # with TORCS timing (10 ms) run on without us
         dummy = np.zeros(self.observation_space.shape, np.float32)

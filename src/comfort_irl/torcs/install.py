@@ -44,7 +44,7 @@ SYSTEM_BIN = SYSTEM_LIB / "torcs-bin"
 CAR = "car1-trb1"  # the SCR championship's car; comfort_irl.sim.vehicle models it
 
 
-class TorcsError(RuntimeError):
+class TorcsError(ValueError):
     """TORCS, its sources or the robot are missing or failed; the message says what to do."""
 
 
