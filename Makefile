@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # tests/scr/conftest.py reads it from there and pins it by SHA-256.
 GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
-.PHONY: setup quick test test-slow bench clean
+.PHONY: setup quick test test-slow test-torcs bench clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -32,6 +32,11 @@ test: $(STAMP) $(GYM_TORCS_WHEEL)
 
 test-slow: $(STAMP) $(GYM_TORCS_WHEEL)
 	$(BIN)/python -m pytest -q -m slow
+
+## Real TORCS 1.3.7 (Debian's torcs, apt): builds our robot, exports zcourse, drives it (tests/torcs);
+## says SKIPPED and succeeds where apt, torcs or its source package cannot be had.
+test-torcs: $(STAMP)
+	BIN=$(BIN) .ci/torcs.sh
 
 ## The speed and reproduction benchmarks (the research scripts controls_grid, reward_extrapolation and
 ## last_steer need a run directory: see docs/decisions.md).
