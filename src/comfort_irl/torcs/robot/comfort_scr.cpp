@@ -64,6 +64,7 @@ struct Bot {
     float accel, brake, steer, clutch;
     int gear, focus;
     long steps, timeouts, dropped;
+    double sensorS, waitS;  // time spent computing states and waiting for replies [s]
     bool restartAsked;
     bool handedOver;  // the client drives (after the rolling start, if any)
 };
@@ -382,8 +383,11 @@ static void drive(int index, tCarElt *car, tSituation *s) {
         }
         b.handedOver = true;
     }
+    double t0 = nowS();
     sendText(b, stateMessage(b, car, s));
     b.steps++;
+    double t1 = nowS();
+    b.sensorS += t1 - t0;
     double timeout = envNum("COMFORT_SCR_TIMEOUT_MS", 10.0) * 1e-3;
     double deadline = nowS() + timeout;
     char buf[MSGLEN + 1];
@@ -416,6 +420,7 @@ static void drive(int index, tCarElt *car, tSituation *s) {
         b.dropped++;
     }
     if (!got) b.timeouts++;
+    b.waitS += nowS() - t1;
     car->_accelCmd = b.accel;
     car->_brakeCmd = b.brake;
     car->_steerCmd = b.steer;
@@ -429,8 +434,9 @@ static void shutdownBot(int index) {
     Bot &b = bots[index];
     if (b.sock >= 0) {
         if (!b.restartAsked) sendText(b, "***shutdown***");
-        printf("%s %d: race over after %ld control steps, %ld without a reply in time, %ld datagrams dropped\n",
-               MODNAME, index, b.steps, b.timeouts, b.dropped);
+        printf("%s %d: race over after %ld control steps, %ld without a reply in time, %ld datagrams dropped; "
+               "%.1f us per state, %.1f us waiting per reply\n", MODNAME, index, b.steps, b.timeouts, b.dropped,
+               b.steps ? 1e6 * b.sensorS / b.steps : 0.0, b.steps ? 1e6 * b.waitS / b.steps : 0.0);
         fflush(stdout);
         close(b.sock);
     }
