@@ -5,7 +5,8 @@
     comfort-irl torcs serve --track zcourse --port 3001 [--cars N] [--out RUN]
 
 ``serve`` exports the track, writes RUN/race.xml and runs ``torcs-bin -r`` (no display) with
-everything it prints or writes under RUN (torcs.log, local/), starting a new race after each
+everything it prints or writes under RUN (torcs.log, local/; with N > 1 cars one single-car
+race per car under RUN/carI/, or ``--one-race`` for all cars on one road), starting a new race after each
 race end (a client's ``(meta 1)``, or the end of the lap); it returns when interrupted
 (Ctrl-C, SIGTERM) or after ``--duration`` seconds, and then no TORCS process is left.
 """
@@ -46,6 +47,9 @@ def add_parser(sub: argparse._SubParsersAction, port_type, track_type) -> None:
                    help="how long the robot waits for a client's controls before reusing the last ones (default 10, as scr_server)")
     s.add_argument("--rolling-start", type=float, default=80.0,
                    help="speed [km/h] the robot brings the car to by the start line before handing over (0: standing start on the grid)")
+    s.add_argument("--one-race", action="store_true",
+                   help="all cars in one race (they share the road, and a restart ends every car's episode); default: "
+                        "one single-car race per car, as the pipeline's vector env needs")
     s.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until interrupted)")
 
 
@@ -64,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
                           "segments": [s.name for s in layout.segments]}, indent=2))
         return 0
     if args.torcs_command == "serve":
-        from .race import TorcsServer
+        from .race import TorcsServer, TorcsServerGroup
 
         if not 1 <= args.cars <= 10:
             raise ValueError(f"argument --cars: expected 1..10 (the robot has 10 instances), got {args.cars}")
@@ -72,8 +76,9 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"argument --port/--cars: port + cars - 1 must be <= 65535, got {args.port} + {args.cars}")
         inst = load_install(args.dir)
         _, layout = export_track(args.track, inst.data)
-        srv = TorcsServer(inst, Path(args.out), layout.name, port=args.port, cars=args.cars,
-                          reply_timeout_ms=args.reply_timeout_ms, rolling_start_kmh=args.rolling_start)
+        kind = TorcsServer if args.one_race or args.cars == 1 else TorcsServerGroup
+        srv = kind(inst, Path(args.out), layout.name, port=args.port, cars=args.cars,
+                   reply_timeout_ms=args.reply_timeout_ms, rolling_start_kmh=args.rolling_start)
 
         def _term(signum, frame):  # SIGTERM ends the command as Ctrl-C does
             raise KeyboardInterrupt

@@ -33,7 +33,7 @@ from ..io import atomic_write_text
 from .install import MAX_CARS, ROBOT, SYSTEM_DATA, SYSTEM_LIB, TorcsError, TorcsInstall
 from .trackxml import CATEGORY
 
-__all__ = ["race_xml", "TorcsServer"]
+__all__ = ["race_xml", "TorcsServer", "TorcsServerGroup"]
 
 
 def race_xml(track: str, cars: int = 1, *, category: str = CATEGORY, laps: int = 1, grid_distance_m: float = 1.0,
@@ -204,3 +204,52 @@ def _kill_group(proc: subprocess.Popen) -> None:
     except ProcessLookupError:
         pass
     proc.wait()
+
+
+class TorcsServerGroup:
+    """``cars`` single-car races, one ``torcs-bin`` each, car i on ``port + i`` (RUN/car{i}/).
+
+    What the pipeline's vector env needs: its clients reset one after the other, each waiting
+    for its first state, which one race of several cars cannot give (the race only moves on when
+    every identified car has answered, and a car's rolling start takes hundreds of steps); and
+    a restart of one car must not end the others' episodes. Separate races also keep the cars
+    from colliding. Same interface as :class:`TorcsServer`.
+    """
+
+    def __init__(self, install: TorcsInstall, run_dir: str | Path, track: str, *, port: int = 3001, cars: int = 1,
+                 **kwargs: object) -> None:
+        if not 1 <= cars <= MAX_CARS:
+            raise ValueError(f"cars must be in 1..{MAX_CARS}, got {cars}")
+        self.servers = [TorcsServer(install, Path(run_dir) / f"car{i}", track, port=port + i, cars=1, **kwargs)
+                        for i in range(cars)]
+
+    def start(self) -> "TorcsServerGroup":
+        try:
+            for s in self.servers:
+                s.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def stop(self) -> None:
+        for s in self.servers:
+            s.stop()
+
+    @property
+    def races(self) -> int:
+        return sum(s.races for s in self.servers)
+
+    @property
+    def exit_codes(self) -> list[int]:
+        return [c for s in self.servers for c in s.exit_codes]
+
+    @property
+    def failed(self) -> str | None:
+        return next((s.failed for s in self.servers if s.failed), None)
+
+    def __enter__(self) -> "TorcsServerGroup":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

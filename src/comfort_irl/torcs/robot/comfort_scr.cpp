@@ -6,14 +6,17 @@
 //
 // Car i of this module (robot index i, 0..9) listens on 127.0.0.1:(BASE + i), BASE from the
 // environment variable COMFORT_SCR_PORT (default 3001).  Per race:
-//   rbNewRace  bind the port, wait for "SCR...(init a1 .. a19)" (COMFORT_SCR_CONNECT_TIMEOUT_S,
-//              default 600 s), answer "***identified***".  An init without 19 numbers selects
-//              the fallback angles -90, -80, ..., 90.
-//   rbDrive    (from the race start on; the 2 s pre-start is held silently; with a rolling
+//   rbNewRace  bind the port.
+//   rbDrive    until identified: look 1 ms for "SCR...(init a1 .. a19)", hold the car, and
+//              answer "***identified***" when one comes (an init without 19 numbers selects the
+//              fallback angles -90, -80, ..., 90); after COMFORT_SCR_CONNECT_TIMEOUT_S (600 s)
+//              without one, end the race.  So several cars of one race identify in any order.
+//   then       (from the race start on; the 2 s pre-start is held silently; with a rolling
 //              start, COMFORT_SCR_ROLLING_START_KMH > 0, the robot itself drives the car from
 //              the grid on the axis up to that speed and hands it over at the start line,
-//              distRaced >= 0, as the built-in env starts an episode) send the state groups, wait COMFORT_SCR_TIMEOUT_MS (default 10 ms) for the controls; when none
-//              come, the last controls are applied again.  "(meta 1)" answers "***restart***"
+//              distRaced >= 0, as the built-in env starts an episode) send the state
+//              groups, wait COMFORT_SCR_TIMEOUT_MS (default 10 ms) for the controls; when
+//              none come, the last controls are applied again.  "(meta 1)" answers "***restart***"
 //              and ends the race for every car (vanilla TORCS has no in-race restart: the
 //              launcher, comfort-irl torcs serve, starts the race again); a client may then
 //              identify again.
@@ -65,6 +68,7 @@ struct Bot {
     int gear, focus;
     long steps, timeouts, dropped;
     double sensorS, waitS;  // time spent computing states and waiting for replies [s]
+    double connectDeadline;  // when an unidentified car gives up and ends the race [s]
     bool restartAsked;
     bool handedOver;  // the client drives (after the rolling start, if any)
 };
@@ -339,36 +343,38 @@ static void newRace(int index, tCarElt *car, tSituation *s) {
         fflush(stderr);
         exit(1);
     }
-    double limit = envNum("COMFORT_SCR_CONNECT_TIMEOUT_S", 600.0);
-    double deadline = nowS() + limit;
+    b.connectDeadline = nowS() + envNum("COMFORT_SCR_CONNECT_TIMEOUT_S", 600.0);
     printf("%s %d: waiting for an SCR client on 127.0.0.1:%d\n", MODNAME, index, b.port);
     fflush(stdout);
+}
+
+// Not identified yet: look for an init for 1 ms (so the race, which runs as fast as it can,
+// waits for the clients without stopping the other cars); true once identified.
+static bool tryIdentify(int index, Bot &b, tSituation *s) {
     char buf[MSGLEN + 1];
     struct sockaddr_in from;
-    while (!b.identified) {
-        double left = deadline - nowS();
-        if (left <= 0) {
-            printf("%s %d: no client within %g s; ending the race\n", MODNAME, index, limit);
-            fflush(stdout);
-            endRaceForAll(s);
-            return;
-        }
-        if (recvOne(b, buf, left < 1.0 ? left : 1.0, &from) < 0) continue;
-        if (parseInit(b, buf)) {
-            b.client = from;
-            b.identified = true;
-            sendText(b, "***identified***");
-        }
+    if (recvOne(b, buf, 0.001, &from) >= 0 && parseInit(b, buf)) {
+        b.client = from;
+        b.identified = true;
+        sendText(b, "***identified***");
+        printf("%s %d: identified\n", MODNAME, index);
+        fflush(stdout);
+        return true;
     }
-    printf("%s %d: identified\n", MODNAME, index);
-    fflush(stdout);
+    if (nowS() > b.connectDeadline) {
+        printf("%s %d: no client within COMFORT_SCR_CONNECT_TIMEOUT_S; ending the race\n", MODNAME, index);
+        fflush(stdout);
+        b.restartAsked = true;  // nobody to tell
+        endRaceForAll(s);
+    }
+    return false;
 }
 
 static void drive(int index, tCarElt *car, tSituation *s) {
     Bot &b = bots[index];
     memset(&car->ctrl, 0, sizeof(tCarCtrl));
-    if (b.sock < 0 || !b.identified || b.restartAsked) {
-        car->_brakeCmd = 1.0f;
+    if (b.sock < 0 || b.restartAsked || (!b.identified && !tryIdentify(index, b, s))) {
+        car->_brakeCmd = 1.0f;  // held on the grid until its client is there
         return;
     }
     if (s->_raceState & RM_RACE_PRESTART) {  // hold the car until the start; the client waits
