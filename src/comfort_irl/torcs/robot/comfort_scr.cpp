@@ -306,11 +306,15 @@ static void rollingStart(tCarElt *car, double target) {
     double v = car->_speed_x;
     car->_accelCmd = clip(2.0 * (target - v), 0, 1);
     car->_brakeCmd = clip(0.5 * (v - target) - 0.5, 0, 1);
-    // shift by engine speed: up above 90 % of the rev limiter, down below 40 %
-    int gear = car->_gear < 1 ? 1 : car->_gear;
-    double w = car->_enginerpm, wmax = car->_enginerpmRedLine;
-    if (w > 0.9 * wmax && gear < 6) gear++;
-    else if (w < 0.4 * wmax && gear > 1) gear--;
+    // the lowest gear that keeps the engine at or below 7000 1/min at this speed, from the
+    // car's ratios (wheel spin at the launch would fool an engine-speed rule): the gear
+    // comfort_irl's env starts in (sim.physics.gear_for_speed), so the client takes over in it
+    double r = car->_wheelRadius(REAR_LFT);
+    int gear = 6;
+    for (int g = 1; g <= 6; g++) {
+        double rpm = v / r * car->_gearRatio[g + car->_gearOffset] * 30.0 / M_PI;
+        if (rpm <= 7000.0) { gear = g; break; }
+    }
     car->_gearCmd = gear;
 }
 
