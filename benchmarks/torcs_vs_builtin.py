@@ -46,6 +46,18 @@ def lateral_rms(a, b, half_width: float) -> float:
     return float(np.sqrt(np.mean((np.interp(grid, da, ya) - np.interp(grid, db, yb)) ** 2)))
 
 
+class _ZShifted:
+    """A policy that reads z - shift (diagnostic only, see --policy-z-shift)."""
+
+    def __init__(self, policy, shift: float) -> None:
+        self.policy, self.shift = policy, shift
+
+    def __call__(self, obs):
+        o = np.array(obs, dtype=np.float32, copy=True)
+        o[..., 30] -= self.shift
+        return self.policy(o)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", required=True, help="run directory with experts/expert_XX.safetensors")
@@ -54,6 +66,9 @@ def main() -> None:
     ap.add_argument("--torcs-src", default=None)
     ap.add_argument("--experts", type=int, default=10)
     ap.add_argument("--port", type=int, default=3601)
+    ap.add_argument("--policy-z-shift", type=float, default=0.0,
+                    help="diagnostic: subtract this from TORCS's z before the policy reads it (the trajectories keep "
+                         "TORCS's z); tests whether the z difference between the simulators explains a failure")
     ap.add_argument("--seed", type=int, default=0, help="rollout seed of expert k: seed + k (both simulators)")
     args = ap.parse_args()
 
@@ -90,10 +105,11 @@ def main() -> None:
                          reply_timeout_ms=1000.0, connect_timeout_s=60.0):
             for k, stem in enumerate(stems):
                 policy = Policy.load(stem)
+                torcs_policy = policy if not args.policy_z_shift else _ZShifted(policy, args.policy_z_shift)
                 for cls, w in NOISE.items():
                     seed = args.seed + k
                     tb = rollout_course(policy, env_cfg, seed=seed, steer_noise=w)[0]
-                    tt = rollout_course(policy, torcs_cfg, seed=seed, steer_noise=w)[0]
+                    tt = rollout_course(torcs_policy, torcs_cfg, seed=seed, steer_noise=w)[0]
                     pairs[(stem.name, cls)] = (tb, tt)
                     rows.append({"expert": stem.name, "class": cls, "noise": w, "seed": seed,
                                  "builtin": metrics(tb, half), "torcs": metrics(tt, half),
@@ -115,6 +131,7 @@ def main() -> None:
             "median_rms_lateral_diff_m": round(float(np.nanmedian([r["rms_lateral_diff_m"] for r in sel])), 4),
         }
     result = {"benchmark": "torcs_vs_builtin", "run": str(run), "track": env_cfg.track, "experts": len(stems),
+              "policy_z_shift_m": args.policy_z_shift,
               "summary": summary, "trajectories": rows}
     atomic_write_text(out / "torcs_vs_builtin.json", json.dumps(result, indent=2))
 
@@ -131,7 +148,8 @@ def main() -> None:
     axes[-1].set_xlabel("distRaced [m]")
     fig.suptitle(f"{name}, same noise seed: built-in vs TORCS on {env_cfg.track}")
     save_figure(fig, out / "torcs_vs_builtin.png")
-    print(json.dumps({k: result[k] for k in ("benchmark", "run", "track", "experts", "summary")}, indent=2))
+    print(json.dumps({k: result[k] for k in ("benchmark", "run", "track", "experts", "policy_z_shift_m", "summary")},
+                     indent=2))
 
 
 if __name__ == "__main__":

@@ -70,7 +70,7 @@ class ExpertSearchConfig:
     measure: Literal["physical", "proxy"] = field(
         "physical", "lateral acceleration the threshold applies to: physical a_y or the Δ speedY/Δt proxy")
     eval_seed: int = field(0, "env seed of the deterministic comfort run")
-    workers: int = field(0, "parallel attempt processes (0: one per CPU core)")
+    workers: int = field(0, "parallel attempt processes (0: one per CPU core; 1 on an scr:// simulator)")
     start_method: Literal["spawn", "forkserver"] = field("spawn", "multiprocessing start method")
     ddpg: DDPGConfig = field(factory=_default_ddpg, help="DDPG hyperparameters of every attempt")
     env: EnvConfig = field(factory=_default_env, help="the driving task (reward 'kai' by default)")
@@ -84,11 +84,16 @@ class ExpertSearchConfig:
             raise ConfigError(f"ExpertSearchConfig.threshold_g = {self.threshold_g}: expected > 0")
         if self.workers < 0:
             raise ConfigError(f"ExpertSearchConfig.workers = {self.workers}: expected >= 0 (0: one per core)")
+        if self.workers > 1 and self.env.simulator != "builtin":
+            raise ConfigError(f"ExpertSearchConfig.workers = {self.workers}: an SCR simulator ({self.env.simulator}) "
+                              "serves one attempt at a time; use 0 or 1")
         if self.first_seed < 0:
             raise ConfigError(f"ExpertSearchConfig.first_seed = {self.first_seed}: expected >= 0")
 
     @property
     def num_workers(self) -> int:
+        if self.env.simulator != "builtin":  # the server's ports hold one attempt's cars at a time
+            return 1
         if self.workers:
             return self.workers
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
