@@ -181,6 +181,22 @@ def _build_env(env: Any, num_envs: int, seed: int) -> tuple[gym.vector.VectorEnv
     return make_vector_env(env, num_envs=num_envs, seed=seed), env, True
 
 
+def _evaluation_spec(env_spec: Any, num_envs: int) -> Any:
+    """The env the evaluations drive: the training env's, except on an SCR server, where the
+    training cars hold ports PORT..PORT+num_envs-1 while an evaluation runs, so it drives the car
+    on PORT+num_envs (serve num_envs + 1 cars; a second client on a training car's port would
+    take that car over)."""
+    sim = getattr(env_spec, "simulator", "builtin")
+    if not (isinstance(sim, str) and sim.startswith("scr://")):
+        return env_spec
+    import dataclasses
+
+    from ..scr.connection import parse_simulator_uri
+
+    host, port = parse_simulator_uri(sim)
+    return dataclasses.replace(env_spec, simulator=f"scr://{host}:{port + num_envs}")
+
+
 def _default_evaluator(env_spec: Any, seed: int) -> Callable[["Policy"], dict[str, Any]] | None:
     """Deterministic course run + comfort test (0.3 g, physical) for sim envs."""
     if env_spec is None:
@@ -300,7 +316,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     else:
         normalizer = ObsNormalizer.identity(obs_dim)
     if evaluator is None:
-        evaluator = _default_evaluator(env_spec, seed)
+        evaluator = _default_evaluator(_evaluation_spec(env_spec, n), seed)
     reward_rec = _reward_record(reward, env_spec)
 
     if cfg.mirror_actor:
