@@ -191,10 +191,8 @@ def _evaluation_spec(env_spec: Any, num_envs: int) -> Any:
         return env_spec
     import dataclasses
 
-    from ..scr.connection import parse_simulator_uri
-
-    host, port = parse_simulator_uri(sim)
-    return dataclasses.replace(env_spec, simulator=f"scr://{host}:{port + num_envs}")
+    host, _, port = sim[len("scr://"):].rpartition(":")  # EnvConfig checked the form scr://HOST:PORT
+    return dataclasses.replace(env_spec, simulator=f"scr://{host}:{int(port) + num_envs}")
 
 
 def _default_evaluator(env_spec: Any, seed: int) -> Callable[["Policy"], dict[str, Any]] | None:
