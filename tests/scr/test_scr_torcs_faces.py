@@ -108,8 +108,8 @@ def test_off_track_sensors_and_race_restart():
 def test_ddpg_evaluations_use_the_car_after_the_training_cars():
     """A client on a training car's port would take that car over: on scr:// the trainer's
     evaluations drive the car on PORT + num_envs (serve num_envs + 1 cars)."""
-    from comfort_irl.agents.ddpg import _evaluation_spec
+    from comfort_irl.agents.ddpg import evaluation_env_config
 
     cfg = EnvConfig(simulator="scr://127.0.0.1:3001")
-    assert _evaluation_spec(cfg, 4).simulator == "scr://127.0.0.1:3005"
-    assert _evaluation_spec(EnvConfig(), 4) == EnvConfig()
+    assert evaluation_env_config(cfg, 4).simulator == "scr://127.0.0.1:3005"
+    assert evaluation_env_config(EnvConfig(), 4) == EnvConfig()

@@ -47,7 +47,7 @@ from .noise import ExplorationNoise
 from .policy import Policy
 from .replay import ReplayBuffer
 
-__all__ = ["DDPGConfig", "train_ddpg"]
+__all__ = ["DDPGConfig", "train_ddpg", "evaluation_env_config"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,7 +181,7 @@ def _build_env(env: Any, num_envs: int, seed: int) -> tuple[gym.vector.VectorEnv
     return make_vector_env(env, num_envs=num_envs, seed=seed), env, True
 
 
-def _evaluation_spec(env_spec: Any, num_envs: int) -> Any:
+def evaluation_env_config(env_spec: Any, num_envs: int) -> Any:
     """The env the evaluations drive: the training env's, except on an SCR server, where the
     training cars hold ports PORT..PORT+num_envs-1 while an evaluation runs, so it drives the car
     on PORT+num_envs (serve num_envs + 1 cars; a second client on a training car's port would
@@ -314,7 +314,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     else:
         normalizer = ObsNormalizer.identity(obs_dim)
     if evaluator is None:
-        evaluator = _default_evaluator(_evaluation_spec(env_spec, n), seed)
+        evaluator = _default_evaluator(evaluation_env_config(env_spec, n), seed)
     reward_rec = _reward_record(reward, env_spec)
 
     if cfg.mirror_actor:

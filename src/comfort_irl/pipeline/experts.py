@@ -125,8 +125,12 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
     if result_path.exists():
         return read_json(result_path)
 
+    from ..agents.ddpg import evaluation_env_config
+
+    eval_env = evaluation_env_config(config.env, config.ddpg.num_envs)  # scr://: not a training car's port
+
     def evaluator(policy: Policy) -> dict[str, Any]:
-        traj = rollout_course(policy, config.env, num_cars=1, seed=config.eval_seed)[0]
+        traj = rollout_course(policy, eval_env, num_cars=1, seed=config.eval_seed)[0]
         return comfort_test(traj, threshold_g=config.threshold_g, measure=config.measure).to_dict()
 
     def callback(event: dict[str, Any]) -> bool:

@@ -155,9 +155,13 @@ def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: i
     if ckpt is not None and ckpt.with_suffix(".json").exists():
         earlier = list(((read_json(ckpt.with_suffix(".json")).get("history") or {}).get("evals")) or [])
     snapshot = ckpt.with_name(ckpt.name + ".selected") if ckpt is not None else None
-    selector = _Selector(env, reward, seed, patience, snapshot, earlier)
+    from ..agents.ddpg import evaluation_env_config
+
+    ddpg_cfg = reward.ddpg_config(ddpg)
+    # on scr:// the evaluations drive the car after the training cars (not a training car's port)
+    selector = _Selector(evaluation_env_config(env, ddpg_cfg.num_envs), reward, seed, patience, snapshot, earlier)
     t0 = time.perf_counter()
-    policy, history = train_ddpg(env, reward.ddpg_config(ddpg), reward=reward.fn, seed=seed, checkpoint=ckpt,
+    policy, history = train_ddpg(env, ddpg_cfg, reward=reward.fn, seed=seed, checkpoint=ckpt,
                                  progress=progress, evaluator=selector, comfort_info=False)
     wall = time.perf_counter() - t0
     evals = history.evals
