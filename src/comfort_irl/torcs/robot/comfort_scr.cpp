@@ -7,7 +7,8 @@
 // Car i of this module (robot index i, 0..9) listens on 127.0.0.1:(BASE + i), BASE from the
 // environment variable COMFORT_SCR_PORT (default 3001).  Per race:
 //   rbNewRace  bind the port.
-//   rbDrive    until identified: look 1 ms for "SCR...(init a1 .. a19)", hold the car, and
+//   rbDrive    until identified: look for "SCR...(init a1 .. a19)" (1 s when the car is alone
+//              in the race, 1 ms with other cars), hold the car, and
 //              answer "***identified***" when one comes (an init without 19 numbers selects the
 //              fallback angles -90, -80, ..., 90); after COMFORT_SCR_CONNECT_TIMEOUT_S (600 s)
 //              without one, end the race.  So several cars of one race identify in any order.
@@ -352,12 +353,16 @@ static void newRace(int index, tCarElt *car, tSituation *s) {
     fflush(stdout);
 }
 
-// Not identified yet: look for an init for 1 ms (so the race, which runs as fast as it can,
-// waits for the clients without stopping the other cars); true once identified.
+// Not identified yet: look for an init (1 s alone in the race; 1 ms with other cars, so the
+// race, which runs as fast as it can, waits for the clients without stopping the other cars);
+// true once identified.
 static bool tryIdentify(int index, Bot &b, tSituation *s) {
     char buf[MSGLEN + 1];
     struct sockaddr_in from;
-    if (recvOne(b, buf, 0.001, &from) >= 0 && parseInit(b, buf)) {
+    // alone in the race: wait here (up to 1 s per call) so that no race time passes before the
+    // client is there (a car held for seconds on the grid drove its first lap differently)
+    double wait = s->_ncars == 1 ? 1.0 : 0.001;
+    if (recvOne(b, buf, wait, &from) >= 0 && parseInit(b, buf)) {
         b.client = from;
         b.identified = true;
         sendText(b, "***identified***");
@@ -408,7 +413,11 @@ static void drive(int index, tCarElt *car, tSituation *s) {
         if (left < 0) left = 0;
         int n = recvOne(b, buf, left, &from);
         if (n < 0) break;
-        if (strncmp(buf, "SCR", 3) == 0) {  // a client identifying again: answer, go on
+        if (strncmp(buf, "SCR", 3) == 0) {
+            if (from.sin_addr.s_addr == b.client.sin_addr.s_addr && from.sin_port == b.client.sin_port) {
+                continue;  // our client's identification retries, sent while the car rolled to the line
+            }
+            // another client identifying: it takes the car over from this state on
             parseInit(b, buf);
             b.client = from;
             sendText(b, "***identified***");
