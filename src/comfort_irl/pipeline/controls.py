@@ -28,7 +28,7 @@ from ..config import field, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
 from .rewards import NORMALISATIONS, PERMUTED_MODEL, REWARDS, scales_for_run, train_permuted_model
-from .shaped import SHAPED_DIR, ShapedConfig, cell_key, model_digest, run_cells
+from .shaped import SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells
 
 __all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "run_controls"]
 
@@ -116,7 +116,7 @@ def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedCo
                              "threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure, "progress": progress,
                              "key": cell_key(reward, scale, ddpg, env, s, shaped.stop_patience, shaped.comfort_threshold_g,
                                              shaped.measure, digest)})
-    done = run_cells(jobs, controls.workers, reuse=[run / SHAPED_DIR], **({"log": log} if log else {}))
+    done = run_cells(jobs, cell_workers(controls.workers, env_config), reuse=[run / SHAPED_DIR], **({"log": log} if log else {}))
     result = summarize_controls(jobs, done, scales, controls, shaped)
     write_json(out / "summary.json", result)
     return result

@@ -35,7 +35,7 @@ from ..config import config_hash, field, from_dict, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
 
-__all__ = ["ShapedConfig", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_key", "SHAPED_DIR"]
+__all__ = ["ShapedConfig", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_workers", "cell_key", "SHAPED_DIR"]
 
 SHAPED_DIR = "shaped"
 REWARD_MODEL_STEM = "irl/reward_model"
@@ -266,6 +266,12 @@ def _cell_record(path: Path, key: str) -> dict[str, Any] | None:
     return rec if rec.get("cell_key") == key else None
 
 
+def cell_workers(workers: int, env_config: EnvConfig) -> int:
+    """The cells' process count: ``workers``, except 1 on an scr:// simulator (the server's
+    ports hold one training run's cars at a time)."""
+    return 1 if env_config.simulator != "builtin" else workers
+
+
 def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = _print,
               reuse: Iterable[Path] = ()) -> dict[str, dict[str, Any]]:
     """Run every job whose ``OUT/TAG.json`` is missing or has another key (a finished cell is kept:
@@ -344,7 +350,7 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
     out = run / SHAPED_DIR
     out.mkdir(parents=True, exist_ok=True)
     jobs = shaped_jobs(run, config, env_config, progress)
-    done = run_cells(jobs, config.workers)
+    done = run_cells(jobs, cell_workers(config.workers, env_config))
     seeds = [done[j["tag"]] for j in jobs]
     d = config.ddpg
     stop = ("trains the whole step budget" if config.stop_patience < 0 else
