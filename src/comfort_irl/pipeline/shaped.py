@@ -35,7 +35,7 @@ from ..config import config_hash, field, from_dict, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
 
-__all__ = ["ShapedConfig", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_key", "SHAPED_DIR"]
+__all__ = ["ShapedConfig", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_workers", "cell_key", "SHAPED_DIR"]
 
 SHAPED_DIR = "shaped"
 REWARD_MODEL_STEM = "irl/reward_model"
@@ -155,9 +155,13 @@ def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: i
     if ckpt is not None and ckpt.with_suffix(".json").exists():
         earlier = list(((read_json(ckpt.with_suffix(".json")).get("history") or {}).get("evals")) or [])
     snapshot = ckpt.with_name(ckpt.name + ".selected") if ckpt is not None else None
-    selector = _Selector(env, reward, seed, patience, snapshot, earlier)
+    from ..agents.ddpg import evaluation_env_config
+
+    ddpg_cfg = reward.ddpg_config(ddpg)
+    # on scr:// the evaluations drive the car after the training cars (not a training car's port)
+    selector = _Selector(evaluation_env_config(env, ddpg_cfg.num_envs), reward, seed, patience, snapshot, earlier)
     t0 = time.perf_counter()
-    policy, history = train_ddpg(env, reward.ddpg_config(ddpg), reward=reward.fn, seed=seed, checkpoint=ckpt,
+    policy, history = train_ddpg(env, ddpg_cfg, reward=reward.fn, seed=seed, checkpoint=ckpt,
                                  progress=progress, evaluator=selector, comfort_info=False)
     wall = time.perf_counter() - t0
     evals = history.evals
@@ -277,6 +281,12 @@ def _with_measures(rec: dict[str, Any], job: dict[str, Any]) -> bool:
     return True
 
 
+def cell_workers(workers: int, env_config: EnvConfig) -> int:
+    """The cells' process count: ``workers``, except 1 on an scr:// simulator (the server's
+    ports hold one training run's cars at a time)."""
+    return 1 if env_config.simulator != "builtin" else workers
+
+
 def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = _print,
               reuse: Iterable[Path] = ()) -> dict[str, dict[str, Any]]:
     """Run every job whose ``OUT/TAG.json`` is missing or has another key (a finished cell is kept:
@@ -360,7 +370,7 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
     out = run / SHAPED_DIR
     out.mkdir(parents=True, exist_ok=True)
     jobs = shaped_jobs(run, config, env_config, progress)
-    done = run_cells(jobs, config.workers)
+    done = run_cells(jobs, cell_workers(config.workers, env_config))
     seeds = [done[j["tag"]] for j in jobs]
     d = config.ddpg
     stop = ("trains the whole step budget" if config.stop_patience < 0 else
