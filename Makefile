@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # tests/scr/conftest.py reads it from there and pins it by SHA-256.
 GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
-.PHONY: setup quick test test-slow test-ray bench clean peers-env test-peers
+.PHONY: setup quick test test-slow test-ray test-torcs bench clean peers-env test-peers
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -40,6 +40,11 @@ RAY_PORT ?= 6391
 test-ray: $(STAMP)
 	$(BIN)/pip install -q -e ".[ray]"
 	bash .ci/ray-cluster $(BIN) $(RAY_PORT)
+
+## Real TORCS 1.3.7 (Debian's torcs, apt): builds our robot, exports zcourse, drives it (tests/torcs);
+## says SKIPPED and succeeds where apt, torcs or its source package cannot be had.
+test-torcs: $(STAMP)
+	BIN=$(BIN) .ci/torcs.sh
 
 ## The speed and reproduction benchmarks (the research scripts controls_grid, reward_extrapolation and
 ## last_steer need a run directory: see docs/decisions.md).

@@ -47,7 +47,7 @@ from .noise import ExplorationNoise
 from .policy import Policy
 from .replay import ReplayBuffer
 
-__all__ = ["DDPGConfig", "train_ddpg"]
+__all__ = ["DDPGConfig", "train_ddpg", "evaluation_env_config"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,6 +181,20 @@ def _build_env(env: Any, num_envs: int, seed: int) -> tuple[gym.vector.VectorEnv
     return make_vector_env(env, num_envs=num_envs, seed=seed), env, True
 
 
+def evaluation_env_config(env_spec: Any, num_envs: int) -> Any:
+    """The env the evaluations drive: the training env's, except on an SCR server, where the
+    training cars hold ports PORT..PORT+num_envs-1 while an evaluation runs, so it drives the car
+    on PORT+num_envs (serve num_envs + 1 cars; a second client on a training car's port would
+    take that car over)."""
+    sim = getattr(env_spec, "simulator", "builtin")
+    if not (isinstance(sim, str) and sim.startswith("scr://")):
+        return env_spec
+    import dataclasses
+
+    host, _, port = sim[len("scr://"):].rpartition(":")  # EnvConfig checked the form scr://HOST:PORT
+    return dataclasses.replace(env_spec, simulator=f"scr://{host}:{int(port) + num_envs}")
+
+
 def _default_evaluator(env_spec: Any, seed: int) -> Callable[["Policy"], dict[str, Any]] | None:
     """Deterministic course run + comfort test (0.3 g, physical) for sim envs."""
     if env_spec is None:
@@ -300,7 +314,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     else:
         normalizer = ObsNormalizer.identity(obs_dim)
     if evaluator is None:
-        evaluator = _default_evaluator(env_spec, seed)
+        evaluator = _default_evaluator(evaluation_env_config(env_spec, n), seed)
     reward_rec = _reward_record(reward, env_spec)
 
     if cfg.mirror_actor:

@@ -13,6 +13,7 @@
     comfort-irl config --profile quick                         # print a resolved configuration
     comfort-irl tracks [--speed 80]                            # the courses, their floors v²/R_min
     comfort-irl tracks generate --seed 7 --out c.toml          # a seeded random course
+    comfort-irl torcs build | export-track T | serve --track zcourse --port 3001   # real TORCS 1.3.7
 
 Every stage command takes ``--set section.key=value`` overrides and ``--simulator
 scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator. The
@@ -215,6 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_nonnegative_int, default=None, help="seed of the episode starts (car i uses seed + i)")
 
     add_tracks_parser(sub, positive_float=_positive_float, nonnegative_int=_nonnegative_int, track=_track)
+    from ..torcs.commands import add_parser as add_torcs_parser
+
+    add_torcs_parser(sub, _port, _track)
 
     p = sub.add_parser("config", help="print the resolved configuration of a profile (JSON) or the field reference")
     _add_config_args(p, needs_profile=True)
@@ -364,6 +368,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == "tracks":
             return run_tracks(args, _error)
+        if args.command == "torcs":
+            from ..torcs.commands import run as run_torcs
+
+            return run_torcs(args)
         if args.command == "config":
             from ..config import describe, to_dict
             from .config import PipelineConfig

@@ -29,7 +29,7 @@ from ..config import field, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
 from .rewards import NORMALISATIONS, PERMUTED_MODEL, REWARDS, scales_for_run, train_permuted_model
-from .shaped import SHAPED_DIR, ShapedConfig, cell_key, model_digest, run_cells
+from .shaped import SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells
 
 __all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "controls_jobs", "run_controls"]
 
@@ -127,7 +127,9 @@ def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedCo
     """Train, select (no oracle) and judge every (reward, trainer, seed) cell; write the summary."""
     run = Path(run_dir)
     jobs, scales = controls_jobs(run, controls, shaped, env_config, irl_config, progress=progress)
-    done = run_cells(jobs, controls.workers, reuse=[run / SHAPED_DIR], executor=executor, **({"log": log} if log else {}))
+    # on scr:// one cell at a time, here (the server's ports hold one training run's cars)
+    done = run_cells(jobs, cell_workers(controls.workers, env_config), reuse=[run / SHAPED_DIR],
+                     executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
     result = summarize_controls(jobs, done, scales, controls, shaped)
     write_json(run / CONTROLS_DIR / "summary.json", result)
     return result

@@ -226,9 +226,11 @@ def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executo
     for j in jobs:
         j["stage"] = f"sweep {Path(j['run']).name}"
     from .controls import CONTROLS_DIR
-    from .shaped import SHAPED_DIR
+    from .shaped import SHAPED_DIR, cell_workers
 
-    run_cells(jobs, cfgs[points[0]["id"]].shaped.workers, log=log, executor=executor,
+    first = cfgs[points[0]["id"]]
+    builtin = all(c.env.simulator == "builtin" for c in cfgs.values())  # scr://: one cell at a time, here
+    run_cells(jobs, cell_workers(first.shaped.workers, first.env), log=log, executor=executor if builtin else None,
               reuse=[run / SHAPED_DIR, run / CONTROLS_DIR])
     for p in points:  # the stages after the cells: summaries, controls' reuse, the point's own report
         pdir = out / "points" / p["id"]

@@ -29,7 +29,8 @@ from ..sim.env import EnvConfig
 from ..sim.track import load_track
 from .controls import CONTROLS_DIR, trainer_config
 from .rewards import REWARDS, dataset_transitions, scales_for_run
-from .shaped import REWARD_MODEL_STEM, SHAPED_DIR, ShapedConfig, cell_key, model_digest, run_cells, summarize_cells
+from .shaped import (REWARD_MODEL_STEM, SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells,
+                     summarize_cells)
 
 __all__ = ["TRANSFER_DIR", "run_transfer", "sensor_coverage", "course_env"]
 
@@ -153,8 +154,9 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
     scales = scales_for_run(run, ("learned", control), normalisation, shaped.ddpg.gamma, env_config.control_dt)
     jobs, courses = _jobs(run, tracks, env_config, shaped, seeds, control, scales[control]["scale"], progress)
     (run / TRANSFER_DIR).mkdir(parents=True, exist_ok=True)
-    done = run_cells(jobs, shaped.workers if workers is None else workers, reuse=[run / SHAPED_DIR, run / CONTROLS_DIR],
-                     executor=executor, **({"log": log} if log else {}))
+    workers = cell_workers(shaped.workers if workers is None else workers, env_config)  # 1 on scr://
+    done = run_cells(jobs, workers, reuse=[run / SHAPED_DIR, run / CONTROLS_DIR],
+                     executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
     from ..irl import RewardModel
 
     model, ref = RewardModel.load(run / REWARD_MODEL_STEM), dataset_transitions(run)
