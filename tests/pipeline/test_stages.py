@@ -77,6 +77,26 @@ def _threshold_values(obj, path=""):
             yield from _threshold_values(v, f"{path}[{i}]")
 
 
+def test_sensor_coverage_against_a_hand_made_reference(finished_run):
+    """Experts whose finders all read 0–10 m: on the straight every step has a finder beyond (the
+    one straight ahead reads 200 m), none below; against experts that read 0–300 m, none outside."""
+    import numpy as np
+
+    from comfort_irl.pipeline.transfer import sensor_coverage
+    from comfort_irl.sim.env import EnvConfig
+
+    run, *_ = finished_run
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0, 10, size=(400, 31)).astype(np.float32)
+    near = sensor_coverage(run, EnvConfig(track="straight"), reference={"s": s, "s_next": s})
+    assert near["steps_outside_frac"] == 1.0 and near["readings_below_frac"] == 0.0
+    assert near["readings_above_frac"] > 0 and near["finder_range_course_m"][1] == 200.0
+    s[:, 6:25] = rng.uniform(0, 300, size=(400, 19))
+    s[:2, 6:25] = [[0.0], [300.0]]  # the central share's quantiles reach the ends
+    wide = sensor_coverage(run, EnvConfig(track="straight"), reference={"s": s, "s_next": s}, central=1.0)
+    assert wide["steps_outside_frac"] == 0.0 and wide["readings_above_frac"] == 0.0
+
+
 def test_one_comfort_threshold_reaches_every_stage(finished_run):
     """comfort.threshold_g = 0.2 is what every stage applied: no 0.3 in any JSON the run wrote,
     no ±0.3 line in any figure, none in the report but the paper's own column."""
@@ -240,8 +260,8 @@ def test_transfer_on_a_second_course_reuses_the_own_course_cells(finished_run, t
     assert own["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 500 / 9.80665)
     assert other["centripetal_floor_g"] == 0.0 and "floor_ratio" not in other["conditions"][0]
     assert (run / "transfer" / "straight_learned_seed005.json").exists() and (run / "transfer" / "straight_kai_seed005.json").exists()
-    # the lane keeper on the training course stays inside the finders' training range, by construction of the data
-    assert own["sensors"]["lane_keeper_finished"] and own["sensors"]["max_abs_z_course"] <= own["sensors"]["max_abs_z_training"] + 1e-6
+    assert own["sensors"]["lane_keeper_finished"] and other["sensors"]["lane_keeper_finished"]
+    assert 0 <= own["sensors"]["steps_outside_frac"] <= 1
     res = json.loads((run / "results.json").read_text())
     assert res["transfer"]["courses"][1]["track"] == "straight"
     assert "Transfer: the reward learned on `zcourse` on other courses" in (run / "report.md").read_text()

@@ -320,14 +320,17 @@ def _transfer_blocks(t: Mapping[str, Any]) -> list[Block]:
     b.append(_table(["course", "floor [g]", "reward", "finished", "comfortable", "max |a_y| physical [g]",
                      "max |a_y| proxy [g]", "÷ floor", "RMS a_y [g]", "ISO 2631-1 W_d RMS [m/s²]", "band of the median",
                      "RMS lateral jerk, filtered [g/s]", "max steering rate [°/s]"], rows))
-    b.append(("p", "What the reward model sees on each course, driven once by the lane keeper: share of steps with a "
-                   "range finder outside the range it was fitted on, largest normalised |input| there and on the training "
-                   "data, and the learned reward's per-step median there and on the training data."))
-    b.append(_table(["course", "steps outside", "readings above max", "readings below min", "max |z| course / training",
-                     "learned reward median course / training"],
-                    [[c["track"], _pct(s["steps_outside_frac"]), _pct(s["readings_above_max_frac"]),
-                      _pct(s["readings_below_min_frac"]), f"{s['max_abs_z_course']:.2f} / {s['max_abs_z_training']:.2f}",
-                      f"{s['learned_reward_median_course']:.4f} / {s['learned_reward_median_training']:.4f}"]
+    b.append(("p", "What the reward model sees on each course, driven once by the lane keeper, against the training "
+                   "course's expert states (where it learned what comfortable is): share of steps with a range finder "
+                   "outside the central 99 % of that finder's expert readings, readings above (sees farther) and below "
+                   "(sees nearer) it, the largest normalised |finder| there against the experts' 99th percentile, and the "
+                   "learned reward's per-step median there and on the experts' states. A finished run far below the "
+                   "floor (÷ floor < 1) cut the bends inside the road rather than following them."))
+    b.append(_table(["course", "steps outside", "readings above", "readings below", "max |z| course / experts' 99 %",
+                     "learned reward median course / experts"],
+                    [[c["track"], _pct(s["steps_outside_frac"]), _pct(s["readings_above_frac"]),
+                      _pct(s["readings_below_frac"]), f"{s['max_abs_z_course']:.2f} / {s['abs_z_experts_quantile']:.2f}",
+                      f"{s['learned_reward_median_course']:.4f} / {s['learned_reward_median_experts']:.4f}"]
                      for c in t["courses"] for s in [c["sensors"]]]))
     return b
 

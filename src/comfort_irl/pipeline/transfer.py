@@ -7,11 +7,13 @@ test; beside it the same for one hand-reward control (``kai`` by default, normal
 controls). On the run's own course the cells are the shaped stage's and the controls' (same
 keys, copied, not retrained).
 
-The reward model only saw the training course's sensor readings. For each course the lane
-keeper drives it once, and the summary says how many of its range-finder readings fall outside
-the range the reward model was fitted on, how far outside in the model's normalised units, and
-what the learned reward pays along that drive against the training data: a course whose finders
-see nearer (sharper bends, narrower road) or farther puts the model where it extrapolates.
+The reward model learned what comfortable driving is from the training course's expert states.
+For each course the lane keeper drives it once, and the summary says how many of its
+range-finder readings fall outside the central 99 % of the experts' readings of that finder, how
+far out in the model's normalised units, and what the learned reward pays along that drive
+against the experts' states: a course whose finders see nearer (sharper bends, a narrower road)
+or farther (a wider road) puts the model where it extrapolates. (Against both datasets the
+range is empty of meaning: baseline cars leave the road and their finders read 0–200 m.)
 """
 
 from __future__ import annotations
@@ -28,11 +30,11 @@ from ..io import ArtifactError, write_json
 from ..sim.env import EnvConfig
 from ..sim.track import load_track
 from .controls import CONTROLS_DIR, trainer_config
-from .rewards import REWARDS, dataset_transitions, scales_for_run
+from .rewards import REWARDS, scales_for_run
 from .shaped import (REWARD_MODEL_STEM, SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells,
                      summarize_cells)
 
-__all__ = ["TRANSFER_DIR", "run_transfer", "sensor_coverage", "course_env"]
+__all__ = ["TRANSFER_DIR", "run_transfer", "sensor_coverage", "expert_reference", "course_env"]
 
 TRANSFER_DIR = "transfer"
 
@@ -52,43 +54,57 @@ def _lane_keeper(half_width_m: float) -> Callable[[np.ndarray], np.ndarray]:
     return lambda obs: lane_keeping_steer(obs, params).reshape(-1, 1)
 
 
-def sensor_coverage(run: Path, env_config: EnvConfig, model=None, reference: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
-    """How the lane keeper's drive of ``env_config``'s course sits against the sensor readings the
-    run's reward model was fitted on (both datasets' states): share of steps with a range finder
-    outside the training [min, max] of that finder, shares above the maximum (sees farther) and
-    below the minimum (sees nearer), the largest |z| in the model's input normalisation on the
-    course against on the training data, and the learned reward's per-step median on both."""
+def expert_reference(run: Path) -> dict[str, np.ndarray]:
+    """The expert dataset's non-terminal (s, s′) transitions: the states where the learned reward
+    says what comfortable driving is (the baseline's also span every off-road reading)."""
+    from ..data.loader import load_irl_arrays
+
+    a = load_irl_arrays(run)
+    keep = ~a.expert_terminated
+    return {"s": a.expert_s[keep], "s_next": a.expert_s_next[keep]}
+
+
+def sensor_coverage(run: Path, env_config: EnvConfig, model=None, reference: dict[str, np.ndarray] | None = None,
+                    central: float = 0.99) -> dict[str, Any]:
+    """How the lane keeper's drive of ``env_config``'s course sits against the expert states the
+    run's reward model learned from (``reference``, default ``expert_reference``): share of steps
+    with a range finder outside the ``central`` share of that finder's expert readings, shares of
+    readings above it (sees farther) and below it (sees nearer), the largest |z| of a finder in
+    the model's input normalisation on the course against the same quantile of the experts', and
+    the learned reward's per-step median on both."""
     from ..irl import RewardModel
     from ..rollout import rollout_course
     from ..sim.observation import SENSOR_INDEX
 
     model = model or RewardModel.load(run / REWARD_MODEL_STEM)
-    ref = reference or dataset_transitions(run)
+    ref = reference or expert_reference(run)
     keeper = _lane_keeper(load_track(env_config.track).half_width_m)
     traj = rollout_course(keeper, env_config, num_cars=1, seed=0, steer_noise=0.0, comfort_info=False)[0]
     obs = np.asarray(traj.observations, dtype=np.float64)
     cols = [SENSOR_INDEX[f"track{i}"] for i in range(1, 20)]
-    lo, hi = ref["s"][:, cols].min(axis=0), ref["s"][:, cols].max(axis=0)
+    tail = 100 * (1 - central) / 2
+    lo, hi = np.percentile(ref["s"][:, cols], [tail, 100 - tail], axis=0)
     finders = obs[:, cols]
     above, below = finders > hi + 1e-6, finders < lo - 1e-6
+    norm = model.normalizer  # the model's input map (obs - offset) / scale, on the finder columns
 
-    def max_z(s):
-        norm = model.normalizer  # the model's input map (obs - offset) / scale, on the finder columns
-        z = (np.asarray(s, np.float64)[:, cols] - norm.offset[cols]) / norm.scale[cols]
-        return float(np.max(np.abs(z)))
+    def abs_z(s):
+        return np.abs((np.asarray(s, np.float64)[:, cols] - norm.offset[cols]) / norm.scale[cols])
 
     n = len(obs) - 1
     term = np.zeros(n, dtype=bool)
     r_course = model.transition_reward(obs[:-1], obs[1:], term, term)
-    r_train = model.transition_reward(ref["s"], ref["s_next"], np.zeros(len(ref["s"]), bool), np.zeros(len(ref["s"]), bool))
-    return {"lane_keeper_finished": bool(traj.success), "steps": int(traj.num_steps),
+    m = len(ref["s"])
+    r_ref = model.transition_reward(ref["s"], ref["s_next"], np.zeros(m, bool), np.zeros(m, bool))
+    return {"lane_keeper_finished": bool(traj.success), "steps": int(traj.num_steps), "central_share": central,
             "steps_outside_frac": float(np.mean((above | below).any(axis=1))),
-            "readings_above_max_frac": float(np.mean(above)), "readings_below_min_frac": float(np.mean(below)),
-            "max_abs_z_course": max_z(obs), "max_abs_z_training": max_z(ref["s"]),
+            "readings_above_frac": float(np.mean(above)), "readings_below_frac": float(np.mean(below)),
+            "max_abs_z_course": float(abs_z(obs).max()),
+            "abs_z_experts_quantile": float(np.percentile(abs_z(ref["s"]), 100 * central)),
             "finder_range_course_m": [float(finders.min()), float(finders.max())],
-            "finder_range_training_m": [float(lo.min()), float(hi.max())],
+            "finder_range_experts_m": [float(lo.min()), float(hi.max())],
             "learned_reward_median_course": float(np.median(r_course)),
-            "learned_reward_median_training": float(np.median(r_train))}
+            "learned_reward_median_experts": float(np.median(r_ref))}
 
 
 def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, seeds: Sequence[int],
@@ -159,7 +175,7 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
                      executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
     from ..irl import RewardModel
 
-    model, ref = RewardModel.load(run / REWARD_MODEL_STEM), dataset_transitions(run)
+    model, ref = RewardModel.load(run / REWARD_MODEL_STEM), expert_reference(run)
     rows = []
     for name, c in courses.items():
         cond = [_condition([done[j["tag"]] for j in jobs if j["course"] == name and j["reward"] == r], r,
