@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 
-from comfort_irl.analysis.report import _render_md, peers_blocks
+from comfort_irl.analysis.render import render_md as _render_md
+from comfort_irl.analysis.sections import peers_blocks
 
 
 def _summary(median, lo, hi):

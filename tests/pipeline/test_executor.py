@@ -82,3 +82,55 @@ def test_a_worker_that_dies_is_reported_not_lost():
         LocalExecutor(2).map(os._exit, [3, 3])
     assert [label for label, _ in info.value.failures] == ["3", "3"]
     assert all("BrokenProcessPool" in err for _, err in info.value.failures)
+
+
+_ORPHAN_SCRIPT = '''
+import os, sys, time
+from comfort_irl.pipeline.executor import LocalExecutor
+
+def job(path):
+    with open(path, "a") as f:
+        f.write(f"{os.getpid()}\\n")
+    time.sleep(60)
+
+if __name__ == "__main__":
+    out = sys.argv[1]
+    LocalExecutor(2).map(job, [f"{out}/pids_{i}" for i in range(2)])
+'''
+
+
+def test_workers_do_not_outlive_a_killed_parent(tmp_path):
+    """SIGKILL the process that owns the pool while its jobs run: the workers go with it."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    script = tmp_path / "orphans.py"
+    script.write_text(_ORPHAN_SCRIPT)
+    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path)])
+    try:
+        deadline = time.time() + 60
+        while len(list(tmp_path.glob("pids_*"))) < 2 and time.time() < deadline:
+            time.sleep(0.2)
+        pids = [int(p.read_text()) for p in tmp_path.glob("pids_*")]
+        assert len(pids) == 2
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+
+    def alive(pid):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        with open(f"/proc/{pid}/stat") as f:  # a zombie waiting for init to reap it is gone too
+            return f.read().split(") ")[1][0] != "Z"
+
+    deadline = time.time() + 10
+    while any(alive(p) for p in pids) and time.time() < deadline:
+        time.sleep(0.1)
+    left = [p for p in pids if alive(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left

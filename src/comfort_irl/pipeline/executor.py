@@ -51,6 +51,22 @@ class ExecutorUnavailable(ValueError):
     """The executor asked for cannot be used here (Ray not installed, no cluster at the address)."""
 
 
+def _die_with_parent() -> None:
+    """Pool worker initializer: ask Linux to send this worker SIGTERM when the process that started
+    it dies, so a killed command (SIGTERM, SIGKILL) leaves no training process behind."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):  # no prctl in this libc: the pool's own shutdown remains
+            pass
+        if os.getppid() == 1:  # the parent died before the request took effect
+            os._exit(1)
+
+
 def cpu_count() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
@@ -127,7 +143,7 @@ class LocalExecutor(Executor):
             return
         failures: list[tuple[str, str]] = []
         it = iter(enumerate(jobs))
-        pool = ProcessPoolExecutor(n, mp_context=mp.get_context(self.start_method))
+        pool = ProcessPoolExecutor(n, mp_context=mp.get_context(self.start_method), initializer=_die_with_parent)
         running: dict[Any, tuple[int, Any]] = {}
         try:
             while True:
