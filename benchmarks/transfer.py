@@ -5,8 +5,9 @@ model sees there). Target (issue 14): four courses, 5 seeds each, within 10 minu
     python benchmarks/transfer.py --run runs/paper            # a finished paper-profile run
     python benchmarks/transfer.py --run runs/paper --tracks zcourse,arc --fresh   # the own course: cells copied
 
-It writes into RUN/transfer like the command (``--fresh`` first removes the cells of the listed
-courses other than the run's own, so the time is that of training them, not of reading them back).
+It writes into RUN/transfer like the command (``--fresh`` first removes the cells and checkpoints of
+the listed courses other than the run's own, so the time is that of training them, not of reading
+them back or resuming from a finished checkpoint).
 """
 
 from __future__ import annotations
@@ -40,9 +41,11 @@ def main() -> None:
         for t in tracks:
             name = load_track(t).name
             if name != own:
-                for f in (run / TRANSFER_DIR).glob(f"{name}_*"):
-                    if f.is_file():
-                        f.unlink()
+                # the cell records, policies and figures, and the checkpoints a cell would resume from
+                for pattern in (f"{name}_*", f"policy_{name}_*", f"fig7_{name}_*", f"checkpoint_{name}_*"):
+                    for f in (run / TRANSFER_DIR).glob(pattern):
+                        if f.is_file():
+                            f.unlink()
     t0 = time.perf_counter()
     res = run_transfer(run, tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
                        progress=False)
