@@ -141,31 +141,46 @@ class LocalExecutor(Executor):
                     raise JobFailed([(label(job), f"{type(exc).__name__}: {exc}")], self.name) from exc
                 yield i, job, res
             return
-        failures: list[tuple[str, str]] = []
-        it = iter(enumerate(jobs))
         pool = ProcessPoolExecutor(n, mp_context=mp.get_context(self.start_method), initializer=_die_with_parent)
-        running: dict[Any, tuple[int, Any]] = {}
+
+        def outcome(f):
+            exc = f.exception()
+            return (False, f"{type(exc).__name__}: {exc}") if exc is not None else (True, f.result())
+
         try:
-            while True:
-                while not failures and len(running) < n:
-                    nxt = next(it, None)
-                    if nxt is None:
-                        break
-                    running[pool.submit(fn, nxt[1])] = nxt
-                if not running:
-                    break
-                done, _ = wait(list(running), return_when=FIRST_COMPLETED)
-                for f in done:
-                    i, job = running.pop(f)
-                    exc = f.exception()
-                    if exc is not None:
-                        failures.append((label(job), f"{type(exc).__name__}: {exc}"))
-                        continue
-                    yield i, job, f.result()
-            if failures:
-                raise JobFailed(failures, self.name)
+            yield from _bounded(jobs, n, lambda job: pool.submit(fn, job),
+                                lambda hs: wait(hs, return_when=FIRST_COMPLETED)[0], outcome, label, {}, self.name)
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _bounded(jobs: Iterable[Any], n: int, submit: Callable[[Any], Any], wait_any: Callable[[list], Iterable[Any]],
+             outcome: Callable[[Any], tuple[bool, Any]], label: Callable[[Any], str], running: dict[Any, tuple[int, Any]],
+             executor: str) -> Iterator[tuple[int, Any, Any]]:
+    """Both executors' scheduling: at most ``n`` jobs in flight (``submit(job) -> handle``, kept in
+    ``running`` so the caller can cancel what is left), (index, job, result) yielded as
+    ``wait_any`` hands back finished handles; once a job fails (``outcome`` -> (False, text)) no
+    more are submitted, the running ones finish and are yielded, then ``JobFailed`` names every
+    failure."""
+    it = iter(enumerate(jobs))
+    failures: list[tuple[str, str]] = []
+    while True:
+        while not failures and len(running) < n:
+            nxt = next(it, None)
+            if nxt is None:
+                break
+            running[submit(nxt[1])] = nxt
+        if not running:
+            break
+        for handle in wait_any(list(running)):
+            i, job = running.pop(handle)
+            ok, value = outcome(handle)
+            if ok:
+                yield i, job, value
+            else:
+                failures.append((label(job), value))
+    if failures:
+        raise JobFailed(failures, executor)
 
 
 def _call(fn: Callable[[Any], Any], job: Any) -> Any:
@@ -204,34 +219,20 @@ class RayExecutor(Executor):
     def stream(self, fn, jobs, *, cpus_per_job=1, label=_label):
         ray = self.ray
         remote = ray.remote(_call).options(num_cpus=cpus_per_job, max_retries=self.max_retries, retry_exceptions=False)
-        n = self.slots(cpus_per_job)
-        it = iter(enumerate(jobs))
         running: dict[Any, tuple[int, Any]] = {}
-        failures: list[tuple[str, str]] = []
+
+        def outcome(ref):
+            try:
+                return True, ray.get(ref)
+            except ray.exceptions.RayError as exc:
+                cause = getattr(exc, "cause", None) or exc
+                text = str(cause).strip().splitlines()
+                return False, (f"{type(cause).__name__}: {text[-1] if text else ''}"
+                               + (f" (after {self.max_retries} retries)" if not isinstance(exc, ray.exceptions.RayTaskError) else ""))
+
         try:
-            while True:
-                while not failures and len(running) < n:
-                    nxt = next(it, None)
-                    if nxt is None:
-                        break
-                    running[remote.remote(fn, nxt[1])] = nxt
-                if not running:
-                    break
-                ready, _ = ray.wait(list(running), num_returns=1)
-                for ref in ready:
-                    i, job = running.pop(ref)
-                    try:
-                        res = ray.get(ref)
-                    except ray.exceptions.RayError as exc:
-                        cause = getattr(exc, "cause", None) or exc
-                        text = str(cause).strip().splitlines()
-                        failures.append((label(job), f"{type(cause).__name__}: {text[-1] if text else ''}"
-                                         + (f" (after {self.max_retries} retries)"
-                                            if not isinstance(exc, ray.exceptions.RayTaskError) else "")))
-                        continue
-                    yield i, job, res
-            if failures:
-                raise JobFailed(failures, self.name)
+            yield from _bounded(jobs, self.slots(cpus_per_job), lambda job: remote.remote(fn, job),
+                                lambda hs: ray.wait(hs, num_returns=1)[0], outcome, label, running, self.name)
         finally:
             for ref in running:  # only on an error or an interrupt: nothing of this call keeps running
                 ray.cancel(ref, force=True)
