@@ -113,6 +113,7 @@ def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: Shape
     courses: dict[str, dict[str, Any]] = {}
     jobs = []
     own_env = to_dict(env_config)
+    out = run / TRANSFER_DIR  # one folder; tags carry the course (run_cells keys its results by tag)
     for source in tracks:
         track = load_track(source)
         if track.name in courses:
@@ -123,11 +124,10 @@ def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: Shape
         courses[track.name] = {"source": source, "env": env_c, "length_m": float(track.length_m),
                                "max_episode_steps": env_c.max_episode_steps,
                                "centripetal_floor_g": track.centripetal_floor_g(env_config.target_speed_kmh)}
-        out = run / TRANSFER_DIR  # one folder; tags carry the course (run_cells keys its results by tag)
+        same = env == own_env  # the run's own course: the shaped stage's and the controls' cells
         for reward, sc in (("learned", 1.0), (control, scale)):
             digest = model_digest(run, reward)
             for s in seeds:
-                same = env == own_env  # the run's own course: the shaped stage's and the controls' cells
                 reuse_tag = (f"seed{s:03d}" if reward == "learned" else f"{reward}_constrained_seed{s:03d}") if same else None
                 jobs.append({"stage": "transfer", "run": str(run), "out": str(out), "tag": f"{track.name}_{reward}_seed{s:03d}",
                              **({"reuse_tag": reuse_tag} if reuse_tag else {}), "course": track.name,
@@ -176,15 +176,16 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
     from ..irl import RewardModel
 
     model, ref = RewardModel.load(run / REWARD_MODEL_STEM), expert_reference(run)
+    own = load_track(env_config.track).name
     rows = []
     for name, c in courses.items():
         cond = [_condition([done[j["tag"]] for j in jobs if j["course"] == name and j["reward"] == r], r,
                            c["centripetal_floor_g"]) for r in ("learned", control)]
         rows.append({"track": name, "source": c["source"], "length_m": c["length_m"], "max_episode_steps": c["max_episode_steps"],
-                     "centripetal_floor_g": c["centripetal_floor_g"], "trained_on": name == load_track(env_config.track).name,
+                     "centripetal_floor_g": c["centripetal_floor_g"], "trained_on": name == own,
                      "conditions": cond, "sensors": sensor_coverage(run, c["env"], model, ref)})
     result = {"courses": rows, "control": control, "reward_scale": {r: scales[r]["scale"] for r in ("learned", control)},
-              "normalisation": normalisation, "seeds": list(seeds), "trained_on": load_track(env_config.track).name,
+              "normalisation": normalisation, "seeds": list(seeds), "trained_on": own,
               "stop_patience": shaped.stop_patience, "comfort_threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure,
               "target_speed_kmh": env_config.target_speed_kmh}
     write_json(run / TRANSFER_DIR / "summary.json", result)
