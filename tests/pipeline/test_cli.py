@@ -83,7 +83,7 @@ BAD_VALUES = [
     (["generate", "--run", "{tmp}/nothing"], "argument --run: expected a run directory, got"),
     (["irl", "--run", "{run}", "--set", "irl.max_epochs"], "argument --set: expected SECTION.KEY=VALUE"),
     (["irl", "--run", "{run}", "--set", "irl.nosuch=1"], "irl: unknown key(s) ['nosuch']"),
-    (["train-shaped", "--run", "{run}", "--simulator", "tcp://x"], "argument --simulator: expected builtin or scr://HOST:PORT"),
+    (["train-shaped", "--run", "{run}", "--simulator", "tcp://x"], "argument --simulator: expected builtin, scr://HOST:PORT, torcs or torcs:PORT"),
     (["analyse", "--run", "{run}", "--config", "{tmp}/missing.toml"], "missing.toml: no such configuration file"),
     (["analyze", "--run", "{run}", "--set", "env.target_speed_kmh=-5"], "target_speed_kmh"),
     (["drive", "--out", "{tmp}/a_file"], "argument --out: expected a directory to write into"),

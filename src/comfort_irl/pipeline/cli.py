@@ -16,7 +16,8 @@
     comfort-irl torcs build | export-track T | serve --track zcourse --port 3001   # real TORCS 1.3.7
 
 Every stage command takes ``--set section.key=value`` overrides and ``--simulator
-scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator. The
+scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator, or
+``--simulator torcs[:PORT]`` to have the command start (and stop) its own TORCS races. The
 commands that train independent jobs (reproduce, train-experts, train-shaped, controls, sweep, transfer)
 take ``--executor local|ray`` and ``--ray-address auto|HOST:PORT`` (or ``RAY_ADDRESS``): the
 same jobs, the same records, on this machine's cores or a Ray cluster.
@@ -130,7 +131,9 @@ def _override(text: str) -> str:
 def _simulator(text: str) -> str:
     if text == "builtin" or (text.startswith("scr://") and text[len("scr://"):].rpartition(":")[2].isdigit()):
         return text
-    raise argparse.ArgumentTypeError(f"expected builtin or scr://HOST:PORT, got {text!r}")
+    if text == "torcs" or (text.startswith("torcs:") and text[len("torcs:"):].isdigit()):
+        return text
+    raise argparse.ArgumentTypeError(f"expected builtin, scr://HOST:PORT, torcs or torcs:PORT, got {text!r}")
 
 
 def _out_dir(text: str) -> str:
@@ -156,7 +159,10 @@ def _add_config_args(p: argparse.ArgumentParser, *, needs_profile: bool) -> None
     p.add_argument("--config", dest="config_file", default=None, help="a TOML file of overrides, applied after the profile")
     p.add_argument("--set", dest="overrides", action="append", default=[], type=_override, metavar="SECTION.KEY=VALUE",
                    help="override one setting, e.g. --set experts.k=3 (repeatable)")
-    p.add_argument("--simulator", type=_simulator, default=None, help="builtin (default) or scr://HOST:PORT")
+    p.add_argument("--simulator", type=_simulator, default=None,
+                   help="builtin (default), scr://HOST:PORT (an SCR server you run), or torcs[:PORT] (the command starts "
+                        "TORCS races on 127.0.0.1:PORT.. itself, default port 3001; build it first: comfort-irl torcs build)")
+    p.add_argument("--torcs-dir", default=None, help="local TORCS dir for --simulator torcs (default: comfort-irl torcs build's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -230,7 +236,11 @@ def _resolve(args: argparse.Namespace, run: Path | None):
     from ..config import ConfigError, apply_overrides, load_toml, parse_overrides, to_dict
     from ..sim.track import TrackError, load_track
     from .config import load_pipeline_config, load_run_config, pipeline_config_from_data, save_run_config
+    from .torcs_sim import torcs_port
 
+    port = torcs_port(getattr(args, "simulator", None))
+    if port is not None:  # the stages drive the TORCS races torcs_sim starts
+        args.simulator = f"scr://127.0.0.1:{port}"
     profile = getattr(args, "profile", None)
     if run is not None and (run / "config.json").exists() and profile is None:
         cfg = load_run_config(run)
@@ -257,12 +267,32 @@ def _resolve(args: argparse.Namespace, run: Path | None):
     return cfg
 
 
+def _torcs_session(args: argparse.Namespace):
+    """The resolved config and the context the stages run in: with ``--simulator torcs[:PORT]``,
+    TORCS races started for the command (``torcs_sim``; the config then holds their
+    ``scr://`` address), else nothing."""
+    from contextlib import nullcontext
+
+    from .torcs_sim import torcs_port, torcs_simulator
+
+    run = Path(args.out if args.command == "reproduce" else args.run)
+    port = torcs_port(getattr(args, "simulator", None))
+    cfg = _resolve(args, None if args.command == "reproduce" else run)
+    if port is None:
+        return run, cfg, nullcontext()
+    return run, cfg, torcs_simulator(cfg, run, port, torcs_dir=args.torcs_dir)
+
+
 def _stage(args: argparse.Namespace, name: str) -> int:
+    run, cfg, session = _torcs_session(args)
+    with session:
+        return _run_stage(args, name, run, cfg)
+
+
+def _run_stage(args: argparse.Namespace, name: str, run: Path, cfg) -> int:
     from .manifest import run_stages
     from .stages import STAGE_NAMES, pipeline_stages
 
-    run = Path(args.run)
-    cfg = _resolve(args, run)
     upto = STAGE_NAMES.index(name) + 1
     executor = executor_from_args(args) if hasattr(args, "executor") else None
     try:
@@ -319,11 +349,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "reproduce":
             from .stages import reproduce
 
-            run = Path(args.out)
-            cfg = _resolve(args, None)
+            run, cfg, session = _torcs_session(args)
             executor = executor_from_args(args)
             try:
-                res = reproduce(run, cfg, progress=not args.no_progress, executor=executor)
+                with session:
+                    res = reproduce(run, cfg, progress=not args.no_progress, executor=executor)
             finally:
                 if executor is not None:
                     executor.close()
