@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 from ..io import atomic_write_text, write_json
 from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _measure_row, _median, _pct, _share, _table, _wd, render_html, render_md
-from .sections import controls_blocks, peers_blocks, sweep_blocks, transfer_blocks
+from .sections import controls_blocks, peers_blocks, sweep_blocks, torcs_blocks, transfer_blocks
 
 __all__ = ["PAPER", "MEASURE_LABELS", "load_schema", "validate_results", "paper_comparison", "build_blocks", "peers_blocks",
            "write_report"]
@@ -228,7 +228,7 @@ def write_report(run_dir: str | Path, results: dict[str, Any], figures: Mapping[
     run_dir = Path(run_dir)
     results.setdefault("paper_comparison", paper_comparison(results))
     validate_results(results)
-    blocks = build_blocks(results, figures) + peers_blocks(run_dir)
+    blocks = build_blocks(results, figures) + torcs_blocks(run_dir, results) + peers_blocks(run_dir)
     return {
         "results": write_json(run_dir / "results.json", results),
         "report_md": atomic_write_text(run_dir / "report.md", render_md(blocks)),

@@ -1,6 +1,7 @@
 """The report's sections on what other commands measured, when their results exist: the
 controls (comfort-irl controls), the transfer to other courses (comfort-irl transfer), a sweep
-(comfort-irl sweep) and the comparison with other methods (benchmarks/peers.py)."""
+(comfort-irl sweep), the comparison with other methods (benchmarks/peers.py) and the built-in
+simulator against TORCS (comfort-irl torcs compare: ``torcs_section``)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ from typing import Any, Mapping
 
 from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _ci, _diff, _median, _pct, _table
 
-__all__ = ["controls_blocks", "transfer_blocks", "sweep_blocks", "peers_blocks", "PEERS_RESULTS"]
+__all__ = ["controls_blocks", "transfer_blocks", "sweep_blocks", "peers_blocks", "PEERS_RESULTS", "torcs_blocks",
+           "TORCS_COMPARE"]
 
 
 def controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
@@ -145,3 +147,16 @@ def peers_blocks(run_dir: str | Path) -> list[Block]:
     if p.get("figure"):
         b.append(("img", p["figure"], "Max |a_y| physical per seed and method (benchmarks/peers.py)"))
     return b
+
+
+TORCS_COMPARE = "torcs/compare.json"  # written by comfort-irl torcs compare (issue 15)
+
+
+def torcs_blocks(run_dir: str | Path, results: Mapping[str, Any]) -> list[Block]:
+    """"Built-in vs TORCS": ``RUN/torcs/compare.json`` beside this run's ``results``, else nothing."""
+    from .torcs_section import torcs_compare_blocks
+
+    path = Path(run_dir) / TORCS_COMPARE
+    if not path.exists():
+        return []
+    return torcs_compare_blocks(json.loads(path.read_text()), results)

@@ -14,6 +14,7 @@
     comfort-irl tracks [--speed 80]                            # the courses, their floors v²/R_min
     comfort-irl tracks generate --seed 7 --out c.toml          # a seeded random course
     comfort-irl torcs build | export-track T | serve --track zcourse --port 3001   # real TORCS 1.3.7
+    comfort-irl torcs compare --run RUN [--torcs-run TRUN] [--no-drive]            # built-in vs TORCS, for the report
 
 Every stage command takes ``--set section.key=value`` overrides and ``--simulator
 scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator. The
@@ -369,6 +370,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "tracks":
             return run_tracks(args, _error)
         if args.command == "torcs":
+            if args.torcs_command == "compare":
+                from .torcs_compare import run_compare_command
+
+                return run_compare_command(args)
             from ..torcs.commands import run as run_torcs
 
             return run_torcs(args)

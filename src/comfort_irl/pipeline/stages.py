@@ -320,10 +320,11 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
 
 
 # Files other commands write that the report reads when they exist: comfort-irl transfer's and
-# comfort-irl sweep's summaries and benchmarks/peers.py's results. Their digests are part of the analyse key, so
-# `comfort-irl analyse` re-renders the report after either has run.
+# comfort-irl sweep's summaries, benchmarks/peers.py's results and comfort-irl torcs compare's
+# comparison. Their digests are part of the analyse key, so `comfort-irl analyse` re-renders the
+# report after any of them has run.
 REPORT_INPUTS = {"transfer": "transfer/summary.json", "peers_results": "peers/results.json",
-                 "sweep": "sweep/summary.json"}
+                 "sweep": "sweep/summary.json", "torcs_compare": "torcs/compare.json"}
 
 
 def _report_inputs(run_dir: str | Path | None) -> dict[str, str]:

@@ -1,14 +1,19 @@
-"""``comfort-irl torcs build | export-track | serve``: the command line of the TORCS bridge.
+"""``comfort-irl torcs build | export-track | serve | compare``: the command line of the TORCS bridge.
 
     comfort-irl torcs build [--dir DIR] [--torcs-src SRC]     # compile the robot, lay out DIR
     comfort-irl torcs export-track zcourse [--dir DIR]         # TOML -> DIR/data/tracks/comfort/
     comfort-irl torcs serve --track zcourse --port 3001 [--cars N] [--out RUN]
+    comfort-irl torcs compare --run RUN [--torcs-run TRUN] [--no-drive]   # built-in vs TORCS -> RUN/torcs/
 
 ``serve`` exports the track, writes RUN/race.xml and runs ``torcs-bin -r`` (no display) with
 everything it prints or writes under RUN (torcs.log, local/; with N > 1 cars one single-car
 race per car under RUN/carI/, or ``--one-race`` for all cars on one road), starting a new race after each
 race end (a client's ``(meta 1)``, or the end of the lap); it returns when interrupted
 (Ctrl-C, SIGTERM) or after ``--duration`` seconds, and then no TORCS process is left.
+
+``compare`` needs the run's configuration, experts and rollouts, so it lives at the pipeline
+layer (``comfort_irl.pipeline.torcs_compare``); only its arguments are declared here, and the
+pipeline's CLI runs it (this layer may not import the pipeline).
 """
 
 from __future__ import annotations
@@ -51,6 +56,19 @@ def add_parser(sub: argparse._SubParsersAction, port_type, track_type) -> None:
                    help="all cars in one race (they share the road, and a restart ends every car's episode); default: "
                         "one single-car race per car, as the pipeline's vector env needs")
     s.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until interrupted)")
+
+    c = tsub.add_parser("compare", help="the run's experts with the same noise seeds in the built-in env and in TORCS, "
+                                        "and a TORCS run's Table III beside the run's: RUN/torcs/compare.json for the report")
+    c.add_argument("--run", required=True, help="built-in run directory (config.json, experts/expert_XX)")
+    c.add_argument("--torcs-run", default=None, help="a run reproduced on TORCS (its results.json): copy its Table III, "
+                   "datasets, shaped stage and controls into compare.json")
+    c.add_argument("--no-drive", action="store_true", help="do not drive (no TORCS needed): keep compare.json's existing "
+                   "drive rows, add --torcs-run's numbers")
+    c.add_argument("--dir", default=None, help=dir_help + "; built there with --torcs-src if it has no robot")
+    c.add_argument("--torcs-src", default=None, help="TORCS 1.3.7 source tree, for building the robot when DIR has none")
+    c.add_argument("--experts", type=int, default=10, help="the first N experts of RUN/experts (default 10)")
+    c.add_argument("--port", type=port_type, default=3601, help="UDP port of the TORCS car (default 3601)")
+    c.add_argument("--seed", type=int, default=0, help="rollout seed of expert k: seed + k, in both simulators (default 0)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -100,4 +118,6 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(signal.SIGTERM, old)
         print(json.dumps({"races": srv.races, "exit_codes": srv.exit_codes}), flush=True)
         return 0
+    if args.torcs_command == "compare":
+        raise ValueError("torcs compare runs at the pipeline layer: call comfort_irl.pipeline.cli.main")
     raise ValueError(f"unknown torcs command {args.torcs_command!r}")
