@@ -271,3 +271,22 @@ def test_transfer_on_a_second_course_reuses_the_own_course_cells(finished_run, t
     assert (run / "transfer" / "summary.json").read_text() == before
     assert main(["transfer", "--run", str(run), "--tracks", "zcourse,nosuchtrack"]) == 2
     assert "--tracks" in capsys.readouterr().err
+
+
+def test_torcs_compare_refreshes_the_report(finished_run, tmp_path, capsys):
+    """`comfort-irl torcs compare --no-drive --torcs-run` on a finished run: compare.json changes the
+    analyse key, so the command re-renders the report with the "Built-in vs TORCS" section."""
+    import shutil
+
+    from test_torcs_compare import _trun
+
+    from comfort_irl.pipeline.cli import main
+
+    src = finished_run[0]
+    run = tmp_path / "run"
+    shutil.copytree(src, run)
+    assert "Built-in vs TORCS" not in (run / "report.md").read_text()
+    assert main(["torcs", "compare", "--run", str(run), "--torcs-run", str(_trun(tmp_path)), "--no-drive"]) == 0
+    assert json.loads(capsys.readouterr().out)["report_refreshed"] is True
+    md = (run / "report.md").read_text()
+    assert "## Built-in vs TORCS" in md and "| TORCS, training data, paper's convention | 87.50 % |" in md
