@@ -146,6 +146,7 @@ def test_compare_json_changes_only_the_analyse_key(tmp_path):
 
 @pytest.mark.parametrize("argv, message", [
     (["--experts", "0"], "argument --experts: expected a positive number, got 0"),
+    (["--seed", "-1"], "argument --seed: expected a number >= 0, got -1"),
 ])
 def test_bad_arguments(tmp_path, capsys, argv, message):
     run = _run(tmp_path)

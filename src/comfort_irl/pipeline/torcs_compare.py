@@ -239,6 +239,8 @@ def run_compare(run_dir: str | Path, *, torcs_run: str | Path | None = None, loc
         raise ValueError("--no-drive: nothing to do without --torcs-run TRUN (the TORCS run whose numbers to add)")
     if experts < 1:
         raise ValueError(f"argument --experts: expected a positive number, got {experts}")
+    if seed < 0:
+        raise ValueError(f"argument --seed: expected a number >= 0, got {seed}")
     env_cfg = load_run_config(run).env
     track = load_track(env_cfg.track)
     course = {"track": track.name, "length_m": float(track.length_m), "target_speed_kmh": env_cfg.target_speed_kmh}
