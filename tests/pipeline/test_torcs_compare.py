@@ -124,6 +124,10 @@ def test_bad_input_is_one_error_line(tmp_path, capsys):
     write_json(broken / "results.json", r)
     err = _error(capsys, ["torcs", "compare", "--run", str(run), "--torcs-run", str(broken), "--no-drive"])
     assert f"{broken / 'results.json'}: field 'datasets' missing" in err
+    builtin = _trun(tmp_path)
+    save_run_config(builtin, load_pipeline_config("quick"))  # a built-in run passed as the TORCS run
+    err = _error(capsys, ["torcs", "compare", "--run", str(run), "--torcs-run", str(builtin), "--no-drive"])
+    assert f"{builtin / 'config.json'}: env.simulator is 'builtin': --torcs-run expects a run reproduced on TORCS" in err
     assert not (run / "torcs" / "compare.json").exists()  # nothing written on a refusal
 
 

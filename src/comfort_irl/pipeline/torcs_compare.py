@@ -206,15 +206,19 @@ def torcs_run_entry(trun: Path, course: Mapping[str, Any]) -> dict[str, Any]:
         shaped = {"summary": _summary_entry(sh["summary"]),
                   "seeds": [{k: s.get(k) for k in ("seed", "success", "comfortable", "max_lat_acc_g", "max_lat_acc_proxy_g")}
                             for s in sh.get("seeds", [])]}
+        controls = [{"trainer": c["trainer"], "reward": c["reward"], "n": c["n"], "summary": _summary_entry(c["summary"])}
+                    for c in (r.get("controls") or {}).get("conditions", [])]
     except (KeyError, TypeError) as exc:
-        raise ArtifactError(f"{path}: field {exc} missing (expected classifier.train, datasets.expert/baseline and "
-                            f"shaped.summary as comfort-irl analyse writes them)") from exc
+        raise ArtifactError(f"{path}: field {exc} missing (expected classifier.train, datasets.expert/baseline, "
+                            f"shaped.summary and controls.conditions as comfort-irl analyse writes them)") from exc
     if "train" not in table3:
         raise ArtifactError(f"{path}: classifier.train missing (Table III on the training data)")
-    controls = [{"trainer": c["trainer"], "reward": c["reward"], "n": c["n"], "summary": _summary_entry(c["summary"])}
-                for c in (r.get("controls") or {}).get("conditions", [])]
+    simulator = _config_simulator(trun)
+    if simulator == "builtin":
+        raise ArtifactError(f"{trun / 'config.json'}: env.simulator is 'builtin': --torcs-run expects a run reproduced "
+                            f"on TORCS (env.simulator scr://HOST:PORT)")
     return {"path": str(trun), "config_hash": r.get("config_hash"), "profile": r.get("profile"),
-            "simulator": (_config_simulator(trun)), "created": r.get("created"), "course": dict(tc),
+            "simulator": simulator, "created": r.get("created"), "course": dict(tc),
             "table3": table3, "datasets": datasets, "shaped": shaped, **({"controls": controls} if controls else {})}
 
 
