@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Callable, NoReturn, Sequence
 
 from .sweep_cli import add_executor_args, add_sweep_parser, executor_from_args, run_sweep_command
+from .torcs_sim import command_session
 from .tracks_cli import add_tracks_parser, run_tracks
 
 __all__ = ["main", "build_parser"]
@@ -268,24 +269,8 @@ def _resolve(args: argparse.Namespace, run: Path | None):
     return cfg
 
 
-def _torcs_session(args: argparse.Namespace):
-    """The resolved config and the context the stages run in: with ``--simulator torcs[:PORT]``,
-    TORCS races started for the command (``torcs_sim``; the config then holds their
-    ``scr://`` address), else nothing."""
-    from contextlib import nullcontext
-
-    from .torcs_sim import torcs_port, torcs_simulator
-
-    run = Path(args.out if args.command == "reproduce" else args.run)
-    port = torcs_port(getattr(args, "simulator", None))
-    cfg = _resolve(args, None if args.command == "reproduce" else run)
-    if port is None:
-        return run, cfg, nullcontext()
-    return run, cfg, torcs_simulator(cfg, run, port, torcs_dir=args.torcs_dir)
-
-
 def _stage(args: argparse.Namespace, name: str) -> int:
-    run, cfg, session = _torcs_session(args)
+    run, cfg, session = command_session(args, _resolve)
     with session:
         return _run_stage(args, name, run, cfg)
 
@@ -307,31 +292,6 @@ def _run_stage(args: argparse.Namespace, name: str, run: Path, cfg) -> int:
     return 0
 
 
-def _transfer(args: argparse.Namespace) -> int:
-    """Train and judge per course; then refresh the report (the analyse stage reads the transfer
-    summary, so its key changes) when the analyse stage had run."""
-    from .config import load_run_config
-    from .manifest import Manifest, run_stages
-    from .stages import STAGE_NAMES, pipeline_stages
-    from .transfer import run_transfer
-
-    run = Path(args.run)
-    cfg = load_run_config(run)
-    executor = executor_from_args(args)
-    try:
-        res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
-                           seeds=args.seeds, workers=args.workers, progress=not args.no_progress, executor=executor)
-    finally:
-        if executor is not None:
-            executor.close()
-    if (Manifest.open(run).entry("analyse") or {}).get("status") == "complete":
-        run_stages(run, pipeline_stages(cfg, progress=False, run_dir=run), targets=["analyse"], log=lambda line: None)
-    rows = [{"track": c["track"], **{f"{r['reward']}_{k}": r["summary"][k] for r in c["conditions"]
-                                     for k in ("success_rate", "comfort_rate")}} for c in res["courses"]]
-    print(json.dumps({"transfer": rows, "summary": str(run / "transfer" / "summary.json")}, indent=2))
-    return 0
-
-
 def _error(message: object) -> int:
     print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr)
     return 2
@@ -350,7 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "reproduce":
             from .stages import reproduce
 
-            run, cfg, session = _torcs_session(args)
+            run, cfg, session = command_session(args, _resolve)
             executor = executor_from_args(args)
             try:
                 with session:
@@ -365,7 +325,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "sweep":
             return run_sweep_command(args, _error)
         if args.command == "transfer":
-            return _transfer(args)
+            from .transfer import run_transfer_command
+
+            return run_transfer_command(args)
         if args.command == "drive":
             from ..sim.demo import run_demo
             from ..sim.env import EnvConfig

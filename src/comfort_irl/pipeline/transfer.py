@@ -34,7 +34,7 @@ from .rewards import REWARDS, scales_for_run
 from .shaped import (REWARD_MODEL_STEM, SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells,
                      summarize_cells)
 
-__all__ = ["TRANSFER_DIR", "run_transfer", "sensor_coverage", "expert_reference", "course_env"]
+__all__ = ["TRANSFER_DIR", "run_transfer", "run_transfer_command", "sensor_coverage", "expert_reference", "course_env"]
 
 TRANSFER_DIR = "transfer"
 
@@ -190,3 +190,31 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
               "target_speed_kmh": env_config.target_speed_kmh}
     write_json(run / TRANSFER_DIR / "summary.json", result)
     return result
+
+
+def run_transfer_command(args: Any) -> int:
+    """``comfort-irl transfer --run RUN --tracks A,B``: train and judge per course; then refresh
+    the report (the analyse stage reads the transfer summary, so its key changes) when the
+    analyse stage had run."""
+    import json
+
+    from .config import load_run_config
+    from .manifest import Manifest, run_stages
+    from .stages import pipeline_stages
+    from .sweep_cli import executor_from_args
+
+    run = Path(args.run)
+    cfg = load_run_config(run)
+    executor = executor_from_args(args)
+    try:
+        res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
+                           seeds=args.seeds, workers=args.workers, progress=not args.no_progress, executor=executor)
+    finally:
+        if executor is not None:
+            executor.close()
+    if (Manifest.open(run).entry("analyse") or {}).get("status") == "complete":
+        run_stages(run, pipeline_stages(cfg, progress=False, run_dir=run), targets=["analyse"], log=lambda line: None)
+    rows = [{"track": c["track"], **{f"{r['reward']}_{k}": r["summary"][k] for r in c["conditions"]
+                                     for k in ("success_rate", "comfort_rate")}} for c in res["courses"]]
+    print(json.dumps({"transfer": rows, "summary": str(run / "transfer" / "summary.json")}, indent=2))
+    return 0
