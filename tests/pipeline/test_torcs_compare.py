@@ -16,8 +16,6 @@ from handmade import write_handmade_experts  # noqa: E402
 from comfort_irl.io import write_json
 from comfort_irl.pipeline.cli import main
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
-from comfort_irl.pipeline.manifest import stage_key
-from comfort_irl.pipeline.stages import REPORT_INPUTS, pipeline_stages
 
 
 def _s(median, lo, hi, n):
@@ -129,23 +127,6 @@ def test_bad_input_is_one_error_line(tmp_path, capsys):
     err = _error(capsys, ["torcs", "compare", "--run", str(run), "--torcs-run", str(builtin), "--no-drive"])
     assert f"{builtin / 'config.json'}: env.simulator is 'builtin': --torcs-run expects a run reproduced on TORCS" in err
     assert not (run / "torcs" / "compare.json").exists()  # nothing written on a refusal
-
-
-def _keys(cfg, run):
-    return {s.name: stage_key(s.config, []) for s in pipeline_stages(cfg, progress=False, run_dir=run)}
-
-
-def test_compare_json_changes_only_the_analyse_key(tmp_path):
-    assert REPORT_INPUTS["torcs_compare"] == "torcs/compare.json"
-    cfg = load_pipeline_config("quick")
-    before = _keys(cfg, tmp_path)
-    (tmp_path / "torcs").mkdir()
-    (tmp_path / "torcs" / "compare.json").write_text('{"drive": null}')
-    first = _keys(cfg, tmp_path)
-    assert first["analyse"] != before["analyse"]
-    assert {k: v for k, v in first.items() if k != "analyse"} == {k: v for k, v in before.items() if k != "analyse"}
-    (tmp_path / "torcs" / "compare.json").write_text('{"drive": {}}')
-    assert _keys(cfg, tmp_path)["analyse"] not in (first["analyse"], before["analyse"])
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Callable, NoReturn, Sequence
 
 from .sweep_cli import add_executor_args, add_sweep_parser, executor_from_args, run_sweep_command
-from .torcs_sim import command_session
+from .torcs_sim import command_session, torcs_port
 from .tracks_cli import add_tracks_parser, run_tracks
 
 __all__ = ["main", "build_parser"]
@@ -133,8 +133,11 @@ def _override(text: str) -> str:
 def _simulator(text: str) -> str:
     if text == "builtin" or (text.startswith("scr://") and text[len("scr://"):].rpartition(":")[2].isdigit()):
         return text
-    if text == "torcs" or (text.startswith("torcs:") and text[len("torcs:"):].isdigit()):
-        return text
+    try:
+        if torcs_port(text) is not None:
+            return text
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     raise argparse.ArgumentTypeError(f"expected builtin, scr://HOST:PORT, torcs or torcs:PORT, got {text!r}")
 
 
@@ -238,7 +241,6 @@ def _resolve(args: argparse.Namespace, run: Path | None):
     from ..config import ConfigError, apply_overrides, load_toml, parse_overrides, to_dict
     from ..sim.track import TrackError, load_track
     from .config import load_pipeline_config, load_run_config, pipeline_config_from_data, save_run_config
-    from .torcs_sim import torcs_port
 
     port = torcs_port(getattr(args, "simulator", None))
     if port is not None:  # the stages drive the TORCS races torcs_sim starts

@@ -30,6 +30,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..analysis.sections import PEERS_RESULTS, TORCS_COMPARE
 from ..config import config_hash, to_dict
 from ..io import read_json, write_json
 from ..sim.track import centripetal_floor_g, load_track  # re-exported: the one implementation is sim.track's
@@ -323,8 +324,8 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
 # comfort-irl sweep's summaries, benchmarks/peers.py's results and comfort-irl torcs compare's
 # comparison. Their digests are part of the analyse key, so `comfort-irl analyse` re-renders the
 # report after any of them has run.
-REPORT_INPUTS = {"transfer": "transfer/summary.json", "peers_results": "peers/results.json",
-                 "sweep": "sweep/summary.json", "torcs_compare": "torcs/compare.json"}
+REPORT_INPUTS = {"transfer": "transfer/summary.json", "peers_results": PEERS_RESULTS,
+                 "sweep": "sweep/summary.json", "torcs_compare": TORCS_COMPARE}
 
 
 def _report_inputs(run_dir: str | Path | None) -> dict[str, str]:
@@ -334,6 +335,16 @@ def _report_inputs(run_dir: str | Path | None) -> dict[str, str]:
         return {}
     paths = {k: Path(run_dir) / rel for k, rel in REPORT_INPUTS.items()}
     return {k: hashlib.sha256(p.read_bytes()).hexdigest()[:16] for k, p in paths.items() if p.exists()}
+
+
+def refresh_report(run_dir: str | Path, cfg: PipelineConfig) -> bool:
+    """The analyse stage of a run again after one of its REPORT_INPUTS changed, when that stage
+    had completed (the new key makes it rerun); False, and nothing run, when it had not."""
+    run = Path(run_dir)
+    if (Manifest.open(run).entry("analyse") or {}).get("status") != "complete":
+        return False
+    run_stages(run, pipeline_stages(cfg, progress=False, run_dir=run), targets=["analyse"], log=lambda line: None)
+    return True
 
 
 def reproduce(run_dir: str | Path, cfg: PipelineConfig, *, progress: bool = True, log: Callable[[str], None] = print,

@@ -26,13 +26,14 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from ..analysis.sections import TORCS_COMPARE
 from ..io import ArtifactError, read_json, write_json
 from ..sim.observation import IDX_TRACK_POS, IDX_Z
 
 __all__ = ["COMPARE_JSON", "FIGURE", "NOISE", "trajectory_metrics", "lateral_rms", "summarize_drive", "drive_experts",
            "plot_overlay", "torcs_run_entry", "run_compare", "expert_stems"]
 
-COMPARE_JSON = "torcs/compare.json"
+COMPARE_JSON = TORCS_COMPARE  # the file the report's section reads
 FIGURE = "figures/torcs_vs_builtin.png"
 NOISE = {"expert": 0.01, "baseline": 0.2}  # the paper's steering noise per class
 SIMS = ("builtin", "torcs")
@@ -278,17 +279,12 @@ def run_compare_command(args) -> int:
     import json
 
     from .config import load_run_config
-    from .manifest import Manifest, run_stages
-    from .stages import pipeline_stages
+    from .stages import refresh_report
 
     run = Path(args.run)
     res = run_compare(run, torcs_run=args.torcs_run, local_dir=args.dir, torcs_src=args.torcs_src, experts=args.experts,
                       port=args.port, seed=args.seed, drive=not args.no_drive, log=print)
-    refreshed = False
-    if (Manifest.open(run).entry("analyse") or {}).get("status") == "complete":
-        run_stages(run, pipeline_stages(load_run_config(run), progress=False, run_dir=run), targets=["analyse"],
-                   log=lambda line: None)
-        refreshed = True
+    refreshed = refresh_report(run, load_run_config(run))
     tr = res["torcs_run"]
     print(json.dumps({"compare": str(run / COMPARE_JSON), "drive": (res["drive"] or {}).get("summary"),
                       "torcs_run": tr and {"path": tr["path"], "table3_train": tr["table3"]["train"].get("indices_paper_convention")},

@@ -28,7 +28,7 @@ def torcs_port(spec: str | None) -> int | None:
         return None
     text = spec.partition(":")[2] or str(DEFAULT_PORT)
     if not text.isdigit() or not 1 <= int(text) <= 65535:
-        raise ValueError(f"--simulator {spec!r}: expected torcs or torcs:PORT with PORT in 1..65535")
+        raise ValueError(f"expected torcs or torcs:PORT with PORT in 1..65535, got {spec!r}")
     return int(text)
 
 

@@ -199,8 +199,7 @@ def run_transfer_command(args: Any) -> int:
     import json
 
     from .config import load_run_config
-    from .manifest import Manifest, run_stages
-    from .stages import pipeline_stages
+    from .stages import refresh_report
     from .sweep_cli import executor_from_args
 
     run = Path(args.run)
@@ -212,8 +211,7 @@ def run_transfer_command(args: Any) -> int:
     finally:
         if executor is not None:
             executor.close()
-    if (Manifest.open(run).entry("analyse") or {}).get("status") == "complete":
-        run_stages(run, pipeline_stages(cfg, progress=False, run_dir=run), targets=["analyse"], log=lambda line: None)
+    refresh_report(run, cfg)
     rows = [{"track": c["track"], **{f"{r['reward']}_{k}": r["summary"][k] for r in c["conditions"]
                                      for k in ("success_rate", "comfort_rate")}} for c in res["courses"]]
     print(json.dumps({"transfer": rows, "summary": str(run / "transfer" / "summary.json")}, indent=2))
