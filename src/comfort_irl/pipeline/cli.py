@@ -268,7 +268,29 @@ def _resolve(args: argparse.Namespace, run: Path | None):
         raise ConfigError(f"env.track = {cfg.env.track!r}: expected a track name or track TOML file: {exc}") from None
     if run is not None:
         save_run_config(run, cfg)
+        _numerics_for(cfg)
     return cfg
+
+
+# Set by main() when it is the process's entry point (argv from sys.argv): a command whose run asks
+# for other numerics than this process applied restarts itself with COMFORT_IRL_NUMERICS set.
+_REEXEC: list[str] | None = None
+
+
+def _numerics_for(cfg) -> None:
+    """Run ``cfg`` in its numerics mode: restart this command in that mode (the libraries read
+    their pins when they load), or, called as a library, refuse with one line."""
+    import os
+
+    from .. import numerics
+    from .config import check_numerics
+
+    if _REEXEC is not None and cfg.numerics.mode != numerics.applied_mode():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.execve(sys.executable, [sys.executable, "-m", "comfort_irl.pipeline.cli", *_REEXEC],
+                  {**os.environ, numerics.ENV_VAR: cfg.numerics.mode})
+    check_numerics(cfg, "the run's configuration")
 
 
 def _stage(args: argparse.Namespace, name: str) -> int:
@@ -300,6 +322,8 @@ def _error(message: object) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    global _REEXEC
+    _REEXEC = list(sys.argv[1:]) if argv is None else None
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # a bad option (the one line is printed) or --help

@@ -15,6 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, Mapping, Sequence
 
+from .. import numerics
 from ..agents.ddpg import DDPGConfig
 from ..config import ConfigError, apply_overrides, field, from_dict, load_toml, parse_overrides, to_dict
 from ..data.generate import GenerateConfig
@@ -25,7 +26,7 @@ from .controls import ControlsConfig
 from .experts import ExpertSearchConfig
 from .shaped import ShapedConfig
 
-__all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "ComfortConfig", "DERIVED_COMFORT", "load_pipeline_config", "save_run_config", "load_run_config", "PROFILES"]
+__all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "ComfortConfig", "NumericsConfig", "check_numerics", "DERIVED_COMFORT", "load_pipeline_config", "save_run_config", "load_run_config", "PROFILES"]
 
 PROFILES = ("paper", "quick")
 
@@ -58,6 +59,30 @@ class ComfortConfig:
             raise ConfigError(f"comfort.measure = {self.measure!r}: expected 'physical' or 'proxy'")
 
 
+@dataclasses.dataclass(frozen=True)
+class NumericsConfig:
+    """The numerical libraries' code paths a run uses (``comfort_irl.numerics``); in every stage's key."""
+
+    mode: Literal["portable", "native"] = field(
+        "portable", "portable: MKL, OpenBLAS, NumPy, torch and Numba on their AVX2 paths, so a seed gives the same "
+                    "bits on any x86-64-v3 CPU; native: each library's own choice for this CPU. "
+                    "Default: $COMFORT_IRL_NUMERICS, else portable")
+
+    def __post_init__(self) -> None:
+        if self.mode not in numerics.MODES:
+            raise ConfigError(f"numerics.mode = {self.mode!r}: expected one of {' | '.join(numerics.MODES)}")
+
+
+def check_numerics(cfg: "PipelineConfig", source: str) -> None:
+    """Refuse to run ``cfg`` in a process whose libraries were pinned for another mode (they
+    read their settings when they load, so the mode is chosen before Python starts)."""
+    have = numerics.apply()
+    if cfg.numerics.mode != have:
+        raise ConfigError(f"{source}: numerics.mode = {cfg.numerics.mode!r}, but this process runs {have!r} numerics "
+                          f"(chosen when comfort_irl was imported): start it with "
+                          f"{numerics.ENV_VAR}={cfg.numerics.mode}")
+
+
 # The stage fields that are copies of [comfort] (section -> {field: comfort field}). They are
 # filled from it; a profile, file or --set that gives one a different value is refused.
 DERIVED_COMFORT: dict[str, dict[str, str]] = {
@@ -86,6 +111,7 @@ class PipelineConfig:
     shaped: ShapedConfig = field(factory=ShapedConfig, help="stage 4: DDPG on the learned reward")
     controls: ControlsConfig = field(factory=ControlsConfig, help="controls: other rewards and a plain trainer, same seeds and stop")
     analysis: AnalysisConfig = field(factory=AnalysisConfig, help="stage 5: analyses and report")
+    numerics: NumericsConfig = field(factory=NumericsConfig, help="numerical code paths: portable (same bits on any x86-64-v3 CPU) or native")
 
     def __post_init__(self) -> None:
         # One driving task for every stage: experts.env is derived from env. Left at its default
@@ -172,6 +198,8 @@ def load_pipeline_config(profile: str = "paper", *, config_file: str | Path | No
     """Resolve a profile, an optional user file and ``section.key=value`` overrides."""
     data, source = _profile_data(profile)
     data.setdefault("profile", profile if profile in PROFILES else Path(profile).stem)
+    if numerics.requested_mode() is not None:  # $COMFORT_IRL_NUMERICS: a new run's default, below a file or --set
+        data = apply_overrides(data, {"numerics": {"mode": data.get("numerics", {}).get("mode", numerics.requested_mode())}})
     if config_file is not None:
         data = apply_overrides(data, load_toml(config_file))
         source += f" + {config_file}"

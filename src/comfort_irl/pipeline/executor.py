@@ -30,6 +30,8 @@ import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterable, Iterator
 
+from .. import numerics
+
 __all__ = ["Executor", "LocalExecutor", "RayExecutor", "JobFailed", "ExecutorUnavailable", "make_executor",
            "EXECUTORS", "RAY_HINT", "cpu_count"]
 
@@ -218,7 +220,9 @@ class RayExecutor(Executor):
 
     def stream(self, fn, jobs, *, cpus_per_job=1, label=_label):
         ray = self.ray
-        remote = ray.remote(_call).options(num_cpus=cpus_per_job, max_retries=self.max_retries, retry_exceptions=False)
+        # the driver's numerics mode and pins: a worker on another node must load its libraries as this process did
+        remote = ray.remote(_call).options(num_cpus=cpus_per_job, max_retries=self.max_retries, retry_exceptions=False,
+                                           runtime_env={"env_vars": numerics.environment()})
         running: dict[Any, tuple[int, Any]] = {}
 
         def outcome(ref):

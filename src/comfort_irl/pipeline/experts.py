@@ -38,6 +38,7 @@ from tqdm.auto import tqdm
 from ..agents.ddpg import DDPGConfig, train_ddpg
 from ..agents.policy import Policy
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
+from .. import numerics
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
 from .executor import LocalExecutor
@@ -210,6 +211,7 @@ def _check_out_dir(out_dir: Path, config: ExpertSearchConfig) -> None:
     """Refuse to mix two configurations in one out_dir (the K/cap/worker settings may change)."""
     stamp = out_dir / "experts" / "search_config.json"
     learn = {k: v for k, v in to_dict(config).items() if k not in ("k", "max_attempts", "workers", "start_method")}
+    learn["numerics"] = numerics.apply()  # attempts trained on other code paths are not this search's
     if stamp.exists():
         saved = read_json(stamp)
         if saved.get("hash") != config_hash(learn):

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..agents.ddpg import DDPGConfig
 from ..config import config_hash, field, from_dict, to_dict
+from .. import numerics
 from ..io import ArtifactError, CurveWriter, read_json, write_json
 from ..sim.env import EnvConfig
 
@@ -209,9 +210,11 @@ def judge(policy, env_config: EnvConfig, seed: int, threshold_g: float, measure:
 
 def cell_key(reward: str, scale: float, ddpg: dict[str, Any], env: dict[str, Any], seed: int, patience: int,
              threshold_g: float, measure: str, model_digest: str | None) -> str:
-    """What a trained-and-judged policy depends on; equal keys give equal results."""
+    """What a trained-and-judged policy depends on; equal keys give equal results (the process's
+    numerics mode included: a cell trained on other code paths is not reused)."""
     return config_hash({"reward": reward, "scale": float(scale), "ddpg": ddpg, "env": env, "seed": int(seed),
-                        "patience": int(patience), "threshold_g": threshold_g, "measure": measure, "model": model_digest})
+                        "patience": int(patience), "threshold_g": threshold_g, "measure": measure, "model": model_digest,
+                        "numerics": numerics.apply()})
 
 
 def model_digest(run: Path, reward: str) -> str | None:

@@ -298,14 +298,14 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
     covers the optional inputs the report reads when present (``_report_inputs``). The stages of
     independent jobs (experts, shaped seeds, controls) run them on ``executor`` (None: local
     processes); where they ran is in no key, so a run started on one executor finishes on another."""
-    common = {"env": to_dict(cfg.env)}
+    common = {"env": to_dict(cfg.env), "numerics": to_dict(cfg.numerics)}  # numerics: other code paths, other bits
     sections = {
         "train-experts": {"experts": to_dict(cfg.experts), **common},
         "generate": {"generate": to_dict(cfg.generate), **common},
-        "irl": {"irl": to_dict(cfg.irl)},
+        "irl": {"irl": to_dict(cfg.irl), "numerics": common["numerics"]},
         "train-shaped": {"shaped": to_dict(cfg.shaped), **common},
         "controls": {"controls": to_dict(cfg.controls), "shaped": to_dict(cfg.shaped), "irl": to_dict(cfg.irl), **common},
-        "analyse": {"analysis": to_dict(cfg.analysis), **_report_inputs(run_dir)},
+        "analyse": {"analysis": to_dict(cfg.analysis), "numerics": common["numerics"], **_report_inputs(run_dir)},
     }
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
             "controls": ("train-shaped",),

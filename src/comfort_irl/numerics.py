@@ -1,0 +1,151 @@
+"""Pinned numerical code paths: the same seed gives the same bits on any x86-64-v3 (AVX2) CPU.
+
+NumPy, OpenBLAS, MKL (inside torch), torch's own kernels and Numba each pick a code path for the
+CPU they find: on an AVX-512 machine other instructions, other rounding, other trained policies.
+``portable`` mode (the default) pins every one of them to its AVX2 path, which every x86-64-v3
+CPU, Intel or AMD, runs the same way:
+
+===================  ===========================================  ==========================
+library              pin                                          read when
+===================  ===========================================  ==========================
+MKL (torch's BLAS)   ``MKL_CBWR=AVX2`` (conditional numerical     first BLAS call
+                     reproducibility; on AMD MKL already takes
+                     this path)
+OpenBLAS (NumPy's)   ``OPENBLAS_CORETYPE=Haswell``                NumPy import
+NumPy's own SIMD     ``NPY_DISABLE_CPU_FEATURES`` = the AVX-512   NumPy import
+                     dispatch targets
+torch (ATen)         ``ATEN_CPU_CAPABILITY=avx2``                 first kernel
+oneDNN               ``ONEDNN_MAX_CPU_ISA=AVX2``                  first primitive
+Numba (LLVM)         ``NUMBA_CPU_NAME=haswell`` and the x86-64-v3  Numba import
+                     feature list (no host features leak in)
+===================  ===========================================  ==========================
+
+Thread counts are pinned where they are set today (one torch/MKL thread per trainer; the
+simulator's parallel kernels give the same bits for any thread count); portable mode adds
+``OPENBLAS_NUM_THREADS=1``. ``native`` mode leaves every library to its own choice (faster on
+some machines, not comparable across them).
+
+The switch is the environment variable ``COMFORT_IRL_NUMERICS`` (``portable`` | ``native``),
+read when ``comfort_irl`` is first imported, because the libraries read their variables when
+they load; the pipeline's ``[numerics] mode`` records it in a run, and the command line
+restarts itself in the mode a run's configuration asks for (``pipeline.cli``). A variable the
+user has set already is left as it is and reported (``state()["overridden"]``). Libraries
+imported before ``comfort_irl`` (NumPy, say) keep what they chose; ``state()`` says so.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+from typing import Any
+
+__all__ = ["ENV_VAR", "MODES", "PINS", "apply", "applied_mode", "environment", "requested_mode", "state", "cpu_model", "NumericsError"]
+
+ENV_VAR = "COMFORT_IRL_NUMERICS"
+MODES = ("portable", "native")
+
+# x86-64-v3's features as LLVM names them: the code Numba emits for "haswell" and nothing more.
+_NUMBA_V3_FEATURES = ("+64bit,+avx,+avx2,+bmi,+bmi2,+cmov,+cx16,+cx8,+f16c,+fma,+fxsr,+lzcnt,+mmx,+movbe,"
+                      "+popcnt,+sahf,+sse,+sse2,+sse3,+sse4.1,+sse4.2,+ssse3,+xsave")
+
+# variable -> (value, the library module whose import reads it, or None: read later, at first use)
+PINS: dict[str, tuple[str, str | None]] = {
+    "MKL_CBWR": ("AVX2", None),
+    "OPENBLAS_CORETYPE": ("Haswell", "numpy"),
+    "OPENBLAS_NUM_THREADS": ("1", "numpy"),
+    "NPY_DISABLE_CPU_FEATURES": ("X86_V4 AVX512_ICL AVX512_SPR", "numpy"),
+    "ATEN_CPU_CAPABILITY": ("avx2", None),
+    "ONEDNN_MAX_CPU_ISA": ("AVX2", None),
+    "NUMBA_CPU_NAME": ("haswell", "numba"),
+    "NUMBA_CPU_FEATURES": (_NUMBA_V3_FEATURES, "numba"),
+}
+
+_applied: dict[str, Any] = {}
+
+
+class NumericsError(ValueError):
+    """A numerics mode that is not one of MODES, or one this process can no longer switch to."""
+
+
+def _mode_from(value: str | None, source: str) -> str:
+    mode = (value or "portable").strip().lower()
+    if mode not in MODES:
+        raise NumericsError(f"{source} = {value!r}: expected one of {' | '.join(MODES)}")
+    return mode
+
+
+def apply(mode: str | None = None) -> str:
+    """Pin (portable) or leave (native) the libraries' code paths; the first call wins, later
+    calls return the mode it applied. ``mode`` None: ``$COMFORT_IRL_NUMERICS``, default portable."""
+    if _applied:
+        return _applied["mode"]
+    requested = os.environ.get(ENV_VAR)
+    mode = _mode_from(mode if mode is not None else requested, ENV_VAR)
+    late, overridden = [], {}
+    if mode == "portable":
+        for var, (value, reader) in PINS.items():
+            if var in os.environ and os.environ[var] != value:
+                overridden[var] = os.environ[var]
+                continue
+            os.environ[var] = value
+            if reader is not None and reader in sys.modules:
+                late.append(f"{var} ({reader} was imported before comfort_irl)")
+    os.environ[ENV_VAR] = mode  # worker processes (spawned, Ray) start in the same mode
+    _applied.update(mode=mode, late=late, overridden=overridden, requested=requested)
+    return mode
+
+
+def environment() -> dict[str, str]:
+    """The variables a worker process on another node needs to start in this process's mode
+    (local workers inherit them; Ray passes them as the task's ``runtime_env``)."""
+    mode = apply()
+    pins = {var: os.environ[var] for var in PINS if var in os.environ} if mode == "portable" else {}
+    return {ENV_VAR: mode, **pins}
+
+
+def applied_mode() -> str | None:
+    """The mode this process applied (None before ``apply``)."""
+    return _applied.get("mode")
+
+
+def requested_mode() -> str | None:
+    """``$COMFORT_IRL_NUMERICS`` as it was before ``apply`` (None: unset); a run's default."""
+    value = _applied.get("requested")
+    return _mode_from(value, ENV_VAR) if value else None
+
+
+def cpu_model() -> str:
+    """The CPU's model name with its vendor, family and model numbers (``/proc/cpuinfo``; a
+    virtual machine's name alone, e.g. "AMD EPYC", does not tell Zen 3 from Zen 5)."""
+    info: dict[str, str] = {}
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if not line.strip():
+                    break  # the first processor's block is enough
+                key, _, value = line.partition(":")
+                info[key.strip()] = value.strip()
+    except OSError:
+        pass
+    name = info.get("model name") or platform.processor() or platform.machine() or "unknown"
+    ids = ", ".join(f"{k} {info[k]}" for k in ("vendor_id", "cpu family", "model") if k in info)
+    return f"{name} ({ids})" if ids else name
+
+
+def _isa() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            flags = next((ln.split(":", 1)[1].split() for ln in fh if ln.startswith("flags")), [])
+    except OSError:
+        return "unknown"
+    return "avx512" if "avx512f" in flags else "avx2" if "avx2" in flags else "pre-avx2"
+
+
+def state() -> dict[str, Any]:
+    """What this process runs with: mode, whether every pin took effect, the CPU; for results."""
+    mode = _applied.get("mode") or apply()
+    pinned = mode == "portable" and not _applied["late"] and not _applied["overridden"]
+    return {"mode": mode, "pinned": pinned, "cpu_model": cpu_model(), "cpu_isa": _isa(),
+            "machine": platform.machine(), "late": list(_applied["late"]), "overridden": dict(_applied["overridden"]),
+            "portable": pinned and platform.machine() in ("x86_64", "AMD64") and _isa() in ("avx2", "avx512")}

@@ -1,0 +1,118 @@
+"""Portable numerics: each library's pin takes effect in a fresh process, native leaves them, a
+variable the user set is kept and reported, and a run asks for its own mode."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from comfort_irl import numerics
+from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
+from comfort_irl.pipeline.manifest import stage_key
+from comfort_irl.pipeline.stages import pipeline_stages
+
+PROBE = """
+import json, os, sys
+FIRST = os.environ.pop("PROBE_IMPORT_FIRST", "")
+if FIRST:
+    __import__(FIRST)
+import comfort_irl, comfort_irl.numerics as n
+import numba, numpy, torch
+from numpy._core import _multiarray_umath as m
+print(json.dumps({"state": n.state(), "numba_cpu": numba.config.CPU_NAME, "numba_features": numba.config.CPU_FEATURES,
+                  "torch": torch.backends.cpu.get_cpu_capability(), "numpy_v4": bool(m.__cpu_features__.get("X86_V4")),
+                  "env": {k: os.environ.get(k) for k in n.PINS}}))
+"""
+
+
+def _probe(**env: str) -> dict:
+    clean = {k: v for k, v in os.environ.items() if k not in numerics.PINS and k != numerics.ENV_VAR}
+    out = subprocess.run([sys.executable, "-c", PROBE], env={**clean, **env}, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_portable_is_the_default_and_pins_every_library():
+    got = _probe()
+    assert got["state"]["mode"] == "portable" and got["state"]["pinned"] and not got["state"]["late"]
+    assert got["env"] == {k: v for k, (v, _) in numerics.PINS.items()}
+    assert got["numba_cpu"] == "haswell" and "+avx2" in got["numba_features"] and "avx512" not in got["numba_features"]
+    assert got["torch"] == "AVX2" and got["numpy_v4"] is False  # whatever this CPU offers beyond AVX2
+
+
+def test_native_leaves_each_library_its_own_choice():
+    got = _probe(COMFORT_IRL_NUMERICS="native")
+    assert got["state"]["mode"] == "native" and not got["state"]["pinned"] and not got["state"]["portable"]
+    assert all(v is None for v in got["env"].values()) and got["numba_cpu"] is None
+
+
+def test_a_variable_the_user_set_is_kept_and_reported():
+    got = _probe(MKL_CBWR="COMPATIBLE")
+    assert got["env"]["MKL_CBWR"] == "COMPATIBLE" and got["state"]["overridden"] == {"MKL_CBWR": "COMPATIBLE"}
+    assert not got["state"]["pinned"]
+
+
+def test_numpy_imported_first_is_reported_as_not_pinned():
+    got = _probe(PROBE_IMPORT_FIRST="numpy")
+    assert not got["state"]["pinned"] and any("NPY_DISABLE_CPU_FEATURES" in x for x in got["state"]["late"])
+
+
+def test_a_bad_mode_is_one_error_line_from_the_command():
+    exe = os.path.join(os.path.dirname(sys.executable), "comfort-irl")
+    out = subprocess.run([exe, "config"], env={**os.environ, "COMFORT_IRL_NUMERICS": "fast"}, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2
+    assert out.stderr.strip() == "comfort-irl: error: COMFORT_IRL_NUMERICS = 'fast': expected one of portable | native"
+
+
+def test_every_stage_key_covers_the_mode():
+    portable = load_pipeline_config("quick")
+    native = load_pipeline_config("quick", overrides=["numerics.mode=native"])
+    a, b = ({s.name: stage_key(s.config, []) for s in pipeline_stages(c, progress=False)} for c in (portable, native))
+    assert set(a) == set(b) and all(a[k] != b[k] for k in a)
+
+
+def test_a_run_in_the_other_mode_restarts_the_command_in_it(tmp_path):
+    """The command re-executes itself with the run's mode (it then gets as far as the stage check);
+    called in-process, where it cannot, it refuses with one line naming the variable."""
+    from comfort_irl.pipeline.cli import main
+
+    run = tmp_path / "run"
+    run.mkdir()
+    other = "native" if numerics.applied_mode() == "portable" else "portable"
+    save_run_config(run, load_pipeline_config("quick", overrides=[f"numerics.mode={other}"]))
+    exe = os.path.join(os.path.dirname(sys.executable), "comfort-irl")
+    out = subprocess.run([exe, "analyse", "--run", str(run)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and "numerics" not in out.stderr and "train-experts" in out.stderr, out.stderr
+    assert json.loads((run / "config.json").read_text())["numerics"]["mode"] == other
+
+
+def test_in_process_a_run_in_the_other_mode_is_refused(tmp_path, capsys):
+    from comfort_irl.pipeline.cli import main
+
+    run = tmp_path / "run"
+    run.mkdir()
+    other = "native" if numerics.applied_mode() == "portable" else "portable"
+    save_run_config(run, load_pipeline_config("quick", overrides=[f"numerics.mode={other}"]))
+    assert main(["analyse", "--run", str(run)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"COMFORT_IRL_NUMERICS={other}" in err
+
+
+def test_the_variable_is_a_new_runs_default_below_set(monkeypatch):
+    monkeypatch.setitem(numerics._applied, "requested", "native")
+    assert load_pipeline_config("quick").numerics.mode == "native"
+    assert load_pipeline_config("quick", overrides=["numerics.mode=portable"]).numerics.mode == "portable"
+    with pytest.raises(ValueError, match="numerics.mode"):
+        load_pipeline_config("quick", overrides=["numerics.mode=fast"])
+
+
+def test_workers_elsewhere_get_the_mode_and_its_pins():
+    env = numerics.environment()
+    assert env[numerics.ENV_VAR] == numerics.applied_mode()
+    if numerics.applied_mode() == "portable":
+        assert {k: env[k] for k in numerics.PINS} == {k: os.environ[k] for k in numerics.PINS}
