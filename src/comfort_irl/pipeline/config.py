@@ -18,14 +18,14 @@ from typing import Any, Literal, Mapping, Sequence
 from ..agents.ddpg import DDPGConfig
 from ..config import ConfigError, apply_overrides, field, from_dict, load_toml, parse_overrides, to_dict
 from ..data.generate import GenerateConfig
-from ..io import read_json, write_json
+from ..io import ArtifactError, read_json, write_json
 from ..irl.trainer import IRLConfig
 from ..sim.env import EnvConfig
 from .controls import ControlsConfig
 from .experts import ExpertSearchConfig
 from .shaped import ShapedConfig
 
-__all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "ComfortConfig", "DERIVED_COMFORT", "load_pipeline_config", "save_run_config", "load_run_config", "PROFILES"]
+__all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "ComfortConfig", "DERIVED_COMFORT", "load_pipeline_config", "save_run_config", "load_run_config", "read_run_config", "PROFILES"]
 
 PROFILES = ("paper", "quick")
 
@@ -184,12 +184,52 @@ def load_pipeline_config(profile: str = "paper", *, config_file: str | Path | No
 
 
 def save_run_config(run_dir: str | Path, cfg: PipelineConfig) -> Path:
-    return write_json(Path(run_dir) / "config.json", to_dict(cfg))
+    """RUN/config.json, after RUN/config.json.bak with the same content (``comfort-irl repair``
+    restores a damaged config.json from it)."""
+    data = to_dict(cfg)
+    write_json(Path(run_dir) / "config.json.bak", data)
+    return write_json(Path(run_dir) / "config.json", data)
+
+
+def read_run_config(path: str | Path) -> PipelineConfig:
+    """The configuration in ``path`` (a config.json or its backup); an error naming the file and
+    what is wrong (corrupt JSON at line/column, not an object, a bad or unknown field)."""
+    path = Path(path)
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise ArtifactError(f"{path}: expected a JSON object of configuration sections (env, experts, ...), "
+                            f"got {type(data).__name__}")
+    for name, section in data.items():
+        if name in _SECTIONS and not isinstance(section, dict):
+            raise ConfigError(f"{path}: {name} = {str(section)[:60]!r}: expected an object (the [{name}] section)")
+    return from_dict(PipelineConfig, _check_sections(data, str(path)), source=str(path))
+
+
+_SECTIONS = {f.name for f in dataclasses.fields(PipelineConfig) if f.name != "profile"}
 
 
 def load_run_config(run_dir: str | Path) -> PipelineConfig:
+    """RUN/config.json; when it is damaged, the error line says how to go on (``repair``)."""
     path = Path(run_dir) / "config.json"
-    return from_dict(PipelineConfig, _check_sections(read_json(path), str(path)), source=str(path))
+    try:
+        return read_run_config(path)
+    except (ArtifactError, ConfigError) as exc:
+        if not path.exists():
+            raise
+        raise type(exc)(f"{exc}; {_config_hint(path)}") from exc
+
+
+def _config_hint(path: Path) -> str:
+    bak = path.with_name(path.name + ".bak")
+    try:
+        read_run_config(bak)
+        return f"`comfort-irl repair --run {path.parent}` restores its last good copy ({bak.name}) and keeps the finished stages"
+    except (ArtifactError, ConfigError):
+        pass
+    if (path.parent / "manifest.json").exists():
+        return (f"`comfort-irl repair --run {path.parent}` rebuilds it from the stage configurations recorded in "
+                "manifest.json and keeps the finished stages")
+    return "no good copy to restore: start the run again with `comfort-irl train-experts --out RUN`"
 
 
 def pipeline_config_from_data(data: dict[str, Any], source: str) -> PipelineConfig:

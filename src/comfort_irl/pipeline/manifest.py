@@ -16,7 +16,9 @@ the file. A file is hashed again only when its size is the same and its mtime is
 Entries written before file digests existed (no ``files``) are trusted, as before, if their
 outputs exist; their digests are recorded then, so later changes are noticed.
 The file is rewritten atomically after every change, so a kill at any point leaves the last
-completed stage recorded.
+completed stage recorded; each save writes ``manifest.json.bak`` first, the same content, so a
+``manifest.json`` damaged afterwards (a crash of the disk, a hand edit) is refused with one line
+naming what is wrong and ``comfort-irl repair --run RUN`` puts the good copy back (``repair``).
 """
 
 from __future__ import annotations
@@ -31,10 +33,74 @@ from typing import Any, Callable, Mapping, Sequence
 from ..config import config_hash
 from ..io import ArtifactError, read_json, write_json
 
-__all__ = ["Manifest", "Stage", "StageNotComplete", "run_stages", "stage_key", "fingerprint", "output_files"]
+__all__ = ["Manifest", "Stage", "StageNotComplete", "run_stages", "stage_key", "fingerprint", "output_files",
+           "backup_path", "check_manifest", "load_manifest_data", "stage_states"]
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_VERSION = 1  # "files" and "inputs" are optional additions: old entries still load
+
+
+STATUSES = ("running", "complete", "failed")
+# the optional fields of a stage entry and the JSON types they must have
+_ENTRY_TYPES: dict[str, tuple[type, ...]] = {"key": (str,), "outputs": (list,), "files": (dict,), "inputs": (dict,),
+                                             "wall_s": (int, float), "summary": (dict,), "started": (str,),
+                                             "finished": (str,), "error": (str,)}
+
+
+def backup_path(path: str | Path) -> Path:
+    """Where the last good copy of ``path`` (manifest.json, config.json) is kept: ``PATH.bak``."""
+    path = Path(path)
+    return path.with_name(path.name + ".bak")
+
+
+def check_manifest(data: Any, path: Path) -> dict[str, Any]:
+    """``data`` if it is a manifest this version reads; else ``ArtifactError`` naming the first
+    thing wrong (the field, its value, what was expected)."""
+    if not isinstance(data, dict):
+        raise ArtifactError(f"{path}: expected a JSON object with keys 'version' and 'stages', got {type(data).__name__}")
+    if data.get("version") != MANIFEST_VERSION:
+        raise ArtifactError(f"{path}: version = {data.get('version')!r}: expected {MANIFEST_VERSION} (not a comfort-irl manifest of this version)")
+    stages = data.get("stages")
+    if not isinstance(stages, dict):
+        raise ArtifactError(f"{path}: stages = {str(stages)[:60]!r}: expected an object of stage entries")
+    for name, e in stages.items():
+        if not isinstance(e, dict):
+            raise ArtifactError(f"{path}: stages.{name} = {str(e)[:60]!r}: expected an object (status, key, files...)")
+        if e.get("status") not in STATUSES:
+            raise ArtifactError(f"{path}: stages.{name}.status = {e.get('status')!r}: expected one of {list(STATUSES)}")
+        for field_, types in _ENTRY_TYPES.items():
+            if field_ in e and (not isinstance(e[field_], types) or isinstance(e[field_], bool)):
+                raise ArtifactError(f"{path}: stages.{name}.{field_} = {str(e[field_])[:60]!r}: expected "
+                                    f"{' or '.join(t.__name__ for t in types)}")
+        for field_ in ("files", "inputs"):
+            bad = [rel for rel, rec in (e.get(field_) or {}).items() if not isinstance(rec, dict)]
+            if bad:
+                raise ArtifactError(f"{path}: stages.{name}.{field_}[{bad[0]!r}]: expected an object with size and sha256")
+        if not all(isinstance(o, str) for o in e.get("outputs", [])):
+            raise ArtifactError(f"{path}: stages.{name}.outputs: expected a list of paths (strings)")
+    return data
+
+
+def load_manifest_data(path: str | Path) -> dict[str, Any]:
+    """A manifest file's data, checked (``check_manifest``); ``ArtifactError`` naming what is wrong."""
+    path = Path(path)
+    return check_manifest(read_json(path), path)
+
+
+def _saved(path: Path) -> str:
+    return _dt.datetime.fromtimestamp(path.stat().st_mtime).astimezone().isoformat(timespec="seconds")
+
+
+def _recovery_hint(path: Path) -> str:
+    """How to go on from a damaged manifest.json, for its error line."""
+    bak, run = backup_path(path), path.parent
+    try:
+        load_manifest_data(bak)
+    except (ArtifactError, OSError) as exc:
+        why = "there is none" if not bak.exists() else f"it is damaged too ({str(exc).removeprefix(str(bak) + ': ')})"
+        return (f"no good copy {bak.name} to restore ({why}): move {path.name} away to start afresh "
+                "(finished stages then run again)")
+    return f"`comfort-irl repair --run {run}` restores its last good copy ({bak.name}, saved {_saved(bak)}) and keeps the finished stages"
 
 
 def stage_key(config: Any, upstream_keys: Sequence[str]) -> str:
@@ -105,17 +171,17 @@ class Manifest:
     def open(cls, run_dir: str | Path) -> "Manifest":
         path = Path(run_dir) / MANIFEST_NAME
         if path.exists():
-            data = read_json(path)
-            if not isinstance(data, dict) or data.get("version") != MANIFEST_VERSION or not isinstance(data.get("stages"), dict):
-                raise ArtifactError(
-                    f"{path}: not a comfort-irl manifest of version {MANIFEST_VERSION} "
-                    "(expected keys 'version' and 'stages'); move it away to start afresh"
-                )
+            try:
+                data = load_manifest_data(path)
+            except ArtifactError as exc:
+                raise ArtifactError(f"{exc}; {_recovery_hint(path)}") from exc
         else:
             data = {"version": MANIFEST_VERSION, "stages": {}}
         return cls(path, data)
 
     def save(self) -> None:
+        """The backup first, then the manifest, both atomic: one of them is whole at any kill."""
+        write_json(backup_path(self.path), self.data)
         write_json(self.path, self.data)
 
     def entry(self, name: str) -> dict[str, Any] | None:
@@ -298,9 +364,27 @@ def run_stages(run_dir: str | Path, stages: Sequence[Stage], *, log: Callable[[s
             wall = time.perf_counter() - t0
             manifest.mark_complete(st.name, outputs, wall, summary, depends=st.depends)
         except BaseException as exc:
-            manifest.mark_failed(st.name, f"{type(exc).__name__}: {exc}")
+            try:
+                manifest.mark_failed(st.name, f"{type(exc).__name__}: {exc}")
+            except OSError:  # e.g. the disk that ended the stage is full: "running" is resumed all the same
+                pass
             raise
         ran.add(st.name)
         log(f"[{st.name}] done in {wall:.1f} s")
         report[st.name] = {"key": key, "skipped": False, "wall_s": wall, "summary": dict(summary)}
     return report
+
+
+def stage_states(run_dir: str | Path, stages: Sequence[Stage]) -> dict[str, str | None]:
+    """What ``run_stages(run_dir, stages)`` would do, running nothing: per stage None (complete
+    and current: skipped) or why it would run; a stage after one that would run runs too."""
+    manifest = Manifest.open(run_dir)
+    keys: dict[str, str] = {}
+    would: set[str] = set()
+    out: dict[str, str | None] = {}
+    for st in stages:
+        keys[st.name] = stage_key(st.config, [keys[d] for d in st.depends])
+        out[st.name] = _why_not_current(manifest, st, keys[st.name], would)
+        if out[st.name] is not None:
+            would.add(st.name)
+    return out
