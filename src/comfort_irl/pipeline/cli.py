@@ -15,6 +15,7 @@
     comfort-irl tracks generate --seed 7 --out c.toml          # a seeded random course
     comfort-irl torcs build | export-track T | serve --track zcourse --port 3001   # real TORCS 1.3.7
     comfort-irl torcs compare --run RUN [--torcs-run TRUN] [--no-drive]            # built-in vs TORCS, for the report
+    comfort-irl repair --run RUN                               # a corrupt manifest.json/config.json from its backup
 
 Every stage command takes ``--set section.key=value`` overrides and ``--simulator
 scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator, or
@@ -25,8 +26,10 @@ same jobs, the same records, on this machine's cores or a Ray cluster.
 
 A bad value ends the command with one line ``comfort-irl: error: ...`` on stderr, naming the
 option and what was expected, and exit status 2: the option types below check what is cheap
-to check before anything runs, and ``main`` turns the errors of the layers below (ConfigError,
-ArtifactError, other ValueError/KeyError/OSError) into that line too.
+to check before anything runs, and ``main`` (through ``command.guarded``) turns every error of
+the layers below into that line too; ``--debug`` or COMFORT_IRL_DEBUG=1 adds the traceback.
+A command that writes a run directory holds its lock (``runlock``, RUN/.lock) from start to end:
+a second one on the same run exits at once naming the holder.
 """
 
 from __future__ import annotations
@@ -38,18 +41,12 @@ import sys
 from pathlib import Path
 from typing import Callable, NoReturn, Sequence
 
+from .command import PROG, add_debug_option, error as _error, guarded, one_line as _one_line
 from .sweep_cli import add_executor_args, add_sweep_parser, executor_from_args, run_sweep_command
 from .torcs_sim import command_session, torcs_port
 from .tracks_cli import add_tracks_parser, run_tracks
 
 __all__ = ["main", "build_parser"]
-
-PROG = "comfort-irl"
-
-
-def _one_line(message: object) -> str:
-    return "; ".join(part.strip() for part in str(message).splitlines() if part.strip())
-
 
 class _Parser(argparse.ArgumentParser):
     """argparse with its errors as the one ``comfort-irl: error: ...`` line (no usage block)."""
@@ -234,6 +231,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("config", help="print the resolved configuration of a profile (JSON) or the field reference")
     _add_config_args(p, needs_profile=True)
     p.add_argument("--describe", action="store_true", help="list every field with its default and help text")
+
+    from .repair import add_repair_parser
+
+    add_repair_parser(sub)
+    add_debug_option(ap)  # after every subcommand exists: it is added to each of them too
     return ap
 
 
@@ -294,101 +296,93 @@ def _run_stage(args: argparse.Namespace, name: str, run: Path, cfg) -> int:
     return 0
 
 
-def _error(message: object) -> int:
-    print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr)
-    return 2
-
-
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # a bad option (the one line is printed) or --help
         return exc.code if isinstance(exc.code, int) else 2
     if args.command == "analyze":
         args.command = "analyse"
-    from .manifest import StageNotComplete
+    return guarded(args, argv, lambda: _dispatch(args))
 
-    try:
-        if args.command == "reproduce":
-            from .stages import reproduce
 
-            run, cfg, session = command_session(args, _resolve)
-            executor = executor_from_args(args)
-            try:
-                with session:
-                    res = reproduce(run, cfg, progress=not args.no_progress, executor=executor)
-            finally:
-                if executor is not None:
-                    executor.close()
-            print(f"done in {res['total_wall_s']:.1f} s; report: {run / 'report.md'} and {run / 'report.html'}")
-            return 0
-        if args.command in ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse"):
-            return _stage(args, args.command)
-        if args.command == "sweep":
-            return run_sweep_command(args, _error)
-        if args.command == "transfer":
-            from .transfer import run_transfer_command
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "reproduce":
+        from .stages import reproduce
 
-            return run_transfer_command(args)
-        if args.command == "drive":
-            from ..sim.demo import run_demo
+        run, cfg, session = command_session(args, _resolve)
+        executor = executor_from_args(args)
+        try:
+            with session:
+                res = reproduce(run, cfg, progress=not args.no_progress, executor=executor)
+        finally:
+            if executor is not None:
+                executor.close()
+        print(f"done in {res['total_wall_s']:.1f} s; report: {run / 'report.md'} and {run / 'report.html'}")
+        return 0
+    if args.command in ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse"):
+        return _stage(args, args.command)
+    if args.command == "sweep":
+        return run_sweep_command(args, _error)
+    if args.command == "transfer":
+        from .transfer import run_transfer_command
+
+        return run_transfer_command(args)
+    if args.command == "repair":
+        from .repair import run_repair_command
+
+        return run_repair_command(args)
+    if args.command == "drive":
+        from ..sim.demo import run_demo
+        from ..sim.env import EnvConfig
+        from ..sim.track import load_track
+
+        env = EnvConfig(track=args.track)
+        need = math.ceil(1.5 * load_track(args.track).length_m / (env.target_speed_kmh / 3.6) / env.control_dt)
+        env = EnvConfig(track=args.track, max_episode_steps=max(env.max_episode_steps, need))  # long courses
+        summary = run_demo(Path(args.out), env)
+        print(json.dumps(summary, indent=2, default=str))
+        return 0
+    if args.command == "serve":
+        import logging
+
+        from ..scr.server import serve
+
+        if args.port and args.port + args.num_cars - 1 > 65535:
+            return _error(f"argument --port/--num-cars: car i listens on port + i, so port + num-cars - 1 must be "
+                          f"<= 65535; got --port {args.port} with --num-cars {args.num_cars}")
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+        kwargs = {"track": args.track, "port": args.port, "host": args.host, "num_cars": args.num_cars}
+        for arg, key in (("max_steps", "max_steps"), ("reply_timeout", "reply_timeout_s"),
+                         ("client_timeout", "client_timeout_s"), ("seed", "seed")):
+            if getattr(args, arg) is not None:
+                kwargs[key] = getattr(args, arg)
+        if args.target_speed is not None:
             from ..sim.env import EnvConfig
-            from ..sim.track import load_track
 
-            env = EnvConfig(track=args.track)
-            need = math.ceil(1.5 * load_track(args.track).length_m / (env.target_speed_kmh / 3.6) / env.control_dt)
-            env = EnvConfig(track=args.track, max_episode_steps=max(env.max_episode_steps, need))  # long courses
-            summary = run_demo(Path(args.out), env)
-            print(json.dumps(summary, indent=2, default=str))
-            return 0
-        if args.command == "serve":
-            import logging
+            kwargs["env_config"] = EnvConfig(track=args.track, target_speed_kmh=args.target_speed)
+        serve(**kwargs)
+        return 0
+    if args.command == "tracks":
+        return run_tracks(args, _error)
+    if args.command == "torcs":
+        if args.torcs_command == "compare":
+            from .torcs_compare import run_compare_command
 
-            from ..scr.server import serve
+            return run_compare_command(args)
+        from ..torcs.commands import run as run_torcs
 
-            if args.port and args.port + args.num_cars - 1 > 65535:
-                return _error(f"argument --port/--num-cars: car i listens on port + i, so port + num-cars - 1 must be "
-                              f"<= 65535; got --port {args.port} with --num-cars {args.num_cars}")
-            logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
-            kwargs = {"track": args.track, "port": args.port, "host": args.host, "num_cars": args.num_cars}
-            for arg, key in (("max_steps", "max_steps"), ("reply_timeout", "reply_timeout_s"),
-                             ("client_timeout", "client_timeout_s"), ("seed", "seed")):
-                if getattr(args, arg) is not None:
-                    kwargs[key] = getattr(args, arg)
-            if args.target_speed is not None:
-                from ..sim.env import EnvConfig
+        return run_torcs(args)
+    if args.command == "config":
+        from ..config import describe, to_dict
+        from .config import PipelineConfig
 
-                kwargs["env_config"] = EnvConfig(track=args.track, target_speed_kmh=args.target_speed)
-            serve(**kwargs)
-            return 0
-        if args.command == "tracks":
-            return run_tracks(args, _error)
-        if args.command == "torcs":
-            if args.torcs_command == "compare":
-                from .torcs_compare import run_compare_command
-
-                return run_compare_command(args)
-            from ..torcs.commands import run as run_torcs
-
-            return run_torcs(args)
-        if args.command == "config":
-            from ..config import describe, to_dict
-            from .config import PipelineConfig
-
-            if args.describe:
-                print("\n".join(describe(PipelineConfig)))
-            else:
-                print(json.dumps(to_dict(_resolve(args, None)), indent=2))
-            return 0
-    except (ValueError, StageNotComplete, OSError) as exc:
-        # ConfigError, ArtifactError, DatasetError, TrackError and the configs' own checks are
-        # ValueErrors whose message names the file, field or value; OSError: a path or a port
-        return _error(exc)
-    except KeyError as exc:
-        return _error(f"unknown key {exc.args[0]!r}" if exc.args else "unknown key")
-    except KeyboardInterrupt:
-        print("comfort-irl: interrupted; completed stages are kept, run the same command again to resume", file=sys.stderr)
-        return 130
+        if args.describe:
+            print("\n".join(describe(PipelineConfig)))
+        else:
+            print(json.dumps(to_dict(_resolve(args, None)), indent=2))
+        return 0
     return 1
 
 

@@ -38,10 +38,11 @@ RAY_HINT = "--executor ray needs Ray: pip install 'comfort-irl[ray]' (or pip ins
 
 
 class JobFailed(RuntimeError):
-    """One or more jobs failed; ``failures`` is [(label, error text)]."""
+    """One or more jobs failed; ``failures`` is [(label, "Type: last line of the message")],
+    ``tracebacks`` [(label, the job's full traceback text)] for ``--debug``."""
 
-    def __init__(self, failures: list[tuple[str, str]], executor: str):
-        self.failures = failures
+    def __init__(self, failures: list[tuple[str, str]], executor: str, tracebacks: list[tuple[str, str]] | None = None):
+        self.failures, self.executor, self.tracebacks = failures, executor, list(tracebacks or [])
         lines = "; ".join(f"{label}: {err}" for label, err in failures)
         super().__init__(f"{len(failures)} job(s) failed on the {executor} executor ({lines}); the jobs that "
                          "finished are kept, run the same command again to resume with the missing ones")
@@ -65,6 +66,17 @@ def _die_with_parent() -> None:
             pass
         if os.getppid() == 1:  # the parent died before the request took effect
             os._exit(1)
+
+
+def _failure(exc: BaseException) -> tuple[str, str]:
+    """("Type: the message's last line", the full traceback text) of a job's exception; a pool
+    worker's traceback arrives as the exception's cause (concurrent.futures' _RemoteTraceback)."""
+    import traceback
+
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    cause = exc.__cause__
+    tb = getattr(cause, "tb", None) or "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    return f"{type(exc).__name__}: {lines[-1] if lines else ''}", tb
 
 
 def cpu_count() -> int:
@@ -138,14 +150,15 @@ class LocalExecutor(Executor):
                 try:
                     res = fn(job)
                 except Exception as exc:
-                    raise JobFailed([(label(job), f"{type(exc).__name__}: {exc}")], self.name) from exc
+                    text, tb = _failure(exc)
+                    raise JobFailed([(label(job), text)], self.name, [(label(job), tb)]) from exc
                 yield i, job, res
             return
         pool = ProcessPoolExecutor(n, mp_context=mp.get_context(self.start_method), initializer=_die_with_parent)
 
         def outcome(f):
             exc = f.exception()
-            return (False, f"{type(exc).__name__}: {exc}") if exc is not None else (True, f.result())
+            return (False, _failure(exc)) if exc is not None else (True, f.result())
 
         try:
             yield from _bounded(jobs, n, lambda job: pool.submit(fn, job),
@@ -159,11 +172,12 @@ def _bounded(jobs: Iterable[Any], n: int, submit: Callable[[Any], Any], wait_any
              executor: str) -> Iterator[tuple[int, Any, Any]]:
     """Both executors' scheduling: at most ``n`` jobs in flight (``submit(job) -> handle``, kept in
     ``running`` so the caller can cancel what is left), (index, job, result) yielded as
-    ``wait_any`` hands back finished handles; once a job fails (``outcome`` -> (False, text)) no
-    more are submitted, the running ones finish and are yielded, then ``JobFailed`` names every
-    failure."""
+    ``wait_any`` hands back finished handles; once a job fails (``outcome`` -> (False, (text,
+    traceback))) no more are submitted, the running ones finish and are yielded, then
+    ``JobFailed`` names every failure."""
     it = iter(enumerate(jobs))
     failures: list[tuple[str, str]] = []
+    tracebacks: list[tuple[str, str]] = []
     while True:
         while not failures and len(running) < n:
             nxt = next(it, None)
@@ -178,9 +192,10 @@ def _bounded(jobs: Iterable[Any], n: int, submit: Callable[[Any], Any], wait_any
             if ok:
                 yield i, job, value
             else:
-                failures.append((label(job), value))
+                failures.append((label(job), value[0]))
+                tracebacks.append((label(job), value[1]))
     if failures:
-        raise JobFailed(failures, executor)
+        raise JobFailed(failures, executor, tracebacks)
 
 
 def _call(fn: Callable[[Any], Any], job: Any) -> Any:
@@ -227,8 +242,9 @@ class RayExecutor(Executor):
             except ray.exceptions.RayError as exc:
                 cause = getattr(exc, "cause", None) or exc
                 text = str(cause).strip().splitlines()
-                return False, (f"{type(cause).__name__}: {text[-1] if text else ''}"
-                               + (f" (after {self.max_retries} retries)" if not isinstance(exc, ray.exceptions.RayTaskError) else ""))
+                return False, ((f"{type(cause).__name__}: {text[-1] if text else ''}"
+                                + (f" (after {self.max_retries} retries)" if not isinstance(exc, ray.exceptions.RayTaskError) else "")),
+                               str(exc))  # a RayTaskError's text is the worker's traceback
 
         try:
             yield from _bounded(jobs, self.slots(cpus_per_job), lambda job: remote.remote(fn, job),
