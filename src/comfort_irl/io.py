@@ -19,6 +19,7 @@ import numpy as np
 
 __all__ = [
     "ArtifactError",
+    "ArtifactWriteError",
     "atomic_path",
     "atomic_write_bytes",
     "atomic_write_text",
@@ -53,6 +54,23 @@ class ArtifactError(ValueError):
     """A file on disk is missing, corrupt or does not match what was expected."""
 
 
+class ArtifactWriteError(OSError):
+    """Writing an artifact failed (a full disk, no permission...): the message names the file
+    and the cause, and says the previous file, if any, is unchanged. An OSError, so code that
+    handles failed writes still does; ``errno`` is the cause's."""
+
+    def __init__(self, path: Path, cause: OSError):
+        super().__init__(cause.errno, cause.strerror or str(cause))
+        self.path, self.cause = path, cause
+
+    def __str__(self) -> str:
+        import errno as _errno
+
+        code = _errno.errorcode.get(self.errno or 0, "")
+        kept = f"the previous {self.path.name} is unchanged" if self.path.exists() else "nothing was written"
+        return f"{self.path}: could not write it ({self.strerror}{', ' + code if code else ''}); {kept}"
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
@@ -61,18 +79,27 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
         with atomic_path("fig.png") as tmp:
             fig.savefig(tmp)
+
+    An OSError on the way (ENOSPC from the writer, the fsync or the temporary file itself) is
+    raised as ``ArtifactWriteError`` naming ``path``, never the temporary name; the temporary
+    file is removed and ``path`` keeps its previous content.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
+    tmp_path: Path | None = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+        os.close(fd)
+        tmp_path = Path(tmp)
         yield tmp_path
         os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600; artifacts get the usual mode
         os.replace(tmp_path, path)
+    except ArtifactWriteError:
+        raise
+    except OSError as exc:
+        raise ArtifactWriteError(path, exc) from exc
     finally:
-        if tmp_path.exists():
+        if tmp_path is not None and tmp_path.exists():
             tmp_path.unlink()
 
 
@@ -121,7 +148,7 @@ def save_model(stem: str | Path, tensors: Mapping[str, Any], meta: Mapping[str, 
     """Save ``tensors`` (name → torch tensor or NumPy array) to ``STEM.safetensors`` and
     ``meta`` to ``STEM.json``, both atomically. The JSON is written last, so its presence
     marks a complete model."""
-    from safetensors.numpy import save_file
+    from safetensors.numpy import save
 
     stem = Path(stem)
     arrays = {}
@@ -130,8 +157,9 @@ def save_model(stem: str | Path, tensors: Mapping[str, Any], meta: Mapping[str, 
             v = v.detach().cpu().numpy()
         arrays[k] = np.ascontiguousarray(v)
     weights = stem.with_suffix(".safetensors")
-    with atomic_path(weights) as tmp:
-        save_file(arrays, str(tmp))
+    # serialised in memory, written by atomic_write_bytes: a failed write (a full disk) is an
+    # ArtifactWriteError naming the file, not safetensors' own error around an IoError
+    atomic_write_bytes(weights, save(arrays))
     sidecar = write_json(stem.with_suffix(".json"), dict(meta))
     return weights, sidecar
 

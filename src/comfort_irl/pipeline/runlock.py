@@ -93,8 +93,13 @@ def run_lock(run_dir: str | Path, command: str = "?") -> Iterator[Path]:
         record = {"pid": os.getpid(), "command": command,
                   "started": _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds"),
                   "host": socket.gethostname()}
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, (json.dumps(record) + "\n").encode("utf-8"), 0)
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (json.dumps(record) + "\n").encode("utf-8"), 0)
+        except OSError as exc:  # a full disk: one line naming the lock file, not a bare "[Errno 28]"
+            from ..io import ArtifactWriteError
+
+            raise ArtifactWriteError(path, exc) from exc
         previous = os.environ.get(LOCK_ENV)
         os.environ[LOCK_ENV] = os.pathsep.join([*held, str(path)])
         try:
