@@ -201,7 +201,7 @@ def read_run_config(path: str | Path) -> PipelineConfig:
                             f"got {type(data).__name__}")
     for name, section in data.items():
         if name in _SECTIONS and not isinstance(section, dict):
-            raise ConfigError(f"{path}: {name} = {str(section)[:60]!r}: expected an object (the [{name}] section)")
+            raise ConfigError(f"{path}: {name} = {section!r:.60}: expected an object (the [{name}] section)")
     return from_dict(PipelineConfig, _check_sections(data, str(path)), source=str(path))
 
 

@@ -62,15 +62,15 @@ def check_manifest(data: Any, path: Path) -> dict[str, Any]:
         raise ArtifactError(f"{path}: version = {data.get('version')!r}: expected {MANIFEST_VERSION} (not a comfort-irl manifest of this version)")
     stages = data.get("stages")
     if not isinstance(stages, dict):
-        raise ArtifactError(f"{path}: stages = {str(stages)[:60]!r}: expected an object of stage entries")
+        raise ArtifactError(f"{path}: stages = {stages!r:.60}: expected an object of stage entries")
     for name, e in stages.items():
         if not isinstance(e, dict):
-            raise ArtifactError(f"{path}: stages.{name} = {str(e)[:60]!r}: expected an object (status, key, files...)")
+            raise ArtifactError(f"{path}: stages.{name} = {e!r:.60}: expected an object (status, key, files...)")
         if e.get("status") not in STATUSES:
             raise ArtifactError(f"{path}: stages.{name}.status = {e.get('status')!r}: expected one of {list(STATUSES)}")
         for field_, types in _ENTRY_TYPES.items():
             if field_ in e and (not isinstance(e[field_], types) or isinstance(e[field_], bool)):
-                raise ArtifactError(f"{path}: stages.{name}.{field_} = {str(e[field_])[:60]!r}: expected "
+                raise ArtifactError(f"{path}: stages.{name}.{field_} = {e[field_]!r:.60}: expected "
                                     f"{' or '.join(t.__name__ for t in types)}")
         for field_ in ("files", "inputs"):
             bad = [rel for rel, rec in (e.get(field_) or {}).items() if not isinstance(rec, dict)]

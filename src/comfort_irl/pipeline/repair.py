@@ -67,7 +67,7 @@ def _repair_manifest(run: Path) -> str:
     try:
         load_manifest_data(bak)
     except (ArtifactError, OSError) as exc:
-        raise ArtifactError(f"{path}: {damage}; its backup {bak.name} is {_what(exc, bak) if bak.exists() else 'missing'}: "
+        raise ArtifactError(f"{path}: {damage}; its backup {bak.name}: {_what(exc, bak) if bak.exists() else 'missing'}: "
                             f"nothing to restore; move {path.name} away to start afresh (finished stages then run again)") from None
     _put_back(path, bak)
     return f"{damage}: restored from {bak.name} (the damaged file kept as {path.name}.corrupt)"
