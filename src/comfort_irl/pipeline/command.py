@@ -109,5 +109,5 @@ def guarded(args: argparse.Namespace, argv: Sequence[str], body: Callable[[], in
     except Exception as exc:  # a bug or a failure nothing below names: still one line, the traceback on request
         if debug:
             traceback.print_exc()
-        return error(f"{type(exc).__name__}: {_last_line(exc) or '(no message)'}"
+        return error(f"{type(exc).__name__}: {one_line(exc) or '(no message)'}"
                      + ("" if debug else " (run with --debug for the traceback)"))
