@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # tests/scr/conftest.py reads it from there and pins it by SHA-256.
 GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
-.PHONY: setup quick test test-slow test-ray test-torcs bench clean peers-env test-peers
+.PHONY: setup quick test test-slow ray-env test-ray test-torcs bench clean peers-env test-peers
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -37,12 +37,15 @@ test-slow: $(STAMP) $(GYM_TORCS_WHEEL)
 ## their own, RAY_PORT), runs the quick profile's shaped stage and a 2-point sweep on them with
 ## --executor ray against the local executor, and stops them (.ci/ray-cluster).
 RAY_PORT ?= 6391
-test-ray: $(STAMP)
+ray-env: $(STAMP)
 	$(BIN)/pip install -q -e ".[ray]"
+
+test-ray: ray-env
 	bash .ci/ray-cluster $(BIN) $(RAY_PORT)
 
 ## Real TORCS 1.3.7 (Debian's torcs, apt): builds our robot, exports zcourse, drives it (tests/torcs);
-## says SKIPPED and succeeds where apt, torcs or its source package cannot be had.
+## adds deb-src lines of its own when root; says SKIPPED and succeeds where apt, torcs or its source
+## package cannot be had (under CI=true that fails, unless COMFORT_IRL_CI_CANNOT names torcs).
 test-torcs: $(STAMP)
 	BIN=$(BIN) .ci/torcs.sh
 
