@@ -81,11 +81,21 @@ def rollout_course(
         if venv.num_envs != num_cars:
             raise ValueError(f"rollout_course: the vector env has {venv.num_envs} cars, num_cars is {num_cars}")
     try:
-        return _rollout(policy, venv, env_config if own_env else None, num_cars, seed, steer_noise,
-                        noise_distribution, dict(meta or {}), max_steps, comfort_info)
+        # an SCR server that died and came back mid-run ends its car's episode as truncated
+        # (info["scr_reconnected"], scr.client_env): that run says nothing about the policy, so
+        # the whole rollout is driven again with the same seed, up to REDRIVES times
+        for _ in range(REDRIVES + 1):
+            trajs, reconnected = _rollout(policy, venv, env_config if own_env else None, num_cars, seed, steer_noise,
+                                          noise_distribution, dict(meta or {}), max_steps, comfort_info)
+            if not reconnected:
+                return trajs
+        raise RuntimeError(f"rollout_course: the SCR server went silent and came back in each of {REDRIVES + 1} runs")
     finally:
         if own_env:
             venv.close()
+
+
+REDRIVES = 3  # rollouts driven again after an SCR reconnection interrupted one
 
 
 def _control_dt(env_config: Any, venv: Any) -> float | None:
@@ -99,7 +109,7 @@ def _control_dt(env_config: Any, venv: Any) -> float | None:
     return None
 
 
-def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_steps, comfort_info=True) -> list[Trajectory]:
+def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_steps, comfort_info=True) -> tuple[list[Trajectory], bool]:
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EED]))
     obs, _ = venv.reset(seed=int(seed))
     obs = np.asarray(obs, dtype=np.float32)
@@ -112,6 +122,7 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
     cols: dict[str, list[np.ndarray]] = {k: [] for k in (
         "obs", "a_pol", "a", "r", "term", "trunc", "dist", "lat", "proxy")}
     last_obs = np.zeros_like(obs)
+    reconnected = False
     for _ in range(max_steps):
         a_pol = np.asarray(policy(obs), dtype=np.float64).reshape(n, 1)
         a = np.clip(a_pol + steering_noise(rng, (n, 1), width, distribution), -1.0, 1.0)
@@ -131,6 +142,7 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
         cols["proxy"].append(info_array(info, "lat_acc_proxy_g", n, ended) if comfort_info else np.full(n, np.nan))
         step_success = info_array(info, "success", n, ended, default=0.0) > 0.5
         newly = active & ended
+        reconnected |= bool((info_array(info, "scr_reconnected", n, ended, default=0.0)[newly] > 0.5).any())
         success[newly] = step_success[newly]
         last_obs[newly] = true_next[newly]
         length[active] += 1
@@ -167,7 +179,7 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
             success=bool(success[i]),
             meta=car_meta,
         ))
-    return trajs
+    return trajs, reconnected
 
 
 def evaluate_policy(

@@ -47,8 +47,17 @@ keys. What differs is where the numbers come from:
   ends as in the built-in env (|trackPos| > 1: failed).
 
 Every wait is bounded: no answer to the identification within ``connect_timeout_s`` raises
-:class:`~comfort_irl.scr.connection.SCRConnectionError` naming host:port; no state within
-``step_timeout_s`` of our controls raises it too.
+:class:`~comfort_irl.scr.connection.SCRConnectionError` naming host:port.
+
+A server that goes silent mid-episode (no state within ``step_timeout_s`` of our controls, or
+its port unreachable: a TORCS race killed and restarted by its supervisor, a ``comfort-irl serve``
+restarted on the same port) is identified again from a fresh socket, waiting up to
+``connect_timeout_s``. The interrupted episode ends there as truncated: the step returns the
+last observation, reward 0, and ``info["scr_reconnected"] = True`` with ``info["scr_reconnects"]``,
+the env's count so far; the next ``reset()`` without a seed starts from the restarted race's
+first state (with a seed it restarts the race, as always). At most ``max_reconnects`` in a row
+without an answered step between them (0: never); a server that does not answer again within
+``connect_timeout_s``, or keeps going silent, raises SCRConnectionError (one line).
 
 Build envs for the pipeline with :func:`make_scr_env` / :func:`make_scr_vector_env` from a
 ``--simulator scr://HOST:PORT`` string (:func:`parse_simulator_uri`).
@@ -73,7 +82,7 @@ from ..sim.observation import IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_SPE
 from ..sim.vehicle import GRAVITY
 from . import codec
 from .codec import CarControl, CarState
-from .connection import SCRConnection, SCRConnectionError, parse_simulator_uri
+from .connection import SCRConnection, SCRConnectionError, SCRServerSilent, parse_simulator_uri
 
 __all__ = [
     "SCRClientEnv",
@@ -115,7 +124,8 @@ class SCRClientEnv(gym.Env):
     def __init__(self, host: str = "127.0.0.1", port: int = codec.DEFAULT_PORT, cfg: EnvConfig | None = None, *,
                  track: str | None | bool = True, controller: ControllerParams | None = None,
                  client_id: str = codec.CLIENT_ID, connect_timeout_s: float = 10.0, step_timeout_s: float = 10.0,
-                 restart_timeout_s: float = 5.0, finish_wait_s: float = 0.02, retry_s: float = 0.1) -> None:
+                 restart_timeout_s: float = 5.0, finish_wait_s: float = 0.02, retry_s: float = 0.1,
+                 max_reconnects: int = 3) -> None:
         self.cfg = cfg or EnvConfig()
         self.controller = controller or ControllerParams()
         self.observation_space = observation_space()
@@ -129,6 +139,12 @@ class SCRClientEnv(gym.Env):
 
             self.track = load_track(track)
         self.restart_timeout_s = float(restart_timeout_s)
+        if not isinstance(max_reconnects, int) or max_reconnects < 0:
+            raise ValueError(f"SCRClientEnv.max_reconnects: expected an int >= 0, got {max_reconnects!r}")
+        self.max_reconnects = max_reconnects
+        self.reconnects = 0  # times the server went silent mid-episode and was identified again
+        self._in_a_row = 0  # reconnections since the last answered step
+        self._pending: CarState | None = None  # the restarted race's first state, for the next reset()
         self.finish_wait_s = float(finish_wait_s)
         self._conn = SCRConnection(host, port, angles_deg=self.cfg.track_angles_deg, client_id=client_id,
                                    connect_timeout_s=connect_timeout_s, step_timeout_s=step_timeout_s,
@@ -162,9 +178,11 @@ class SCRClientEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        if self._conn.identified:  # the server's race still runs: TORCS only restarts on (meta 1)
-            self._conn.restart(self.restart_timeout_s)
-        state = self._conn.identify(seed)
+        state, self._pending = self._pending, None
+        if state is None or seed is not None:  # else: the race found by a reconnection is the new episode
+            if self._conn.identified:  # the server's race still runs: TORCS only restarts on (meta 1)
+                self._conn.restart(self.restart_timeout_s)
+            state = self._conn.identify(seed)
         self._ended = False
         self._steps = 0
         self._set(state)
@@ -195,7 +213,11 @@ class SCRClientEnv(gym.Env):
         accel, brake, gear = speed_gear_control(o0[IDX_SPEED_X], o0[IDX_RPM], o0[IDX_GEAR],
                                                 cfg.target_speed_kmh, self.controller)
         ctrl = CarControl(accel=float(accel), brake=float(brake), gear=int(gear), steer=steer)
-        state, event = self._conn.exchange(ctrl)
+        try:
+            state, event = self._conn.exchange(ctrl)
+        except SCRServerSilent as exc:
+            return self._reconnect(exc)
+        self._in_a_row = 0
         self._steps += 1
         server_ended = event is not None
         if state is None:  # the race ended before a new state came: nothing moved
@@ -258,6 +280,27 @@ class SCRClientEnv(gym.Env):
         if skipped:
             info["scr_skipped_states"] = skipped
         return obs.copy(), reward, terminated, truncated, info
+
+    def _reconnect(self, exc: SCRServerSilent):
+        """The server went silent mid-episode: identify again (bounded) and end the episode as
+        truncated at its last state (module docstring)."""
+        if self._in_a_row >= self.max_reconnects:
+            raise SCRConnectionError(f"{exc}; not reconnecting: {self._in_a_row} reconnection(s) in a row already "
+                                     f"(max_reconnects = {self.max_reconnects})") from None
+        self._in_a_row += 1
+        self._ended = True
+        try:
+            self._pending = self._conn.reconnect()
+        except SCRConnectionError as again:
+            raise SCRConnectionError(f"{exc}; it did not come back: {again}") from None
+        self.reconnects += 1
+        self._steps += 1
+        s0 = self._state
+        _, terms = (kai_reward(self._obs, np.float64(0.0)) if self.cfg.reward == "kai" else tutorial_reward(self._obs))
+        info = {"distRaced": s0.distRaced, "lat_acc_g": 0.0, "lat_acc_proxy_g": 0.0, "success": False,
+                "time": s0.curLapTime, "rewards": {k: 0.0 for k in terms}, "scr_reconnected": True,
+                "scr_reconnects": self.reconnects}
+        return self._obs.copy(), 0.0, False, True, info
 
     def close(self) -> None:
         self._conn.close()

@@ -14,11 +14,16 @@ from typing import Sequence
 from . import codec
 from .codec import CarControl, CarState, SCRProtocolError
 
-__all__ = ["SCRConnectionError", "SCRConnection", "parse_simulator_uri", "free_udp_port"]
+__all__ = ["SCRConnectionError", "SCRServerSilent", "SCRConnection", "parse_simulator_uri", "free_udp_port"]
 
 
 class SCRConnectionError(ConnectionError):
     """No (or no sensible) answer from an SCR server; the message names host:port."""
+
+
+class SCRServerSilent(SCRConnectionError):
+    """The server stopped answering mid-race (silent or port unreachable): it may have died and
+    been restarted, so a client may identify again (``SCRClientEnv`` does)."""
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -79,10 +84,8 @@ class SCRConnection:
             infos = socket.getaddrinfo(host, self.port, type=socket.SOCK_DGRAM)
         except socket.gaierror as exc:
             raise SCRConnectionError(f"SCR server {host}:{port}: cannot resolve host ({exc})") from exc
-        family, _, _, _, addr = infos[0]
-        self._sock = socket.socket(family, socket.SOCK_DGRAM)
-        # connect(): only the server's datagrams are received, and an unreachable port is reported
-        self._sock.connect(addr)
+        self._family, _, _, _, self._addr = infos[0]
+        self._sock = self._open()
         self.identified = False
         self.refused = False  # an ICMP port unreachable came back since the last check
         self.skipped = 0  # stale or unparsable datagrams read past
@@ -92,9 +95,24 @@ class SCRConnection:
     def where(self) -> str:
         return f"{self.host}:{self.port}"
 
+    def _open(self) -> socket.socket:
+        sock = socket.socket(self._family, socket.SOCK_DGRAM)
+        # connect(): only the server's datagrams are received, and an unreachable port is reported
+        sock.connect(self._addr)
+        return sock
+
     def close(self) -> None:
         self._sock.close()
         self.identified = False
+
+    def reconnect(self, seed: int | None = None) -> CarState:
+        """identify() again from a fresh socket, after the server went silent mid-race: a new source
+        port, because TORCS's robot ignores a repeated init from its client's address (it takes a
+        car over from another one), and the old socket's queued ICMP errors go with it."""
+        self._sock.close()
+        self._sock = self._open()
+        self.identified = False
+        return self.identify(seed)
 
     def _send(self, data: bytes) -> bool:
         try:
@@ -190,11 +208,11 @@ class SCRConnection:
         returned. Raises :class:`SCRConnectionError` after ``step_timeout_s`` of silence."""
         self.refused = False
         if not self._send(codec.format_control(ctrl)):
-            raise SCRConnectionError(f"SCR server {self.where} is gone (port unreachable)")
+            raise SCRServerSilent(f"SCR server {self.where} is gone (port unreachable)")
         data = self._recv(self.step_timeout_s)
         if data is None:
             gone = " (port unreachable: the server is gone)" if self.refused else ""
-            raise SCRConnectionError(f"SCR server {self.where}: no state within {self.step_timeout_s:g} s "
+            raise SCRServerSilent(f"SCR server {self.where}: no state within {self.step_timeout_s:g} s "
                                      f"of our controls{gone}")
         state_msg, event = None, None
         self.last_skipped = 0
