@@ -128,7 +128,7 @@ def test_a_rollout_interrupted_by_a_server_restart_is_driven_again(servers):
 @pytest.mark.parametrize("max_reconnects, why", [(3, "did not come back: no SCR server answered"),
                                                  (0, "not reconnecting: 0 reconnection")])
 def test_a_server_that_does_not_come_back_is_a_one_line_error(servers, max_reconnects, why):
-    env = SCRClientEnv("127.0.0.1", servers.port, CFG, connect_timeout_s=1.0, step_timeout_s=0.5,
+    env = SCRClientEnv("127.0.0.1", servers.port, CFG, connect_timeout_s=1.0, step_timeout_s=30.0,
                        max_reconnects=max_reconnects)
     try:
         obs, _ = env.reset(seed=SEED)
@@ -137,7 +137,8 @@ def test_a_server_that_does_not_come_back_is_a_one_line_error(servers, max_recon
         t0 = time.monotonic()
         with pytest.raises(SCRConnectionError, match=f"127.0.0.1:{servers.port}") as exc:
             env.step(np.zeros(1, np.float32))
-        # step_timeout_s of silence, then connect_timeout_s of identifying: 1.5 s, plus scheduling
+        # the port unreachable cuts the 30 s step timeout to GONE_AFTER_S (1 s), then connect_timeout_s
+        # (1 s) of identifying: 2 s, plus scheduling
         assert time.monotonic() - t0 < 3.0
         assert why in str(exc.value) and "\n" not in str(exc.value)
     finally:

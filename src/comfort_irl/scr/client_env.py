@@ -65,6 +65,7 @@ Build envs for the pipeline with :func:`make_scr_env` / :func:`make_scr_vector_e
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Any
 
@@ -92,6 +93,8 @@ __all__ = [
     "make_scr_env",
     "make_scr_vector_env",
 ]
+
+log = logging.getLogger(__name__)
 
 
 
@@ -294,6 +297,7 @@ class SCRClientEnv(gym.Env):
         except SCRConnectionError as again:
             raise SCRConnectionError(f"{exc}; it did not come back: {again}") from None
         self.reconnects += 1
+        log.warning("%s; identified again, the episode ends truncated (reconnection %d of this env)", exc, self.reconnects)
         self._steps += 1
         s0 = self._state
         _, terms = (kai_reward(self._obs, np.float64(0.0)) if self.cfg.reward == "kai" else tutorial_reward(self._obs))

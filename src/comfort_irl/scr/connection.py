@@ -7,6 +7,7 @@ and with :class:`comfort_irl.scr.server.SCRServer`. Every wait is bounded.
 from __future__ import annotations
 
 import errno
+import math
 import socket
 import time
 from typing import Sequence
@@ -15,6 +16,11 @@ from . import codec
 from .codec import CarControl, CarState, SCRProtocolError
 
 __all__ = ["SCRConnectionError", "SCRServerSilent", "SCRConnection", "parse_simulator_uri", "free_udp_port"]
+
+
+GONE_AFTER_S = 1.0
+"""Mid-race, silence this long after a port unreachable means the server is gone [s]: a live one
+answers our controls within its reply timeout, and the ICMP says its port had no socket."""
 
 
 class SCRConnectionError(ConnectionError):
@@ -121,12 +127,12 @@ class SCRConnection:
         except ConnectionRefusedError:
             return False
 
-    def _recv(self, timeout_s: float) -> bytes | None:
+    def _recv(self, timeout_s: float, gone_after_s: float = math.inf) -> bytes | None:
         """One datagram, or None when nothing came within ``timeout_s``.
 
         An ICMP "port unreachable" (nobody listens, or the server went away) is reported by
         Linux on the next read, even when datagrams are queued behind it: note it in
-        ``self.refused`` and keep reading until the deadline."""
+        ``self.refused`` and keep reading until the deadline, or ``gone_after_s`` after it."""
         deadline = time.monotonic() + max(timeout_s, 0.0)
         while True:
             left = deadline - time.monotonic()
@@ -138,6 +144,7 @@ class SCRConnection:
                 return None
             except ConnectionRefusedError:
                 self.refused = True
+                deadline = min(deadline, time.monotonic() + gone_after_s)
                 if deadline - time.monotonic() <= 0:
                     return None
                 time.sleep(min(0.01, max(deadline - time.monotonic(), 0.0)))
@@ -205,15 +212,16 @@ class SCRConnection:
         """Send controls; return (newest state, event). The event is "shutdown" or "restart"
         when the server ended the race (the state may then be the race's last one, or None).
         When states queued up (the server stepped on without us, TORCS timing) the newest is
-        returned. Raises :class:`SCRConnectionError` after ``step_timeout_s`` of silence."""
+        returned. Raises :class:`SCRServerSilent` after ``step_timeout_s`` of silence (or
+        ``GONE_AFTER_S`` after a port unreachable: the server's process is gone)."""
         self.refused = False
         if not self._send(codec.format_control(ctrl)):
             raise SCRServerSilent(f"SCR server {self.where} is gone (port unreachable)")
-        data = self._recv(self.step_timeout_s)
+        data = self._recv(self.step_timeout_s, GONE_AFTER_S)
         if data is None:
-            gone = " (port unreachable: the server is gone)" if self.refused else ""
-            raise SCRServerSilent(f"SCR server {self.where}: no state within {self.step_timeout_s:g} s "
-                                     f"of our controls{gone}")
+            if self.refused:
+                raise SCRServerSilent(f"SCR server {self.where} is gone (port unreachable, no state after our controls)")
+            raise SCRServerSilent(f"SCR server {self.where}: no state within {self.step_timeout_s:g} s of our controls")
         state_msg, event = None, None
         self.last_skipped = 0
         for m in (data, *self.drain()):
