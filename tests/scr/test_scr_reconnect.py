@@ -6,8 +6,10 @@ come back is a one-line SCRConnectionError within the bound."""
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -143,3 +145,31 @@ def test_a_server_that_does_not_come_back_is_a_one_line_error(servers, max_recon
         assert why in str(exc.value) and "\n" not in str(exc.value)
     finally:
         env.close()
+
+
+def test_a_server_that_dies_in_the_handshake_is_identified_again_when_it_restarts(tmp_path):
+    """It answers ***identified***, then its port closes before the first state (TORCS killed during
+    the rolling start); the server started on the port afterwards gives the episode its first state."""
+    from comfort_irl.scr import codec
+
+    servers = Servers(tmp_path)
+    dying = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    dying.bind(("127.0.0.1", servers.port))
+    env = SCRClientEnv("127.0.0.1", servers.port, CFG, connect_timeout_s=120.0, step_timeout_s=60.0)
+    try:
+        result = {}
+        t = threading.Thread(target=lambda: result.update(zip(("obs", "info"), env.reset())))
+        t.start()
+        _, client = dying.recvfrom(65536)  # the init
+        dying.sendto(codec.IDENTIFIED.encode(), client)
+        dying.close()
+        servers.start()
+        t.join(120.0)
+        assert not t.is_alive() and "obs" in result
+        ref, _ = make_env(CFG).reset(seed=SEED)  # the restarted server's first start (seed SEED)
+        np.testing.assert_allclose(result["obs"], ref, rtol=1e-5, atol=1e-6)
+    finally:
+        env.close()
+        for p in servers.procs:
+            p.kill()
+            p.wait()

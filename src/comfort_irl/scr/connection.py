@@ -184,14 +184,37 @@ class SCRConnection:
                     continue
                 if codec.server_event(data) == "identified":
                     self.identified = True
-                    return self._next_state_after_identify(deadline)
+                    state = self._next_state_after_identify(deadline)
+                    if state is not None:
+                        return state
+                    self.identified = False  # the server died in the handshake: look for its restart
+                    break
                 self.skipped += 1  # a state of an earlier episode, still in flight
 
-    def _next_state_after_identify(self, deadline: float) -> CarState:
+    def _port_closed(self) -> bool:
+        """Whether nobody listens on the server's port: an empty datagram from a throwaway socket
+        comes back as port unreachable (a server drops it as malformed)."""
+        with socket.socket(self._family, socket.SOCK_DGRAM) as probe:
+            probe.connect(self._addr)
+            probe.settimeout(0.2)
+            try:
+                probe.send(b"")
+                probe.recv(1)
+            except ConnectionRefusedError:
+                return True
+            except OSError:  # the timeout: nothing came back
+                pass
+        return False
+
+    def _next_state_after_identify(self, deadline: float) -> CarState | None:
+        """The first state; None when the server's process died in between (TORCS killed during
+        its rolling start): after each GONE_AFTER_S of waiting its port is probed."""
         limit = max(deadline, time.monotonic() + self.step_timeout_s)
         while (left := limit - time.monotonic()) > 0:
-            data = self._recv(left)
+            data = self._recv(min(left, GONE_AFTER_S))
             if data is None:
+                if self._port_closed():
+                    return None
                 continue
             ev = codec.server_event(data)
             if ev == "identified":
