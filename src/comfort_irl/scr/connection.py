@@ -7,6 +7,7 @@ and with :class:`comfort_irl.scr.server.SCRServer`. Every wait is bounded.
 from __future__ import annotations
 
 import errno
+import logging
 import math
 import socket
 import time
@@ -16,6 +17,8 @@ from . import codec
 from .codec import CarControl, CarState, SCRProtocolError
 
 __all__ = ["SCRConnectionError", "SCRServerSilent", "SCRConnection", "parse_simulator_uri", "free_udp_port"]
+
+log = logging.getLogger(__name__)
 
 
 GONE_AFTER_S = 1.0
@@ -188,6 +191,8 @@ class SCRConnection:
                     if state is not None:
                         return state
                     self.identified = False  # the server died in the handshake: look for its restart
+                    log.warning("SCR server %s died between ***identified*** and the first state; identifying again",
+                                self.where)
                     break
                 self.skipped += 1  # a state of an earlier episode, still in flight
 
