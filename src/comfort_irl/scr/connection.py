@@ -7,6 +7,8 @@ and with :class:`comfort_irl.scr.server.SCRServer`. Every wait is bounded.
 from __future__ import annotations
 
 import errno
+import logging
+import math
 import socket
 import time
 from typing import Sequence
@@ -14,11 +16,23 @@ from typing import Sequence
 from . import codec
 from .codec import CarControl, CarState, SCRProtocolError
 
-__all__ = ["SCRConnectionError", "SCRConnection", "parse_simulator_uri", "free_udp_port"]
+__all__ = ["SCRConnectionError", "SCRServerSilent", "SCRConnection", "parse_simulator_uri", "free_udp_port"]
+
+log = logging.getLogger(__name__)
+
+
+GONE_AFTER_S = 1.0
+"""Mid-race, silence this long after a port unreachable means the server is gone [s]: a live one
+answers our controls within its reply timeout, and the ICMP says its port had no socket."""
 
 
 class SCRConnectionError(ConnectionError):
     """No (or no sensible) answer from an SCR server; the message names host:port."""
+
+
+class SCRServerSilent(SCRConnectionError):
+    """The server stopped answering mid-race (silent or port unreachable): it may have died and
+    been restarted, so a client may identify again (``SCRClientEnv`` does)."""
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -79,10 +93,8 @@ class SCRConnection:
             infos = socket.getaddrinfo(host, self.port, type=socket.SOCK_DGRAM)
         except socket.gaierror as exc:
             raise SCRConnectionError(f"SCR server {host}:{port}: cannot resolve host ({exc})") from exc
-        family, _, _, _, addr = infos[0]
-        self._sock = socket.socket(family, socket.SOCK_DGRAM)
-        # connect(): only the server's datagrams are received, and an unreachable port is reported
-        self._sock.connect(addr)
+        self._family, _, _, _, self._addr = infos[0]
+        self._sock = self._open()
         self.identified = False
         self.refused = False  # an ICMP port unreachable came back since the last check
         self.skipped = 0  # stale or unparsable datagrams read past
@@ -92,9 +104,24 @@ class SCRConnection:
     def where(self) -> str:
         return f"{self.host}:{self.port}"
 
+    def _open(self) -> socket.socket:
+        sock = socket.socket(self._family, socket.SOCK_DGRAM)
+        # connect(): only the server's datagrams are received, and an unreachable port is reported
+        sock.connect(self._addr)
+        return sock
+
     def close(self) -> None:
         self._sock.close()
         self.identified = False
+
+    def reconnect(self, seed: int | None = None) -> CarState:
+        """identify() again from a fresh socket, after the server went silent mid-race: a new source
+        port, because TORCS's robot ignores a repeated init from its client's address (it takes a
+        car over from another one), and the old socket's queued ICMP errors go with it."""
+        self._sock.close()
+        self._sock = self._open()
+        self.identified = False
+        return self.identify(seed)
 
     def _send(self, data: bytes) -> bool:
         try:
@@ -103,12 +130,12 @@ class SCRConnection:
         except ConnectionRefusedError:
             return False
 
-    def _recv(self, timeout_s: float) -> bytes | None:
+    def _recv(self, timeout_s: float, gone_after_s: float = math.inf) -> bytes | None:
         """One datagram, or None when nothing came within ``timeout_s``.
 
         An ICMP "port unreachable" (nobody listens, or the server went away) is reported by
         Linux on the next read, even when datagrams are queued behind it: note it in
-        ``self.refused`` and keep reading until the deadline."""
+        ``self.refused`` and keep reading until the deadline, or ``gone_after_s`` after it."""
         deadline = time.monotonic() + max(timeout_s, 0.0)
         while True:
             left = deadline - time.monotonic()
@@ -120,6 +147,7 @@ class SCRConnection:
                 return None
             except ConnectionRefusedError:
                 self.refused = True
+                deadline = min(deadline, time.monotonic() + gone_after_s)
                 if deadline - time.monotonic() <= 0:
                     return None
                 time.sleep(min(0.01, max(deadline - time.monotonic(), 0.0)))
@@ -159,14 +187,39 @@ class SCRConnection:
                     continue
                 if codec.server_event(data) == "identified":
                     self.identified = True
-                    return self._next_state_after_identify(deadline)
+                    state = self._next_state_after_identify(deadline)
+                    if state is not None:
+                        return state
+                    self.identified = False  # the server died in the handshake: look for its restart
+                    log.warning("SCR server %s died between ***identified*** and the first state; identifying again",
+                                self.where)
+                    break
                 self.skipped += 1  # a state of an earlier episode, still in flight
 
-    def _next_state_after_identify(self, deadline: float) -> CarState:
+    def _port_closed(self) -> bool:
+        """Whether nobody listens on the server's port: an empty datagram from a throwaway socket
+        comes back as port unreachable (a server drops it as malformed)."""
+        with socket.socket(self._family, socket.SOCK_DGRAM) as probe:
+            probe.connect(self._addr)
+            probe.settimeout(0.2)
+            try:
+                probe.send(b"")
+                probe.recv(1)
+            except ConnectionRefusedError:
+                return True
+            except OSError:  # the timeout: nothing came back
+                pass
+        return False
+
+    def _next_state_after_identify(self, deadline: float) -> CarState | None:
+        """The first state; None when the server's process died in between (TORCS killed during
+        its rolling start): after each GONE_AFTER_S of waiting its port is probed."""
         limit = max(deadline, time.monotonic() + self.step_timeout_s)
         while (left := limit - time.monotonic()) > 0:
-            data = self._recv(left)
+            data = self._recv(min(left, GONE_AFTER_S))
             if data is None:
+                if self._port_closed():
+                    return None
                 continue
             ev = codec.server_event(data)
             if ev == "identified":
@@ -187,15 +240,16 @@ class SCRConnection:
         """Send controls; return (newest state, event). The event is "shutdown" or "restart"
         when the server ended the race (the state may then be the race's last one, or None).
         When states queued up (the server stepped on without us, TORCS timing) the newest is
-        returned. Raises :class:`SCRConnectionError` after ``step_timeout_s`` of silence."""
+        returned. Raises :class:`SCRServerSilent` after ``step_timeout_s`` of silence (or
+        ``GONE_AFTER_S`` after a port unreachable: the server's process is gone)."""
         self.refused = False
         if not self._send(codec.format_control(ctrl)):
-            raise SCRConnectionError(f"SCR server {self.where} is gone (port unreachable)")
-        data = self._recv(self.step_timeout_s)
+            raise SCRServerSilent(f"SCR server {self.where} is gone (port unreachable)")
+        data = self._recv(self.step_timeout_s, GONE_AFTER_S)
         if data is None:
-            gone = " (port unreachable: the server is gone)" if self.refused else ""
-            raise SCRConnectionError(f"SCR server {self.where}: no state within {self.step_timeout_s:g} s "
-                                     f"of our controls{gone}")
+            if self.refused:
+                raise SCRServerSilent(f"SCR server {self.where} is gone (port unreachable, no state after our controls)")
+            raise SCRServerSilent(f"SCR server {self.where}: no state within {self.step_timeout_s:g} s of our controls")
         state_msg, event = None, None
         self.last_skipped = 0
         for m in (data, *self.drain()):
