@@ -9,11 +9,11 @@ GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
 .PHONY: setup quick test test-slow ray-env test-ray test-torcs bench clean peers-env test-peers
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q "torch==2.13.0"
-	$(BIN)/pip install -q -e ".[test,bench]"
+	$(BIN)/pip install -q -c constraints.txt -e ".[test,bench]"
 	touch $(STAMP)
 
 # Its own target, so a .venv set up before it existed gets it on the next make setup/test.
@@ -38,7 +38,7 @@ test-slow: $(STAMP) $(GYM_TORCS_WHEEL)
 ## --executor ray against the local executor, and stops them (.ci/ray-cluster).
 RAY_PORT ?= 6391
 ray-env: $(STAMP)
-	$(BIN)/pip install -q -e ".[ray]"
+	$(BIN)/pip install -q -c constraints.txt -e ".[ray]"
 
 test-ray: ray-env
 	bash .ci/ray-cluster $(BIN) $(RAY_PORT)

@@ -51,8 +51,8 @@ def test_native_leaves_each_library_its_own_choice():
 
 
 def test_a_variable_the_user_set_is_kept_and_reported():
-    got = _probe(MKL_CBWR="COMPATIBLE")
-    assert got["env"]["MKL_CBWR"] == "COMPATIBLE" and got["state"]["overridden"] == {"MKL_CBWR": "COMPATIBLE"}
+    got = _probe(MKL_CBWR="AVX2")
+    assert got["env"]["MKL_CBWR"] == "AVX2" and got["state"]["overridden"] == {"MKL_CBWR": "AVX2"}
     assert not got["state"]["pinned"]
 
 
@@ -116,3 +116,43 @@ def test_workers_elsewhere_get_the_mode_and_its_pins():
     assert env[numerics.ENV_VAR] == numerics.applied_mode()
     if numerics.applied_mode() == "portable":
         assert {k: env[k] for k in numerics.PINS} == {k: os.environ[k] for k in numerics.PINS}
+
+
+DDPG_PROBE = """
+import dataclasses, hashlib, json
+import comfort_irl.numerics as n
+import torch
+from comfort_irl.agents import _numba_update
+from comfort_irl.agents.ddpg import train_ddpg
+from comfort_irl.pipeline.experts import ExpertSearchConfig
+torch.set_num_threads(1)
+e = ExpertSearchConfig()
+policy, _ = train_ddpg(e.env, dataclasses.replace(e.ddpg, total_env_steps=1500, eval_interval=0), seed=0, progress=False)
+h = hashlib.sha256(b"".join(p.detach().numpy().tobytes() for p in policy.actor.parameters())).hexdigest()
+g = torch.Generator().manual_seed(0)
+a, b = torch.randn(256, 64, generator=g), torch.randn(64, 64, generator=g)
+print(json.dumps({"blas": _numba_update.blas(), "compiled": _numba_update.enabled(), "actor": h,
+                  "mm": hashlib.sha256((a @ b).numpy().tobytes()).hexdigest()}))
+"""
+
+
+def test_portable_ddpg_does_not_depend_on_mkls_branch():
+    """Portable DDPG multiplies with NumPy's OpenBLAS (pinned to Haswell), not MKL, whose
+    reproducible branches differ between Intel and AMD: the same seed gives the same actor
+    whichever branch MKL is told to take, while torch's own product (MKL) does change with it."""
+    clean = {k: v for k, v in os.environ.items() if k not in numerics.PINS and k != numerics.ENV_VAR}
+    got = {}
+    for cbwr in ("COMPATIBLE", "AVX2"):
+        out = subprocess.run([sys.executable, "-c", DDPG_PROBE], env={**clean, "MKL_CBWR": cbwr},
+                             capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        got[cbwr] = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["AVX2"]["blas"] == "openblas" and got["AVX2"]["compiled"]
+    assert got["COMPATIBLE"]["mm"] != got["AVX2"]["mm"]  # MKL's two branches round differently here ...
+    assert got["COMPATIBLE"]["actor"] == got["AVX2"]["actor"]  # ... and DDPG does not see it
+
+
+def test_native_ddpg_uses_torchs_blas():
+    out = subprocess.run([sys.executable, "-c", "from comfort_irl.agents import _numba_update as u; print(u.blas())"],
+                         env={**os.environ, numerics.ENV_VAR: "native"}, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "torch", out.stderr

@@ -8,9 +8,12 @@ CPU, Intel or AMD, runs the same way:
 ===================  ===========================================  ==========================
 library              pin                                          read when
 ===================  ===========================================  ==========================
-MKL (torch's BLAS)   ``MKL_CBWR=AVX2`` (conditional numerical     first BLAS call
-                     reproducibility; on AMD MKL already takes
-                     this path)
+MKL (torch's BLAS)   ``MKL_CBWR=COMPATIBLE`` (conditional         first BLAS call
+                     numerical reproducibility: the one branch
+                     MKL runs alike on Intel and AMD; ``AVX2``
+                     is ignored on AMD)
+DDPG's update        NumPy's OpenBLAS (pinned as below) instead   first update
+                     of MKL (``agents._numba_update``)
 OpenBLAS (NumPy's)   ``OPENBLAS_CORETYPE=Haswell``                NumPy import
 NumPy's own SIMD     ``NPY_DISABLE_CPU_FEATURES`` = the AVX-512   NumPy import
                      dispatch targets
@@ -19,6 +22,10 @@ oneDNN               ``ONEDNN_MAX_CPU_ISA=AVX2``                  first primitiv
 Numba (LLVM)         ``NUMBA_CPU_NAME=haswell`` and the x86-64-v3  Numba import
                      feature list (no host features leak in)
 ===================  ===========================================  ==========================
+
+The same bits need the same library versions too: ``make setup`` installs the ones in
+``constraints.txt`` (NumPy, with the OpenBLAS it bundles, Numba, llvmlite; torch is pinned in
+``pyproject.toml``), and ``state()["versions"]`` records them beside a run's results.
 
 Thread counts are pinned where they are set today (one torch/MKL thread per trainer; the
 simulator's parallel kernels give the same bits for any thread count); portable mode adds
@@ -40,7 +47,7 @@ import platform
 import sys
 from typing import Any
 
-__all__ = ["ENV_VAR", "MODES", "PINS", "apply", "applied_mode", "environment", "requested_mode", "state", "cpu_model", "NumericsError"]
+__all__ = ["ENV_VAR", "MODES", "PINS", "apply", "applied_mode", "environment", "requested_mode", "state", "versions", "cpu_model", "NumericsError"]
 
 ENV_VAR = "COMFORT_IRL_NUMERICS"
 MODES = ("portable", "native")
@@ -51,7 +58,7 @@ _NUMBA_V3_FEATURES = ("+64bit,+avx,+avx2,+bmi,+bmi2,+cmov,+cx16,+cx8,+f16c,+fma,
 
 # variable -> (value, the library module whose import reads it, or None: read later, at first use)
 PINS: dict[str, tuple[str, str | None]] = {
-    "MKL_CBWR": ("AVX2", None),
+    "MKL_CBWR": ("COMPATIBLE", None),
     "OPENBLAS_CORETYPE": ("Haswell", "numpy"),
     "OPENBLAS_NUM_THREADS": ("1", "numpy"),
     "NPY_DISABLE_CPU_FEATURES": ("X86_V4 AVX512_ICL AVX512_SPR", "numpy"),
@@ -142,10 +149,23 @@ def _isa() -> str:
     return "avx512" if "avx512f" in flags else "avx2" if "avx2" in flags else "pre-avx2"
 
 
+def versions() -> dict[str, str | None]:
+    """The versions of the numerical libraries (None: not installed); part of what a digest needs."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict[str, str | None] = {}
+    for pkg in ("numpy", "torch", "numba", "llvmlite"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
 def state() -> dict[str, Any]:
     """What this process runs with: mode, whether every pin took effect, the CPU; for results."""
     mode = _applied.get("mode") or apply()
     pinned = mode == "portable" and not _applied["late"] and not _applied["overridden"]
     return {"mode": mode, "pinned": pinned, "cpu_model": cpu_model(), "cpu_isa": _isa(),
             "machine": platform.machine(), "late": list(_applied["late"]), "overridden": dict(_applied["overridden"]),
-            "portable": pinned and platform.machine() in ("x86_64", "AMD64") and _isa() in ("avx2", "avx512")}
+            "versions": versions(), "portable": pinned and platform.machine() in ("x86_64", "AMD64") and _isa() in ("avx2", "avx512")}

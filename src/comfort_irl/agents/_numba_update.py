@@ -4,10 +4,11 @@ The whole update — forward passes, backward passes, both Adam steps, the soft 
 is one compiled function over the memory the torch modules use (NumPy views of
 ``Learner.flat``, the Adam states, the sampled replay rows), for ReLU and tanh MLPs, with the
 CAPS smoothness terms and the mirror actor. Per-operation overhead is what dominates small
-MLPs in torch; here matrix products go straight to the BLAS ``sgemm_`` that torch itself links
-(MKL in the x86-64 wheels; ``torch.mm`` calls the same routine), through its Fortran interface,
+MLPs in torch; here matrix products go straight to a BLAS ``sgemm`` through its Fortran interface
+(natively the one torch links, MKL in the x86-64 wheels, which ``torch.mm`` calls too; see below),
 and bias, activations, their derivatives, Adam and the lerp are loops that LLVM vectorises.
-Thread count: that BLAS follows ``torch.set_num_threads``.
+Thread count: torch's BLAS follows ``torch.set_num_threads``; NumPy's OpenBLAS, in portable
+numerics, runs one thread (``OPENBLAS_NUM_THREADS=1``).
 
 The actor's passes run on one stacked batch: the CAPS partners s' and s + σε below s, and with
 the mirror each state as two rows, f(s) and f(M s), from a first layer applied as [W₀; W₀ M]
@@ -27,8 +28,15 @@ the same bits run after run (one BLAS thread; every buffer is allocated by torch
 and with it the BLAS's code path, is the same each time; no reassociation, so LLVM's vector
 width does not change a result either).
 
-The BLAS is called with 32-bit integers (LP64, as torch's own calls); ``_check_sgemm`` runs one
-small product through it before first use.
+Which BLAS: in ``native`` numerics, torch's (MKL's code path for this CPU); in ``portable``
+numerics (``comfort_irl.numerics``), NumPy's bundled OpenBLAS, pinned to its Haswell kernels
+(``OPENBLAS_CORETYPE``) and one thread, because MKL's reproducible branches do not cross CPU
+vendors: ``MKL_CBWR=AVX2`` is ignored on AMD, and ``COMPATIBLE`` (its SSE2 path, the one branch
+that is the same on Intel and AMD) makes this update about 1.5 times slower, while OpenBLAS's
+Haswell kernel is the same code on every AVX2 CPU (docs/decisions.md, "Portable numerics").
+Integers are passed as 64-bit cells: an ILP64 BLAS (NumPy's) reads them whole, an LP64 one
+(MKL in torch) reads their low 32 bits, which on little-endian x86-64 are the same number.
+``_check_sgemm`` runs one small product through the chosen routine before first use.
 """
 
 from __future__ import annotations
@@ -46,7 +54,7 @@ from numba.extending import intrinsic
 
 from ..io import numba_cache_ok
 
-__all__ = ["available", "enabled", "sgemm_address", "layout", "fused_updates", "HEADER", "FIELDS"]
+__all__ = ["available", "blas", "enabled", "sgemm_address", "layout", "fused_updates", "HEADER", "FIELDS"]
 
 
 _CACHE = numba_cache_ok(__file__)
@@ -63,7 +71,7 @@ def _check_sgemm(addr: int) -> bool:
     a = rng.standard_normal(15).astype(np.float32)
     b = rng.standard_normal(14).astype(np.float32)
     c = np.full(8, 7.0, np.float32)
-    i = lambda v: ctypes.byref(ctypes.c_int32(v))  # noqa: E731
+    i = lambda v: ctypes.byref(ctypes.c_int64(v))  # noqa: E731 - 64-bit cells: LP64 and ILP64 alike
     f = lambda v: ctypes.byref(ctypes.c_float(v))  # noqa: E731
     fn(ctypes.c_char_p(b"T"), ctypes.c_char_p(b"N"), i(3), i(2), i(5), f(1.0), a.ctypes.data, i(5),
        b.ctypes.data, i(7), f(0.0), c.ctypes.data, i(4))
@@ -72,17 +80,45 @@ def _check_sgemm(addr: int) -> bool:
     return bool(np.allclose(got, want, rtol=1e-5, atol=1e-5)) and c[3] == 7.0 and c[7] == 7.0
 
 
+def _torch_sgemm() -> int:
+    """torch's own ``sgemm_`` (MKL in the x86-64 wheels)."""
+    import torch
+
+    lib = ctypes.CDLL(str(Path(torch.__file__).parent / "lib" / "libtorch_cpu.so"))
+    return ctypes.cast(lib.sgemm_, ctypes.c_void_p).value or 0
+
+
+# NumPy's bundled OpenBLAS names its Fortran sgemm by its build: scipy-openblas64 (NumPy 2),
+# openblas64_ (NumPy 1.2x), plain LP64 builds.
+_OPENBLAS_SGEMM = ("scipy_sgemm_64_", "sgemm_64_", "scipy_sgemm_", "sgemm_")
+
+
+def _numpy_sgemm() -> int:
+    """The Fortran ``sgemm`` of the OpenBLAS that NumPy's wheel bundles (0 when none is found)."""
+    libs = sorted((Path(np.__file__).parent.parent / "numpy.libs").glob("lib*openblas*.so*"))
+    for path in libs:
+        lib = ctypes.CDLL(str(path))
+        for name in _OPENBLAS_SGEMM:
+            if hasattr(lib, name):
+                return ctypes.cast(getattr(lib, name), ctypes.c_void_p).value or 0
+    return 0
+
+
+def blas() -> str:
+    """Which BLAS this process's update calls: ``openblas`` (portable numerics) or ``torch``."""
+    from .. import numerics
+
+    return "openblas" if numerics.apply() == "portable" else "torch"
+
+
 def sgemm_address() -> int:
-    """Address of the BLAS ``sgemm_`` that torch links (0 when there is none, or it fails the
-    check); looked up once."""
+    """Address of the ``sgemm`` the update calls (``blas()``; 0 when there is none, or it fails
+    the check); looked up once."""
     global _SGEMM
     if _SGEMM is None:
         _SGEMM = 0
         try:
-            import torch
-
-            lib = ctypes.CDLL(str(Path(torch.__file__).parent / "lib" / "libtorch_cpu.so"))
-            addr = ctypes.cast(lib.sgemm_, ctypes.c_void_p).value or 0
+            addr = _numpy_sgemm() if blas() == "openblas" else _torch_sgemm()
             if addr and _check_sgemm(addr):
                 _SGEMM = addr
         except (OSError, AttributeError):
@@ -111,7 +147,7 @@ def _sgemm(typingctx, fn, transa, transb, m, n, k, alpha, a, lda, b, ldb, beta, 
                      types.intp, types.intp, types.intp, types.intp, types.float32, types.intp, types.intp)
 
     def codegen(context, builder, signature, args):
-        i8, i32, f32 = ir.IntType(8), ir.IntType(32), ir.FloatType()
+        i8, i64, f32 = ir.IntType(8), ir.IntType(64), ir.FloatType()
         i8p = i8.as_pointer()
         fnty = ir.FunctionType(ir.VoidType(), [i8p] * 13)
         fptr = builder.inttoptr(args[0], fnty.as_pointer())
@@ -125,8 +161,8 @@ def _sgemm(typingctx, fn, transa, transb, m, n, k, alpha, a, lda, b, ldb, beta, 
             return cell(i8, builder.select(builder.icmp_signed("!=", v, ir.Constant(v.type, 0)),
                                            ir.Constant(i8, ord("T")), ir.Constant(i8, ord("N"))))
 
-        def int_(v):
-            return cell(i32, builder.trunc(v, i32))
+        def int_(v):  # a 64-bit cell (see the module's note on LP64 and ILP64)
+            return cell(i64, builder.sext(v, i64) if v.type.width < 64 else v)
 
         call_args = [trans(args[1]), trans(args[2]), int_(args[3]), int_(args[4]), int_(args[5]), cell(f32, args[6]),
                      builder.inttoptr(args[7], i8p), int_(args[8]), builder.inttoptr(args[9], i8p), int_(args[10]),
