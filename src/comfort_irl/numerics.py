@@ -47,7 +47,7 @@ import platform
 import sys
 from typing import Any
 
-__all__ = ["ENV_VAR", "MODES", "PINS", "apply", "applied_mode", "environment", "requested_mode", "state", "versions", "cpu_model", "NumericsError"]
+__all__ = ["ENV_VAR", "MODES", "PINS", "apply", "applied_mode", "environment", "requested_mode", "state", "machine", "versions", "cpu_model", "NumericsError"]
 
 ENV_VAR = "COMFORT_IRL_NUMERICS"
 MODES = ("portable", "native")
@@ -160,6 +160,13 @@ def versions() -> dict[str, str | None]:
         except PackageNotFoundError:
             out[pkg] = None
     return out
+
+
+def machine() -> dict[str, Any]:
+    """What a stage's numbers depend on beyond seed and configuration: the CPU, the mode, whether
+    the pins held, the libraries' versions (each stage records it in the run's manifest)."""
+    st = state()
+    return {k: st[k] for k in ("cpu_model", "mode", "portable", "versions")}
 
 
 def state() -> dict[str, Any]:

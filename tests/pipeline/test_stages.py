@@ -160,6 +160,21 @@ def test_results_carry_the_measured_numbers(finished_run):
 
 
 
+def test_results_and_report_name_the_machine_and_its_numerics(finished_run):
+    """Each stage records the CPU, numerics mode and library versions it ran with; results.json
+    groups the stages by machine and the report says which CPU made the numbers."""
+    from comfort_irl import numerics
+
+    run, _, _, _ = finished_run
+    here = numerics.machine()
+    m = Manifest.open(run)
+    assert all(m.entry(name)["machine"] == here for name in STAGE_NAMES)
+    res = json.loads((run / "results.json").read_text())
+    assert res["machines"] == [{**here, "stages": list(STAGE_NAMES)}]
+    assert here["mode"] == "portable" and here["versions"]["numpy"]
+    assert f"Made on {here['cpu_model']} (portable numerics" in (run / "report.md").read_text()
+
+
 def test_results_and_report_carry_the_comfort_measures(finished_run):
     run, _, _, _ = finished_run
     res = json.loads((run / "results.json").read_text())

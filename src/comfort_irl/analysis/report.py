@@ -16,7 +16,7 @@ from ..io import atomic_write_text, write_json
 from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _measure_row, _median, _pct, _share, _table, _wd, render_html, render_md
 from .sections import controls_blocks, peers_blocks, sweep_blocks, torcs_blocks, transfer_blocks
 
-__all__ = ["PAPER", "MEASURE_LABELS", "load_schema", "validate_results", "paper_comparison", "build_blocks", "peers_blocks",
+__all__ = ["PAPER", "MEASURE_LABELS", "machines_line", "load_schema", "validate_results", "paper_comparison", "build_blocks", "peers_blocks",
            "write_report"]
 
 PAPER: dict[str, Any] = {
@@ -111,6 +111,17 @@ def _course_geometry(course: Mapping[str, Any]) -> str:
     return ", ".join(parts)
 
 
+def machines_line(machines: list[Mapping[str, Any]]) -> str:
+    """Which CPU made the numbers and whether they are portable (``comfort_irl.numerics``)."""
+    parts = []
+    for m in machines:
+        how = ("portable numerics: the same seeds give these bits on any x86-64-v3 CPU with the same library versions"
+               if m["portable"] else f"{m['mode']} numerics: these bits are this CPU's")
+        v = ", ".join(f"{k} {x}" for k, x in sorted(m.get("versions", {}).items()) if x)
+        parts.append(f"{m['cpu_model']} ({how}; {v or 'versions unknown'}) for {', '.join(m['stages'])}")
+    return "Made on " + "; ".join(parts) + "."
+
+
 def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
     """The report's content. ``figures`` maps a figure name to its path relative to the run."""
     b: list[Block] = []
@@ -122,6 +133,8 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
         f"acceleration in the arcs (v²/R of the tightest): that floor stands beside every physical result below. Comfort threshold "
         f"{course['comfort_threshold_g']} g. Created {results.get('created', '')}."
     )))
+    if results.get("machines"):
+        b.append(("p", machines_line(results["machines"])))
     if results.get("controls"):
         b.extend(controls_blocks(results["controls"], course, figures))
     b.append(("h2", "The paper's numbers beside ours"))

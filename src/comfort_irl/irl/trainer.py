@@ -174,7 +174,9 @@ def _train_stage(
     """Minibatch Adam on ``loss_fn(e_batch, b_batch)`` (data term) + L2, early stopping on the
     held-out data term; restores the best weights. Returns the stage's history."""
     params = [p for net in nets for p in net.parameters()]
-    opt = torch.optim.Adam(params, lr=cfg.lr, foreach=True)  # multi-tensor steps: fewer small ops on CPU
+    # fused: one kernel per step, whose √v is the CPU's exact square root; foreach's torch.sqrt goes
+    # through MKL's vector math, which rounds differently on Intel and AMD (docs/decisions.md)
+    opt = torch.optim.Adam(params, lr=cfg.lr, fused=True)
     n_e, n_b = train_e[0].shape[0], train_b[0].shape[0]
     m = _batches(n_e, n_b, cfg.batch_size)
     cut_e = [round(k * n_e / m) for k in range(m + 1)]

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+from .. import numerics
 from ..config import config_hash
 from ..io import ArtifactError, read_json, write_json
 
@@ -44,7 +45,7 @@ STATUSES = ("running", "complete", "failed")
 # the optional fields of a stage entry and the JSON types they must have
 _ENTRY_TYPES: dict[str, tuple[type, ...]] = {"key": (str,), "outputs": (list,), "files": (dict,), "inputs": (dict,),
                                              "wall_s": (int, float), "summary": (dict,), "started": (str,),
-                                             "finished": (str,), "error": (str,)}
+                                             "finished": (str,), "error": (str,), "machine": (dict,)}
 
 
 def backup_path(path: str | Path) -> Path:
@@ -248,6 +249,7 @@ class Manifest:
             "key": key,
             "config": config,
             "started": _now(),
+            "machine": numerics.machine(),  # which CPU, mode and library versions made its numbers
         }
         self.save()
 

@@ -23,6 +23,7 @@ Layout of a run::
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import math
 import time
 from pathlib import Path
@@ -164,6 +165,26 @@ def _finite(x: Any) -> Any:
     return x
 
 
+def _machines(manifest: Manifest) -> list[dict[str, Any]]:
+    """The machines (CPU, numerics mode, library versions) the run's stages were made on, each
+    with its stages; this process's for the analyses. Stages recorded before machines were
+    recorded count as "unknown"."""
+    from .. import numerics
+
+    by: dict[str, dict[str, Any]] = {}
+    for name in STAGE_NAMES:
+        e = manifest.entry(name)
+        if name == "analyse":
+            m = numerics.machine()
+        elif e is None or e.get("status") != "complete":
+            continue
+        else:
+            m = e.get("machine") or {"cpu_model": "unknown", "mode": "unknown", "portable": False, "versions": {}}
+        key = json.dumps(m, sort_keys=True)
+        by.setdefault(key, {**m, "stages": []})["stages"].append(name)
+    return list(by.values())
+
+
 def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[list[str], dict[str, Any]]:
     """Stage 5: Tables II–III, Fig. 8, the report. Reads every earlier stage's outputs."""
     from ..analysis.classifier import PAPER_TABLE_II, classifier_indices, evaluate_density_ratio_classifier
@@ -220,6 +241,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
 
     manifest = Manifest.open(run)
     timings = {name: (manifest.entry(name) or {}).get("wall_s") for name in STAGE_NAMES if name != "analyse"}
+    machines = _machines(manifest)
     results = {
         "schema_version": 1,
         "profile": cfg.profile,
@@ -240,6 +262,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         **({"transfer": transfer} if transfer else {}),
         **({"sweep": sweep} if sweep else {}),
         "timings": timings,
+        "machines": machines,
     }
     results = _finite(results)
     figures = {}
