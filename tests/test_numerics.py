@@ -91,16 +91,19 @@ def test_a_run_in_the_other_mode_restarts_the_command_in_it(tmp_path):
     assert json.loads((run / "config.json").read_text())["numerics"]["mode"] == other
 
 
-def test_in_process_a_run_in_the_other_mode_is_refused(tmp_path, capsys):
+@pytest.mark.parametrize("command", [["analyse"], ["sweep", "--grid", "g.toml"], ["transfer", "--track", "arc"]])
+def test_in_process_a_run_in_the_other_mode_is_refused(tmp_path, capsys, command):
+    """Every command that trains or judges in a run's directory (the stages, sweep, transfer)
+    runs in the run's numerics; in-process, where it cannot restart, it refuses with one line."""
     from comfort_irl.pipeline.cli import main
 
     run = tmp_path / "run"
     run.mkdir()
     other = "native" if numerics.applied_mode() == "portable" else "portable"
     save_run_config(run, load_pipeline_config("quick", overrides=[f"numerics.mode={other}"]))
-    assert main(["analyse", "--run", str(run)]) == 2
+    assert main([command[0], "--run", str(run), *command[1:]]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and f"COMFORT_IRL_NUMERICS={other}" in err
+    assert len(err.splitlines()) == 1 and f"COMFORT_IRL_NUMERICS={other}" in err, err
 
 
 def test_the_variable_is_a_new_runs_default_below_set(monkeypatch):

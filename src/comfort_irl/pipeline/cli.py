@@ -295,6 +295,14 @@ def _numerics_for(cfg) -> None:
     check_numerics(cfg, "the run's configuration")
 
 
+def _run_numerics(run: Path) -> None:
+    """``_numerics_for`` the configuration of an existing run (none yet: the command reports it)."""
+    from .config import load_run_config
+
+    if (run / "config.json").exists():
+        _numerics_for(load_run_config(run))
+
+
 def _stage(args: argparse.Namespace, name: str) -> int:
     run, cfg, session = command_session(args, _resolve)
     with session:
@@ -347,6 +355,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command in ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse"):
         return _stage(args, args.command)
+    if args.command in ("sweep", "transfer"):
+        _run_numerics(Path(args.run))  # their jobs train: in the run's numerics, as every stage
     if args.command == "sweep":
         return run_sweep_command(args, _error)
     if args.command == "transfer":
