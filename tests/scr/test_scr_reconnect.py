@@ -2,10 +2,14 @@
 again on the same port, as TorcsServer's supervisor relaunches torcs-bin: the client env
 identifies again, ends the interrupted episode as truncated and goes on; a course rollout
 interrupted that way is driven again and equals an uninterrupted one; a server that does not
-come back is a one-line SCRConnectionError within the bound."""
+come back is a one-line SCRConnectionError within the bound; one relaunched within milliseconds
+(TorcsServer's ~0.05 s, so no port unreachable comes back) is found in about GONE_AFTER_S, not
+the step timeout."""
 
 from __future__ import annotations
 
+import logging
+import select
 import socket
 import subprocess
 import sys
@@ -17,7 +21,8 @@ import pytest
 
 from comfort_irl.rollout import rollout_course
 from comfort_irl.scr.client_env import SCRClientEnv, SCRConnectionError, make_scr_vector_env
-from comfort_irl.scr.connection import free_udp_port
+from comfort_irl.scr.connection import GONE_AFTER_S, free_udp_port
+from comfort_irl.scr.server import SCRServer, ServerConfig
 from comfort_irl.sim import EnvConfig, lane_keeping_steer, make_env
 
 SEED = 5
@@ -173,3 +178,122 @@ def test_a_server_that_dies_in_the_handshake_is_identified_again_when_it_restart
         for p in servers.procs:
             p.kill()
             p.wait()
+
+
+def _server(port: int = 0) -> SCRServer:
+    """An in-process server (the kernel is compiled by the first one; later ones bind at once)."""
+    return SCRServer(ServerConfig(port=port, reply_timeout_s=5.0, client_timeout_s=60.0, seed=SEED)).start()
+
+
+class Relay(threading.Thread):
+    """A port of its own in front of an SCR server, forwarding both ways. Once ``die`` is set it
+    takes the client's next datagram (our controls), closes its port without an answer and calls
+    ``relaunch(port)`` at once: a TORCS race killed after our controls reached it, relaunched by
+    TorcsServer's supervisor (its port is bound again ~0.05 s after the kill)."""
+
+    def __init__(self, upstream: int, relaunch) -> None:
+        super().__init__(daemon=True)
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.port = self.front.getsockname()[1]
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.connect(("127.0.0.1", upstream))
+        self.relaunch, self.client = relaunch, None
+        self.die, self.dead = threading.Event(), threading.Event()
+
+    def run(self) -> None:
+        try:
+            while True:
+                for s in select.select([self.front, self.back], [], [], 0.05)[0]:
+                    if s is self.back:
+                        self.front.sendto(self.back.recv(65536), self.client)
+                        continue
+                    data, self.client = self.front.recvfrom(65536)
+                    if self.die.is_set():
+                        self.front.close()
+                        self.relaunch(self.port)
+                        return
+                    self.back.send(data)
+        finally:
+            self.back.close()
+            self.dead.set()
+
+
+@pytest.mark.parametrize("relaunch_after_s, why", [(0.0, "was restarted (it answered our identification"),
+                                                   (1.5, "is gone (port unreachable")])
+def test_a_race_killed_while_our_controls_were_on_their_way_is_found_in_a_second(caplog, relaunch_after_s, why):
+    """The controls were taken, so no port unreachable comes back by itself. The client's
+    identification, sent again after GONE_AFTER_S of silence, finds the port either bound again
+    at once by a relaunched server (TorcsServer's supervisor: ~0.05 s), which drops controls until
+    an init and answers this one, or still closed (a port unreachable): the episode ends truncated
+    in about GONE_AFTER_S, not after the 30 s step timeout, and the next one is the relaunched
+    server's."""
+    caplog.set_level(logging.WARNING)
+    first, relaunched = _server(), []
+
+    def relaunch(port):
+        time.sleep(relaunch_after_s)
+        relaunched.append(_server(port))
+
+    relay = Relay(first.ports[0], relaunch)
+    relay.start()
+    env = SCRClientEnv("127.0.0.1", relay.port, CFG, connect_timeout_s=30.0, step_timeout_s=30.0)
+    try:
+        obs, _ = env.reset(seed=SEED)
+        for _ in range(30):
+            obs, _, te, tr, _ = env.step(np.array([lane_keeping_steer(obs)], np.float32))
+            assert not (te or tr)
+        relay.die.set()
+        last, t0 = obs, time.monotonic()
+        obs, r, te, tr, info = env.step(np.array([lane_keeping_steer(obs)], np.float32))
+        took = time.monotonic() - t0
+        assert relay.dead.is_set() and len(relaunched) == 1
+        assert tr and not te and r == 0.0 and info["scr_reconnected"] is True and env.reconnects == 1
+        assert np.array_equal(obs, last)
+        # GONE_AFTER_S (then the relaunch), the handshakes, scheduling; not the 30 s step timeout
+        assert took < GONE_AFTER_S + relaunch_after_s + 3.0, took
+        assert any(why in r.getMessage() for r in caplog.records), [r.getMessage() for r in caplog.records]
+        obs, _ = env.reset()  # the relaunched server's episode
+        obs, r, te, tr, info = drive(env, obs)
+        assert te and not tr and info["success"] and env.reconnects == 1
+    finally:
+        env.close()
+        for srv in (first, *relaunched):
+            srv.close()
+
+
+def test_a_server_that_dies_in_the_handshake_and_is_relaunched_at_once_is_identified_again(tmp_path, caplog):
+    """As above, in the handshake: ***identified***, then the port is closed and bound again by a
+    new server before the client looks (so the port probe finds it open); the init sent again
+    after GONE_AFTER_S is answered and the episode starts with the new server's first state, in
+    about GONE_AFTER_S rather than the 60 s step timeout."""
+    from comfort_irl.scr import codec
+
+    caplog.set_level(logging.WARNING)
+    _server().close()  # the kernel compiled: the relaunched server binds at once
+    dying = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    dying.bind(("127.0.0.1", 0))
+    port = dying.getsockname()[1]
+    env = SCRClientEnv("127.0.0.1", port, CFG, connect_timeout_s=120.0, step_timeout_s=60.0)
+    relaunched = []
+    try:
+        result = {}
+        t = threading.Thread(target=lambda: result.update(zip(("obs", "info"), env.reset(seed=SEED))))
+        t0 = time.monotonic()
+        t.start()
+        _, client = dying.recvfrom(65536)  # the init
+        dying.sendto(codec.IDENTIFIED.encode(), client)
+        dying.close()
+        relaunched.append(_server(port))
+        t.join(120.0)
+        took = time.monotonic() - t0
+        assert not t.is_alive() and "obs" in result
+        assert took < GONE_AFTER_S + 3.0, took
+        assert any("died between ***identified*** and the first state and is back" in r.getMessage()
+                   for r in caplog.records)
+        ref, _ = make_env(CFG).reset(seed=SEED)  # the new server's first start, seeded by our init
+        np.testing.assert_allclose(result["obs"], ref, rtol=1e-5, atol=1e-6)
+    finally:
+        env.close()
+        for srv in relaunched:
+            srv.close()

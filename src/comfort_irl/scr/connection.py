@@ -23,7 +23,12 @@ log = logging.getLogger(__name__)
 
 GONE_AFTER_S = 1.0
 """Mid-race, silence this long after a port unreachable means the server is gone [s]: a live one
-answers our controls within its reply timeout, and the ICMP says its port had no socket."""
+answers our controls within its reply timeout, and the ICMP says its port had no socket. Silence
+this long without one makes the client send its identification again (``exchange``): a TORCS race
+killed after our controls reached it is relaunched by its supervisor within ~0.05 s, so no ICMP
+comes back and its port is open again, but the new race drops controls unread while it waits for
+a client; it answers an init with ``***identified***``, which a live race of our robot ignores from
+its own client."""
 
 
 class SCRConnectionError(ConnectionError):
@@ -96,6 +101,7 @@ class SCRConnection:
         self._family, _, _, _, self._addr = infos[0]
         self._sock = self._open()
         self.identified = False
+        self._probed = False  # our init was sent again mid-race (GONE_AFTER_S) since the last identify()
         self.refused = False  # an ICMP port unreachable came back since the last check
         self.skipped = 0  # stale or unparsable datagrams read past
         self.last_skipped = 0  # states the last exchange() read past (the server stepped on its own)
@@ -171,6 +177,7 @@ class SCRConnection:
         seed: sent as our ``(seed n)`` init group (TORCS ignores it; our server seeds the
         car's episode starts with it)."""
         init_msg = codec.format_init(self.angles_deg, self.client_id, seed)
+        self._probed = False
         self.drain()
         deadline = time.monotonic() + self.connect_timeout_s
         while True:
@@ -187,7 +194,7 @@ class SCRConnection:
                     continue
                 if codec.server_event(data) == "identified":
                     self.identified = True
-                    state = self._next_state_after_identify(deadline)
+                    state = self._next_state_after_identify(deadline, init_msg)
                     if state is not None:
                         return state
                     self.identified = False  # the server died in the handshake: look for its restart
@@ -211,18 +218,26 @@ class SCRConnection:
                 pass
         return False
 
-    def _next_state_after_identify(self, deadline: float) -> CarState | None:
+    def _next_state_after_identify(self, deadline: float, init_msg: bytes) -> CarState | None:
         """The first state; None when the server's process died in between (TORCS killed during
-        its rolling start): after each GONE_AFTER_S of waiting its port is probed."""
+        its rolling start): after each GONE_AFTER_S of waiting its port is probed, and, open, sent
+        ``init_msg`` again: a race relaunched that fast answers it (GONE_AFTER_S), a live one of
+        our robot ignores it."""
         limit = max(deadline, time.monotonic() + self.step_timeout_s)
+        reinit = False
         while (left := limit - time.monotonic()) > 0:
             data = self._recv(min(left, GONE_AFTER_S))
             if data is None:
                 if self._port_closed():
                     return None
+                reinit = self._send(init_msg) or reinit
                 continue
             ev = codec.server_event(data)
             if ev == "identified":
+                if reinit:  # the relaunched race's answer: its first state comes next
+                    reinit = False
+                    log.warning("SCR server %s died between ***identified*** and the first state and is back: "
+                                "identified again", self.where)
                 continue
             if ev is not None:
                 raise SCRConnectionError(f"SCR server {self.where}: got ***{ev}*** instead of the first state")
@@ -240,12 +255,22 @@ class SCRConnection:
         """Send controls; return (newest state, event). The event is "shutdown" or "restart"
         when the server ended the race (the state may then be the race's last one, or None).
         When states queued up (the server stepped on without us, TORCS timing) the newest is
-        returned. Raises :class:`SCRServerSilent` after ``step_timeout_s`` of silence (or
-        ``GONE_AFTER_S`` after a port unreachable: the server's process is gone)."""
+        returned. Raises :class:`SCRServerSilent` after ``step_timeout_s`` of silence,
+        ``GONE_AFTER_S`` after a port unreachable (the server's process is gone), or once the
+        server answers the identification sent again after each GONE_AFTER_S of silence (a race
+        relaunched on the port: GONE_AFTER_S)."""
         self.refused = False
         if not self._send(codec.format_control(ctrl)):
             raise SCRServerSilent(f"SCR server {self.where} is gone (port unreachable)")
-        data = self._recv(self.step_timeout_s, GONE_AFTER_S)
+        deadline = time.monotonic() + self.step_timeout_s
+        while (data := self._recv(min(GONE_AFTER_S, deadline - time.monotonic()), GONE_AFTER_S)) is None:
+            if self.refused or time.monotonic() >= deadline:
+                break
+            # silent without a port unreachable: a relaunched race would be waiting for an init
+            self._probed = True
+            if not self._send(codec.format_init(self.angles_deg, self.client_id)):
+                self.refused = True
+                break
         if data is None:
             if self.refused:
                 raise SCRServerSilent(f"SCR server {self.where} is gone (port unreachable, no state after our controls)")
@@ -254,6 +279,10 @@ class SCRConnection:
         self.last_skipped = 0
         for m in (data, *self.drain()):
             ev = codec.server_event(m)
+            if ev == "identified" and self._probed:  # the answer to our init: a new race, not ours
+                self.identified = False
+                raise SCRServerSilent(f"SCR server {self.where} was restarted (it answered our identification, "
+                                      f"sent after {GONE_AFTER_S:g} s of silence)")
             if ev in ("shutdown", "restart"):
                 event = ev
                 self.identified = False
