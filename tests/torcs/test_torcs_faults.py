@@ -78,7 +78,7 @@ def _result(run) -> dict:
             "metrics": {k: m[k] for k in ("num_steps", "distance_m", "max_abs_lat_acc_g")}}
 
 
-def test_races_killed_mid_stage_are_restarted_and_the_stage_completes(torcs_install, tmp_path, caplog):
+def test_races_killed_mid_stage_are_restarted_and_the_stage_completes(torcs_install, tmp_path, caplog, capsys):
     caplog.set_level(logging.WARNING)
     plain, faulty = tmp_path / "plain", tmp_path / "faulty"
     t0 = time.monotonic()
@@ -110,7 +110,8 @@ def test_races_killed_mid_stage_are_restarted_and_the_stage_completes(torcs_inst
                "handshake_redone": in_handshake, "plain": a, "faulty": b,
                "same_weights": a["weights_sha256"] == b["weights_sha256"],
                "wall_s": {"plain": round(plain_s, 1), "faulty": round(faulty_s, 1)}}
-    print("torcs faults:", json.dumps(figures, sort_keys=True))
+    with capsys.disabled():  # into the step's output under pytest -q, not only on a failure
+        print("\ntorcs faults:", json.dumps(figures, sort_keys=True))
     # both attempts pass, and the faulty one's evaluation is a whole course as the uninterrupted one's
     # (test_torcs_pipeline.py's bounds)
     assert a["status"] == b["status"] == ["passed"]
