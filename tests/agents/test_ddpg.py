@@ -2,6 +2,8 @@
 
 import dataclasses
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +17,9 @@ from comfort_irl.agents.replay import ReplayBuffer
 from comfort_irl.agents.toy import PointToTargetVectorEnv, optimal_action, optimal_return
 from comfort_irl.config import ConfigError, from_dict
 from comfort_irl.io import ArtifactError
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import mirror_actor_pre_error, tanh_diff_bound  # noqa: E402
 
 GRID = np.linspace(-1.0, 1.0, 81)[:, None].astype(np.float32)
 
@@ -267,9 +272,25 @@ def test_mirror_actor_survives_save_load_and_bad_mirror_is_named(tmp_path):
     loaded = Policy.load(tmp_path / "m")
     obs = np.random.default_rng(0).normal(50.0, 30.0, (16, OBS_DIM)).astype(np.float32)
     np.testing.assert_array_equal(loaded(obs), policy(obs))
-    # the normaliser commutes with the mirror, so the raw-observation policy is odd too
+    # the normaliser commutes with the mirror bit for bit (zero offsets where the sign flips,
+    # equal scales on swapped sensors), so the raw-observation policy is odd too, up to the
+    # rounding of the forwards: μ(s) = tanh ½(f(s) − f(Ms)) and μ(Ms) = tanh ½(f(Ms) − f(s)) come
+    # from two calls whose float32 f(s), f(Ms) may round differently (BLAS blocking, SIMD width,
+    # alignment: off by 2.6e-6 on an AVX-512 EPYC)
     mirrored = obs[:, list(perm)] * np.asarray(sign, dtype=np.float32)
-    np.testing.assert_allclose(loaded(mirrored), -loaded(obs), atol=1e-6)
+    x = loaded.normalizer(obs)
+    np.testing.assert_array_equal(loaded.normalizer(mirrored), x[:, list(perm)] * np.asarray(sign, dtype=np.float32))
+    with torch.no_grad():
+        pre = loaded.actor.pre(torch.from_numpy(x)).numpy().astype(np.float64)
+    # tol: tests/float_bounds.py: μ(Ms) + μ(s) = tanh p^(Ms) − tanh(−p^(s)), both arguments within
+    # e_p of −p (e_p: two float32 forwards, fan-in 31 and 8, bounded from the weights and inputs),
+    # so <= 2 e_p sech²(near p) + 4 ulps of each tanh
+    bound = tanh_diff_bound(-pre, -pre, 2 * mirror_actor_pre_error(loaded.actor, x))
+    err = np.abs(loaded(mirrored).astype(np.float64) + loaded(obs))
+    assert np.all(err <= bound), (err.max(), bound[err > bound])
+    # the bound still catches a mirror that is not one (track sensors not swapped): far off
+    wrong = obs * np.asarray(sign, dtype=np.float32)
+    assert np.sum(np.abs(loaded(wrong).astype(np.float64) + loaded(obs)) > bound) >= 8
     meta = json.loads((tmp_path / "m.json").read_text())
     assert meta["architecture"]["mirror"]["obs_perm"] == list(perm)
     meta["architecture"]["mirror"]["obs_perm"][0] = 1  # no longer a permutation
