@@ -15,6 +15,10 @@ The tests' tolerance convention (tests/test_tolerances.py enforces the comment):
   ``gamma(n)``, in the ``# tol:`` comment. Such paths must never be held to a bare 1e-6: the
   summation order of a BLAS kernel changes with the CPU (AVX2 vs AVX-512) and the alignment.
 
+The same derivation holds in float64 with u = ``U64`` = 2^-53: a hand-computed float64 value
+is held to ``gamma(n, U64)`` times the magnitudes it sums (n: the roundings on its longest path,
+a transcendental counted as 2 ``LIBM_ULPS`` of them: one ulp is <= 2u), written beside it.
+
 Derivation (Higham, *Accuracy and Stability of Numerical Algorithms*, §2-3). Round-to-nearest
 float32 has unit roundoff u = 2^-24: fl(a op b) = (a op b)(1 + d), |d| <= u. A product of n such
 factors is 1 + t with |t| <= gamma(n) = n u / (1 - n u). An inner product of length n summed in
@@ -39,6 +43,11 @@ from typing import Sequence
 import numpy as np
 
 U32 = 2.0**-24  # float32 unit roundoff (half an ulp of 1)
+U64 = 2.0**-53  # float64 unit roundoff: gamma(n, U64) for the float64 paths (NumPy, math, torch.float64)
+
+# ulps of a float64 transcendental (exp, log, sin, sqrt is exact) in the libraries we run on:
+# glibc (<= 1), SLEEF u10 in ATen (1), NumPy's SIMD loops (<= 4 with AVX-512 SVML); taken 4
+LIBM_ULPS = 4
 
 # ulps of float32 tanh/exp in the libraries we run on (glibc, SLEEF u10 in ATen): 1; taken 4
 ACT_ULPS = {"relu": 0, "identity": 0, "tanh": 4}
