@@ -2,6 +2,8 @@
 standard's tabulated W_d weights, ramps, steps and sines."""
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +17,9 @@ from comfort_irl.rollout.measures import (
 )
 from comfort_irl.sim.observation import OBS_DIM
 from comfort_irl.sim.vehicle import GRAVITY
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import LIBM_ULPS, U32, U64, gamma  # noqa: E402
 
 DT = 0.02  # the 50 Hz control step
 
@@ -39,8 +44,16 @@ def _traj(lat, steer, proxy=None, dt=DT, success=True):
 def test_rms_and_max_of_a_sine():
     t = np.arange(5000) * DT  # 100 s, whole periods of 0.5 Hz
     a = 0.2 * np.sin(2 * np.pi * 0.5 * t)
-    assert rms(a) == pytest.approx(0.2 / math.sqrt(2), rel=1e-9)
-    assert max_abs(a) == pytest.approx(0.2, rel=1e-6)
+    # 100 samples a period, 50 periods: the mean of the sampled sin² is 1/2 exactly, the peak is
+    # sample 25; so only float64 rounding is left.
+    # tol: sin's argument (<= 314 rad, 3 roundings) is within 314·gamma(3) absolute, the sine
+    # within that plus LIBM_ULPS ulps (e_sin), each square within 2·0.2·0.2·e_sin of 0.04 sin²,
+    # relative to the mean square 0.02; the 5000 squares' sum (4999), the mean, the squares and the
+    # ×0.2 (twice, squared) gamma(5003) of it; the sqrt halves the lot
+    e_sin = 314 * gamma(3, U64) + 2 * LIBM_ULPS * U64
+    assert rms(a) == pytest.approx(0.2 / math.sqrt(2), rel=0.5 * (0.08 * e_sin / 0.02 + gamma(5003, U64)))  # tol: above
+    # tol: the peak sin(fl(π/2)) within LIBM_ULPS ulps of 1, times 0.2 one rounding more
+    assert max_abs(a) == pytest.approx(0.2, rel=gamma(2 * LIBM_ULPS + 1, U64))
     assert rms([3.0, -4.0]) == pytest.approx(math.sqrt(12.5))
 
 
@@ -55,17 +68,19 @@ def test_time_above_shares_on_a_hand_built_signal():
 @pytest.mark.parametrize("f_hz,weight", sorted(WD_TABLE.items()))
 def test_wd_weight_of_a_pure_sine_matches_the_standards_table(f_hz, weight):
     # |H(j2πf)| of Annex A's formulas against Table 3, rounded to the table's 3 digits
+    # tol: the table prints 3 decimals: half a unit in the last place
     assert abs(wd_weighting(f_hz)) == pytest.approx(weight, abs=0.0005)
-    # the weighted RMS of a 600 s sine is weight × amplitude/√2: within 0.3 % (the table's
-    # rounding, at most 0.2 % at 8 Hz, plus the filter's start transient, 0.06 % at 0.5 Hz)
+    # the weighted RMS of a 600 s sine is weight × amplitude/√2. tol: 0.3 %: the table's
+    # rounding (at most 0.2 %, at 8 Hz: 0.0005/0.253) plus the filter's start transient (0.06 % at 0.5 Hz)
     t = np.arange(30000) * DT
     amp_g = 0.1
     a_w = wd_weighted_rms(amp_g * np.sin(2 * np.pi * f_hz * t), DT)
-    assert a_w == pytest.approx(weight * amp_g * GRAVITY / math.sqrt(2), rel=0.003)
+    assert a_w == pytest.approx(weight * amp_g * GRAVITY / math.sqrt(2), rel=0.003)  # tol: above
 
 
 def test_wd_reference_value_and_band_limits():
     # ISO 8041's reference point of W_d: 100 rad/s (15.915 Hz) -> 0.1261
+    # tol: ISO 8041 prints 4 decimals: half a unit in the last place
     assert abs(wd_weighting(100 / (2 * np.pi))) == pytest.approx(0.1261, abs=0.00005)
     assert abs(wd_weighting(0.0)) == 0.0  # the band-limiting high-pass removes a constant
     # the 100 Hz low-pass sits above the 25 Hz Nyquist frequency; in band it costs < 0.2 %
@@ -82,6 +97,9 @@ def test_wd_weighting_of_a_step_is_its_high_pass_transient():
     assert abs(y[-1]) < 1e-4  # the constant is gone (left: the sampled filter's 1/k ringing, about 6e-6)
     w = np.geomspace(1e-4, 1e4, 400001)
     energy = np.trapezoid(np.abs(wd_weighting(w / (2 * np.pi))) ** 2 / w**2, w) / np.pi
+    # tol: discretisation, not rounding: the 50 Hz record lacks the energy above 25 Hz and its
+    # step spectrum is dt/(1 − e^{−jω dt}), not 1/jω, near Nyquist; the quadrature uses 400001
+    # log-spaced points. 0.17 % on this machine; 1 % allows for the estimate's crudeness
     assert float(np.sum(y**2) * DT) == pytest.approx(energy, rel=0.01)
 
 
@@ -90,7 +108,11 @@ def test_jerk_of_a_ramp_is_its_slope():
     a = slope * np.arange(200) * DT
     j = lateral_jerk(a, DT)
     assert j.size == 200 - JERK_WINDOW + 1
-    np.testing.assert_allclose(j, slope, rtol=1e-9)
+    # the moving average and the differences of a sampled line are its slope exactly (with the
+    # float DT on both sides).
+    # tol: float64: each sample slope·k·DT within gamma(2) of <= 1, the 5-point average gamma(9)
+    # of its <= 1, a difference of two over (2)DT, one rounding more
+    np.testing.assert_allclose(j, slope, rtol=2 * gamma(11, U64) * 1.0 / (DT * slope) + gamma(2, U64), atol=0)
 
 
 def test_jerk_of_a_step_is_a_triangle_of_height_h_over_window_time():
@@ -106,8 +128,11 @@ def test_steering_rate_of_a_ramp_and_the_rate_limit():
     # command ramp 0 -> 0.1 over 1 s: the road wheel turns 0.1 × 21° = 2.1° per second
     u = np.linspace(0.0, 0.1, 51)[1:]
     rate = steering_rate_deg_s(u, DT)
-    np.testing.assert_allclose(rate, 2.1, rtol=1e-9)
-    np.testing.assert_allclose(steering_angle_deg(u, DT)[-1], 2.1, rtol=1e-9)
+    # tol: float64: δ_k = 21·u_k within gamma(4) |δ_k| <= gamma(4)·2.1 (linspace's step and
+    # product, ×21, the rate limiter's prev + (want − prev): its two roundings do not accumulate);
+    # a rate is a difference of two over DT, one rounding more, relative to 2.1
+    np.testing.assert_allclose(rate, 2.1, rtol=2 * gamma(4, U64) / DT + gamma(1, U64), atol=0)
+    np.testing.assert_allclose(steering_angle_deg(u, DT)[-1], 2.1, rtol=gamma(4, U64), atol=0)  # tol: as above
     # a full-lock step is rate-limited at 360°/s: 7.2° per step until 21° is reached
     delta = steering_angle_deg(np.ones(5), DT)
     np.testing.assert_allclose(delta, [7.2, 14.4, 21.0, 21.0, 21.0])
@@ -143,9 +168,11 @@ def test_comfort_measures_of_a_hand_built_run():
     assert m["time_above_0p1g_frac"] == pytest.approx(0.8)
     assert m["time_above_threshold_frac"] == 0.0
     assert m["max_lat_jerk_g_s"] == pytest.approx(0.15 / (JERK_WINDOW * DT))
-    # float32 actions: their differences carry about 4e-5 relative rounding
-    assert m["rms_steer_rate_deg_s"] == pytest.approx(0.05 * 21.0 / 10.0, rel=1e-4)
-    assert m["max_steer_rate_deg_s"] == pytest.approx(0.05 * 21.0 / 10.0, rel=1e-4)
+    # tol: float32 actions: each u_k <= 0.05 within U32·0.05, so a step's difference (0.05/500)
+    # within 2·U32·0.05, 1000 U32 = 6e-5 of itself; the float64 rest (~1e-13) fits in gamma(1000)'s
+    # excess over 1000 U32 (3.6e-9)
+    assert m["rms_steer_rate_deg_s"] == pytest.approx(0.05 * 21.0 / 10.0, rel=gamma(1000))
+    assert m["max_steer_rate_deg_s"] == pytest.approx(0.05 * 21.0 / 10.0, rel=gamma(1000))  # tol: as above
     assert m["iso2631_wd_rms_m_s2"] == pytest.approx(wd_weighted_rms(lat, DT))
     assert m["iso2631_band"] == iso2631_band(m["iso2631_wd_rms_m_s2"])
     import json
