@@ -118,15 +118,31 @@ def mirror_actor_pre_error(actor, x) -> np.ndarray:
     (one action, act_sign -1) for normalised float32 rows x (B, D), computed any float32 way:
     1/2 (E(x) + E(M x)) for the two forwards (the 1/2 and the sign flip are exact) plus the
     rounding of the subtraction, gamma(1) |p^| <= gamma(1) (|p| + that)."""
-    import torch
-
     perm, osign, asign = actor.mirror
     if list(asign) != [-1.0]:
         raise ValueError("mirror_actor_pre_error: one action with act_sign -1 only")
-    layers = [(m.weight.detach().numpy(), m.bias.detach().numpy()) for m in actor.net if isinstance(m, torch.nn.Linear)]
-    act = {torch.nn.ReLU: "relu", torch.nn.Tanh: "tanh"}[next(type(m) for m in actor.net if not isinstance(m, torch.nn.Linear))]
+    layers, act = _actor_layers(actor)
     x = np.asarray(x, dtype=np.float32)
     xm = x[:, list(perm)] * np.asarray(osign, dtype=np.float32)
     (y, e), (ym, em) = mlp_forward_error(layers, x, act), mlp_forward_error(layers, xm, act)
     fwd = 0.5 * (e + em)
     return fwd + gamma(1) * (np.abs(0.5 * (y - ym)) + fwd)
+
+
+def _actor_layers(actor):
+    """(the (W, b) of each Linear of ``actor.net``, its activation's name) for ``mlp_forward_error``."""
+    import torch
+
+    layers = [(m.weight.detach().numpy(), m.bias.detach().numpy()) for m in actor.net if isinstance(m, torch.nn.Linear)]
+    kinds = [type(m) for m in actor.net if not isinstance(m, torch.nn.Linear)]
+    return layers, ({torch.nn.ReLU: "relu", torch.nn.Tanh: "tanh"}[kinds[0]] if kinds else "identity")
+
+
+def actor_pre_error(actor, x) -> np.ndarray:
+    """Bound on |p^ - p| of an ``Actor``'s pre-activation ``actor.pre(x)`` (B, act_dim) for
+    normalised float32 rows x (B, D), computed any float32 way: ``mlp_forward_error`` of its
+    net, or ``mirror_actor_pre_error`` for a mirror actor."""
+    if actor.mirror is not None:
+        return mirror_actor_pre_error(actor, x)
+    layers, act = _actor_layers(actor)
+    return mlp_forward_error(layers, np.asarray(x, dtype=np.float32), act)[1]

@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,9 @@ from comfort_irl.agents import _numba_update
 from comfort_irl.agents.ddpg import DDPGConfig
 from comfort_irl.agents.learner import Adam, Learner
 from comfort_irl.sim.observation import OBS_DIM, SENSOR_INDEX
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import actor_pre_error, gamma, tanh_diff_bound  # noqa: E402
 
 needs_compiled = pytest.mark.compiled
 
@@ -55,9 +59,19 @@ def _pair(cfg, D, A=1):
     return comp, ref
 
 
-def _tensors_close(x: Learner, y: Learner, rtol=1e-4, atol=1e-6) -> None:
+# tol: float32, an estimate, not a bound (none is derived for several Adam steps): the compiled
+# update and autograd sum the batch (64-256 rows) and the layers (fan-in <= 64) in other orders,
+# a gradient element within gamma(B + fan_in) ~ 2e-5 of its terms' magnitude; Adam's step
+# lr m^/sqrt(v^) is scale-free, so that relative error reaches a weight as ~ lr 2e-5 = 2e-8 a step
+# (lr 1e-3), more where a gradient nearly cancels and through the later gradients: atol 1e-6 is
+# ~10 x that over 5 steps; rtol 1e-4 for the Adam moments, which scale with the gradients.
+# Seen: <= 4 % of it (3.3e-7 on the shaped stage's actor weights), AVX2 and AVX-512 alike.
+_UPDATE_RTOL, _UPDATE_ATOL = 1e-4, 1e-6
+
+
+def _tensors_close(x: Learner, y: Learner) -> None:
     for (k, v), w in zip(x.tensors().items(), y.tensors().values()):
-        torch.testing.assert_close(v, w, rtol=rtol, atol=atol, msg=k)
+        torch.testing.assert_close(v, w, rtol=_UPDATE_RTOL, atol=_UPDATE_ATOL, msg=k)  # tol: _UPDATE_ATOL
 
 
 def _updates_match_autograd(cfg, D=OBS_DIM, A=1, steps=4, B=64):
@@ -145,7 +159,10 @@ def test_adam_matches_torch_adam_both_paths():
         mine._fused = fused and mine._fused
         for g in grads:
             mine.step([g.clone()])
-        torch.testing.assert_close(p, ref.detach(), rtol=1e-5, atol=1e-7)
+        # bit for bit: torch.optim.Adam (its _foreach ops on CPU), torch._fused_adam_ and our
+        # _foreach fallback do the same float32 operations in the same order (lerp, mul and
+        # addcmul, sqrt, div, add eps, addcdiv); so on ATen's default, AVX2 and AVX-512 kernels
+        assert torch.equal(p, ref.detach()), (fused, float((p - ref.detach()).abs().max()))
         assert float(mine.steps[0]) == 6
 
 
@@ -163,9 +180,10 @@ def test_adam_over_a_flat_tensor_keeps_flat_state():
         g = torch.randn(20)
         A.step([g[:12].view(4, 3), g[12:]])
         Bo.step([g[:12].view(4, 3), g[12:]])
-    torch.testing.assert_close(flat_a, flat_b, rtol=1e-6, atol=1e-8)
+    # the same elementwise steps on the same numbers, through views or not: the same bits
+    assert torch.equal(flat_a, flat_b)
     assert torch.equal(A.flat_exp_avg[:12].view(4, 3), A.exp_avg[0]) and torch.equal(A.flat_exp_avg_sq[12:], A.exp_avg_sq[1])
-    torch.testing.assert_close(A.flat_exp_avg_sq[12:], Bo.exp_avg_sq[1])
+    assert torch.equal(A.flat_exp_avg_sq[12:], Bo.exp_avg_sq[1])
     assert float(A.steps[0]) == 4
     with pytest.raises(ValueError, match="consecutive views"):
         Adam([flat_a[12:], flat_a[:12]], lr=1e-2, flat=flat_a)
@@ -177,7 +195,10 @@ def test_grad_clip_bounds_the_step():
     L = Learner(cfg, 5, 1)
     g = L._clip([torch.full((3,), 10.0), torch.full((4,), 10.0)])
     norm = torch.sqrt(sum((x**2).sum() for x in g))
-    assert float(norm) == pytest.approx(1e-3, rel=1e-3)
+    # tol: the clip scales to grad_clip·n/(n + 1e-6), n = sqrt(700): 1e-6/n below 1e-3; then float32
+    # roundings: the two norms (squares, <= 3 sums, sqrt; of the 2, again), the factor's add and
+    # division, the product, the test's squares, sums and sqrt: fewer than 20
+    assert float(norm) == pytest.approx(1e-3, rel=1e-6 / np.sqrt(700) + gamma(20))
 
 
 def test_temporal_smoothness_pulls_consecutive_actions_together():
@@ -255,8 +276,14 @@ def test_update_sampled_equals_update_on_sample_and_act_equals_actor(compiled, t
     assert torch.equal(g1.get_state(), g2.get_state())
     obs = rng.standard_normal((7, D)).astype(np.float32)
     with torch.no_grad():
+        pre = one.actor.pre(torch.from_numpy(obs)).numpy().astype(np.float64)
         ref = one.actor.unit(torch.from_numpy(obs)).numpy().astype(np.float64)
-    np.testing.assert_allclose(one.act(obs), ref, rtol=1e-5, atol=1e-7)
+    # tol: tests/float_bounds.py: NumPy's and torch's float32 forwards (other BLAS, other
+    # summation order) each within e_p of the exact pre-activation p, so their tanh differ by
+    # <= 2 e_p sech²(near p) + 4 ulps of each tanh
+    bound = tanh_diff_bound(pre, pre, 2 * actor_pre_error(one.actor, obs))
+    err = np.abs(one.act(obs) - ref)
+    assert np.all(err <= bound), (err.max(), bound[err > bound])
     assert one.act(obs).dtype == np.float64
 
 
@@ -317,13 +344,26 @@ def test_mirror_actor_stays_equivariant_after_updates(compiled):
         lrn.update(batch(D=OBS_DIM, seed=k))
     assert not torch.equal(before, lrn.flat)
     s = batch(D=OBS_DIM, seed=9)[0]
+    x = s.numpy()
+
+    def within(a: torch.Tensor, b: torch.Tensor, actor) -> None:
+        # tol: tests/float_bounds.py: μ(Ms) and −μ(s) (and the NumPy and torch forwards) are tanh
+        # of pre-activations each within e_p of ∓p (two float32 forwards of fan-in 31, 16, 8 whose
+        # f(s), f(Ms) may round differently from one call to the next: BLAS blocking, SIMD width,
+        # alignment), so they differ by <= 2 e_p sech²(near p) + 4 ulps of each tanh
+        with torch.no_grad():
+            pre = actor.pre(s).numpy().astype(np.float64)
+        bound = tanh_diff_bound(pre, pre, 2 * actor_pre_error(actor, x))
+        err = np.abs(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64))
+        assert np.all(err <= bound), (err.max(), bound[err > bound])
+
     with torch.no_grad():
         u, u_m = lrn.actor.unit(s), lrn.actor.unit(_mirror_of(s))
-        torch.testing.assert_close(u_m, -u, rtol=0, atol=1e-6)
+        within(-u_m, u, lrn.actor)
         assert u.abs().max() > 1e-4  # not trivially zero
         # the target actor is mirrored too (it gives the TD target its μ'(s'))
-        torch.testing.assert_close(lrn.actor_target.unit(_mirror_of(s)), -lrn.actor_target.unit(s), rtol=0, atol=1e-6)
-    np.testing.assert_allclose(lrn.act(s.numpy()), u.numpy(), rtol=1e-5, atol=1e-7)
+        within(-lrn.actor_target.unit(_mirror_of(s)), lrn.actor_target.unit(s), lrn.actor_target)
+    within(lrn.act(x), u, lrn.actor)
 
 
 def test_mirror_actor_steers_exactly_zero_on_a_symmetric_state():
