@@ -4,7 +4,9 @@ protocol's printed precision; restarts between episodes; the vector env; clear e
 from __future__ import annotations
 
 import socket
+import sys
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -15,6 +17,9 @@ from comfort_irl.scr.client_env import (
 )
 from comfort_irl.scr.server import SCRServer, ServerConfig
 from comfort_irl.sim import EnvConfig, lane_keeping_steer, make_env, make_vector_env
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import U64, gamma  # noqa: E402
 
 CFG = EnvConfig(start_offset_noise_m=0.5, start_yaw_noise_rad=0.01)
 SEED = 7
@@ -74,9 +79,24 @@ def assert_same_trajectory(ref, got):
     # feed back through the speed controller over a whole course (measured: < 100 units)
     assert err.max() < 150, f"obs differ by {err.max():.0f} printed units at {np.unravel_index(err.argmax(), err.shape)}"
     assert np.median(err) <= 1.0
-    np.testing.assert_allclose(got["rew"], ref["rew"], atol=1e-4)
-    for key in ("distRaced", "lat_acc_proxy_g", "time"):
-        np.testing.assert_allclose([i[key] for i in got["info"]], [i[key] for i in ref["info"]], atol=1e-3, err_msg=key)
+    # tol: empirical, not derived: the client computes the reward from the printed observations
+    # (the kai terms' slopes reach 13 per rad of angle or trackPos, 0.2 per km/h/s of Yac = a
+    # speedY difference over 20 ms), and their last digits feed back through the controller;
+    # seen: <= 4e-6 over a whole course
+    np.testing.assert_allclose(got["rew"], ref["rew"], rtol=0, atol=1e-4)
+    # tol: distRaced <= 999 m travels with 6 significant digits: half a unit of 1e-3 from the
+    # printing, the rest for the feedback (5.2e-4 seen)
+    np.testing.assert_allclose([i["distRaced"] for i in got["info"]], [i["distRaced"] for i in ref["info"]], rtol=0, atol=1e-3)
+    # tol: the proxy is a difference of two printed speedY (6 significant digits: a unit <= 1e-5
+    # km/h below 10 km/h) over KMH·dt·g = 0.71, so 1.4e-5 g from the printing, the rest for the
+    # feedback (7.6e-7 seen): 1e-4, as the course rollout below holds it (1e-3 before)
+    np.testing.assert_allclose([i["lat_acc_proxy_g"] for i in got["info"]], [i["lat_acc_proxy_g"] for i in ref["info"]],
+                               rtol=0, atol=1e-4)  # tol: above
+    t_ref = np.array([i["time"] for i in ref["info"]])
+    # tol: the server's clock is k control steps of 0.02 s, which %g prints exactly (<= 5 digits
+    # below 1000 s) and the client parses to the nearest float; the built-in env adds k times
+    # n_sub·dt in float64: gamma(2k) of the time, and the parse's rounding one more
+    np.testing.assert_allclose([i["time"] for i in got["info"]], t_ref, rtol=0, atol=gamma(2 * t_ref.size + 1, U64) * t_ref.max())
     # the physical a_y is estimated from the track's heading (SCR sends no yaw rate)
     lat_ref = np.array([i["lat_acc_g"] for i in ref["info"]])
     lat_got = np.array([i["lat_acc_g"] for i in got["info"]])
@@ -175,6 +195,8 @@ def test_vector_env_matches_the_builtin_vector_env():
                 assert tr.all()
                 for key in ("final_obs", "final_info"):
                     assert key in info and key in info_r
+                # tol: empirical, as the observations above: 6 significant digits (rtol 1e-4 is 10 to
+                # 100 units of the 6th), their feedback over 30 steps, atol for values near 0
                 np.testing.assert_allclose(np.stack(info["final_obs"]), np.stack(info_r["final_obs"]), rtol=1e-4, atol=1e-3)
                 assert {"distRaced", "lat_acc_g", "lat_acc_proxy_g", "success"} <= set(info["final_info"])
             else:
@@ -201,8 +223,10 @@ def test_course_rollout_on_scr_matches_the_builtin_one():
     assert got.meta["control_dt_s"] == ref.meta["control_dt_s"] == CFG.control_dt
     err = np.abs(got.observations.astype(np.float64) - ref.observations) / printed_tol(ref.observations)
     assert err.max() < 150
-    np.testing.assert_allclose(got.dist_raced, ref.dist_raced, atol=1e-3)
-    np.testing.assert_allclose(got.lat_acc_proxy_g, ref.lat_acc_proxy_g, atol=1e-4)
+    # tol: printed precision and feedback, as in assert_same_trajectory: distRaced with 6
+    # significant digits (a unit 1e-3 below 1000 m), the proxy a difference of printed speedY
+    np.testing.assert_allclose(got.dist_raced, ref.dist_raced, rtol=0, atol=1e-3)
+    np.testing.assert_allclose(got.lat_acc_proxy_g, ref.lat_acc_proxy_g, rtol=0, atol=1e-4)  # tol: above
     assert np.abs(got.lat_acc_g - ref.lat_acc_g).max() < 0.02
 
 
@@ -227,6 +251,8 @@ def test_off_track_end_and_rewards_match(server, reward):
                 break
         assert te_ref and not i_ref["success"] and o_ref[25] > 1.0  # off the left edge
         assert rew_ref[-1] == rew_got[-1] == {"kai": -10.0, "tutorial": -1.0}[reward]
+        # tol: empirical: rewards of printed observations (6 significant digits) and their feedback;
+        # the tutorial reward is speedX-scaled (km/h, up to 76): 2.2e-4 seen, rtol 1e-4 of it
         np.testing.assert_allclose(rew_got, rew_ref, rtol=1e-4, atol=1e-3)
         assert set(i_got["rewards"]) == set(i_ref["rewards"])
         assert all(o_got[6:25] == -1.0)  # range finders read -1 off the track, as TORCS's
