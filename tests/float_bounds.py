@@ -28,9 +28,9 @@ more addition) computed from an already perturbed input h^ = h + e, |e| <= err_i
 
     |y^ - y| <= gamma(n + 1) (|W| |h^| + |b|) + |W| err_in,        |h^| <= |h| + err_in.
 
-A 1-Lipschitz activation (relu, tanh, ...) passes the error through and adds its own rounding:
-relu is exact, a libm/SLEEF tanh is within a few ulps, and one ulp of y is <= 2 u |y|, so
-|phi^(z^) - phi(z)| <= |z^ - z| + 2 k u |phi(z)| for a k-ulp activation. Iterating gives
+An L-Lipschitz activation (relu, tanh: L = 1; selu: L = λα = 1.76) passes the error on times L
+and adds its own rounding: relu is exact, a libm/SLEEF tanh is within a few ulps, and one ulp of
+y is <= 2 u |y|, so |phi^(z^) - phi(z)| <= L |z^ - z| + 2 k u |phi(z)| for a k-ulp activation. Iterating gives
 ``mlp_forward_error``; it is evaluated in float64 from the actual weights and inputs, so the
 bound follows the data (a row with large activations gets a large bound) instead of a global
 constant. The bounds are worst cases: the observed error is typically sqrt(n) times smaller.
@@ -49,8 +49,12 @@ U64 = 2.0**-53  # float64 unit roundoff: gamma(n, U64) for the float64 paths (Nu
 # glibc (<= 1), SLEEF u10 in ATen (1), NumPy's SIMD loops (<= 4 with AVX-512 SVML); taken 4
 LIBM_ULPS = 4
 
-# ulps of float32 tanh/exp in the libraries we run on (glibc, SLEEF u10 in ATen): 1; taken 4
-ACT_ULPS = {"relu": 0, "identity": 0, "tanh": 4}
+# ulps of float32 tanh/exp in the libraries we run on (glibc, SLEEF u10 in ATen): 1; taken 4.
+# SELU = λ (max(0, z) + min(0, α expm1(z))): its expm1 (4) and two products (1 each), taken 8
+ACT_ULPS = {"relu": 0, "identity": 0, "tanh": 4, "selu": 8}
+# Lipschitz constants: SELU's slope is λ on z > 0 and λ α e^z <= λ α on z < 0
+SELU_ALPHA, SELU_SCALE = 1.6732632423543772, 1.0507009873554805
+ACT_LIPSCHITZ = {"relu": 1.0, "identity": 1.0, "tanh": 1.0, "selu": SELU_SCALE * SELU_ALPHA}
 
 
 def gamma(n: int, u: float = U32) -> float:
@@ -83,9 +87,11 @@ def mlp_forward_error(layers: Sequence[tuple[np.ndarray, np.ndarray]], x, activa
     """(y, err): the exact (float64) output of y = W_L phi(... phi(W_1 x + b_1) ...) + b_L for
     the float32 input rows ``x`` (B, D) and a bound ``err`` (B, out) on |y^ - y| for ANY float32
     evaluation of it (any summation order, FMA or not). ``layers``: (W (out, in), b (out,)) per
-    affine layer; ``activation``: a 1-Lipschitz one of ``ACT_ULPS``, between the layers."""
-    k = ACT_ULPS[activation]
-    phi = {"relu": lambda z: np.maximum(z, 0.0), "tanh": np.tanh, "identity": lambda z: z}[activation]
+    affine layer; ``activation``: one of ``ACT_ULPS`` (Lipschitz constant ``ACT_LIPSCHITZ``),
+    between the layers."""
+    k, lip = ACT_ULPS[activation], ACT_LIPSCHITZ[activation]
+    phi = {"relu": lambda z: np.maximum(z, 0.0), "tanh": np.tanh, "identity": lambda z: z,
+           "selu": lambda z: SELU_SCALE * np.where(z > 0, z, SELU_ALPHA * np.expm1(np.minimum(z, 0.0)))}[activation]
     h = np.asarray(x, dtype=np.float64)
     err = np.zeros_like(h)
     for i, (W, b) in enumerate(layers):
@@ -95,7 +101,7 @@ def mlp_forward_error(layers: Sequence[tuple[np.ndarray, np.ndarray]], x, activa
         err = gamma(W.shape[1] + 1) * ((np.abs(h) + err) @ aW.T + np.abs(b)) + err @ aW.T
         if i < len(layers) - 1:
             h = phi(z)
-            err = err + ulp_bound(h, k)
+            err = lip * err + ulp_bound(h, k)
         else:
             h = z
     return h, err
@@ -131,11 +137,28 @@ def mirror_actor_pre_error(actor, x) -> np.ndarray:
 
 def _actor_layers(actor):
     """(the (W, b) of each Linear of ``actor.net``, its activation's name) for ``mlp_forward_error``."""
+    return sequential_layers(actor.net)
+
+
+def sequential_layers(net):
+    """(the (W, b) of each Linear of an ``nn.Sequential``, the name of the one activation kind
+    between them) for ``mlp_forward_error``; dropout layers (the identity in eval mode) are
+    skipped."""
     import torch
 
-    layers = [(m.weight.detach().numpy(), m.bias.detach().numpy()) for m in actor.net if isinstance(m, torch.nn.Linear)]
-    kinds = [type(m) for m in actor.net if not isinstance(m, torch.nn.Linear)]
-    return layers, ({torch.nn.ReLU: "relu", torch.nn.Tanh: "tanh"}[kinds[0]] if kinds else "identity")
+    names = {torch.nn.ReLU: "relu", torch.nn.Tanh: "tanh", torch.nn.SELU: "selu"}
+    layers = [(m.weight.detach().numpy(), m.bias.detach().numpy()) for m in net if isinstance(m, torch.nn.Linear)]
+    kinds = {names[type(m)] for m in net if type(m) in names}
+    others = [m for m in net if not isinstance(m, torch.nn.Linear) and type(m) not in names and "Dropout" not in type(m).__name__]
+    if len(kinds) > 1 or others:
+        raise ValueError(f"sequential_layers: not an MLP of Linear layers and one activation: {net}")
+    return layers, (kinds.pop() if kinds else "identity")
+
+
+def net_forward_error(net, x):
+    """(y, err) of ``mlp_forward_error`` for an eval-mode ``nn.Sequential`` MLP on float32 rows x."""
+    layers, act = sequential_layers(net)
+    return mlp_forward_error(layers, np.asarray(x, dtype=np.float32), act)
 
 
 def actor_pre_error(actor, x) -> np.ndarray:

@@ -1,5 +1,8 @@
 """The reward wrappers give exactly ``transition_reward`` on the env's own transitions."""
 
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,6 +13,9 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from comfort_irl.rollout import ObsNormalizer
 from comfort_irl.irl import RewardModel, ShapedRewardVectorWrapper, ShapedRewardWrapper, TerminalPricing, mlp
 from comfort_irl.sim import ENV_ID, ZCourseVectorEnv  # importing comfort_irl.sim registers ENV_ID
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import U32, gamma, net_forward_error  # noqa: E402
 
 D = 3
 
@@ -61,6 +67,25 @@ def expected(m, entry):
     return m.transition_reward(s[None], s1[None], np.array([term]), np.array([succ]))[0]
 
 
+def shaped_error(m, s, s1):
+    """Bound on |r^ − r| of ``m.shaped_reward(s, s1)`` (rows) computed any float32 way
+    (tests/float_bounds.py): the forwards of q̃(s), Ṽ(s), Ṽ(s′) (SELU MLPs; the identity
+    normaliser is exact) and eq. 24's three roundings, −(q + γ32 V′ − V)."""
+    x, x1 = (m.normalizer(np.atleast_2d(a)) for a in (s, s1))
+    (q, eq), (v, ev), (v1, ev1) = (net_forward_error(n, a) for n, a in
+                                   ((m.state_cost_net, x), (m.state_value_net, x), (m.state_value_net, x1)))
+    g = float(np.float32(m.gamma))
+    fwd = eq + g * ev1 + ev
+    return (fwd + gamma(3) * (np.abs(q) + g * np.abs(v1) + np.abs(v) + fwd))[:, 0]
+
+
+def tail_error(shaped, tail):
+    """Bound on |fl32(shaped + fl32(tail)) − (shaped + tail)| (the float32 sum of
+    ``transition_reward`` against a float64 one): the tail's rounding and the sum's, plus 1e-14
+    for a tail γ/(1−γ)·c the test writes as the decimal (0.9/0.1 = 9 + 1.8e-15)."""
+    return gamma(2) * (np.abs(shaped) + np.abs(tail)) + 1e-14
+
+
 def test_single_env_wrapper():
     m = model()
     env = WalkEnv()
@@ -72,8 +97,10 @@ def test_single_env_wrapper():
         obs, r, term, trunc, info = wrapped.step(rng.uniform(-0.6, 0.6, 1).astype(np.float32))
         s, s1, t, succ = env.log[-1]
         assert isinstance(r, float)
-        assert r == pytest.approx(float(expected(m, env.log[-1])), abs=1e-6)
-        assert r == pytest.approx(float(m.shaped_reward(s, s1)) + (0 if not t else (9 * 0.5 if succ else 9 * -2.0)), abs=1e-5)
+        assert r == float(expected(m, env.log[-1]))  # the same call on the same rows: the same bits
+        tail = 0 if not t else (9 * 0.5 if succ else 9 * -2.0)
+        shaped = float(m.shaped_reward(s, s1))  # the same rows as the wrapper's (batch of 1): the same bits
+        assert r == pytest.approx(shaped + tail, abs=tail_error(shaped, tail))  # tol: tail_error
         assert info["env_reward"] == pytest.approx(-abs(s1[0]))
         if term or trunc:
             ends.add("success" if succ else "failure" if term else "truncated")
@@ -100,7 +127,11 @@ def test_vector_wrapper(mode):
         assert r.dtype == np.float32 and r.shape == (3,)
         for i, e in enumerate(vec.envs):
             if len(e.log) > lens[i]:
-                assert r[i] == pytest.approx(float(expected(m, e.log[-1])), rel=1e-6, abs=1e-5)
+                # tol: a batch of 3 against one row: other GEMM shapes, other roundings, each within
+                # shaped_error of the exact reward; the tails' float32 sums one rounding each
+                want = float(expected(m, e.log[-1]))
+                bound = 2 * shaped_error(m, e.log[-1][0], e.log[-1][1])[0] + gamma(1) * (abs(float(r[i])) + abs(want))
+                assert r[i] == pytest.approx(want, abs=bound)  # tol: above
                 assert info["env_reward"][i] == pytest.approx(-abs(e.log[-1][1][0]))
             else:  # NEXT_STEP reset step: no transition happened
                 assert mode == AutoresetMode.NEXT_STEP and r[i] == 0.0
@@ -131,7 +162,7 @@ def test_project_env():
         prev = obs
         obs, r, term, trunc, info = wrapped.step(np.zeros(env.action_space.shape, np.float32))
         succ = bool(info.get("success", False))
-        assert r == pytest.approx(float(m.transition_reward(prev[None], obs[None], [term], [succ])[0]), abs=1e-5)
+        assert r == float(m.transition_reward(prev[None], obs[None], [term], [succ])[0])  # the wrapper's call: same bits
         assert "env_reward" in info
         if term or trunc:
             break
@@ -152,9 +183,10 @@ def test_project_vector_env():
         for i in np.flatnonzero(term | trunc):
             s_next[i] = info["final_obs"][i]
         succ = np.asarray(info.get("success", np.zeros(3, bool)), bool)
-        want = m.shaped_reward(prev, s_next) + np.where(term & ~succ, fail_tail, 0.0)
-        want = want + np.where(term & succ, m.terminal_tails()[1], 0.0)
-        assert np.allclose(r, want, rtol=1e-5, atol=1e-4)
+        shaped = m.shaped_reward(prev, s_next)  # the wrapper's rows, batch and all: the same bits
+        tails = np.where(term & ~succ, fail_tail, 0.0) + np.where(term & succ, m.terminal_tails()[1], 0.0)
+        # tol: transition_reward adds the tails in float32, this in float64: tail_error
+        assert np.all(np.abs(r - (shaped + tails)) <= tail_error(shaped, tails)), (r, shaped + tails)
         assert np.array_equal(info["env_reward"].shape, (3,))
         n_fail += int((term & ~succ).sum())
         if n_fail:
