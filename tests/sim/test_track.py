@@ -1,11 +1,16 @@
 """Track files: shipped layouts, geometry round trips, and the errors of invalid files."""
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from comfort_irl.sim.track import TrackError, available_tracks, load_track
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import LIBM_ULPS, U64, gamma  # noqa: E402
 
 
 def test_zcourse_is_the_spec_course():
@@ -16,9 +21,9 @@ def test_zcourse_is_the_spec_course():
     assert kinds == [("straight", ""), ("arc", "right"), ("straight", ""), ("arc", "left"), ("straight", "")]
     assert t.segments[0].length_m == 150.0 and t.segments[-1].length_m == 150.0
     assert t.segments[1].radius_m == 500.0 and t.segments[1].angle_deg == 8.0
-    # back to the original heading at the end
+    # back to the original heading at the end: the two arcs turn by −q and +q, one float, so exactly
     _, _, h = t.pose_at(t.length_m)
-    assert float(h) == pytest.approx(0.0, abs=1e-12)
+    assert float(h) == 0.0
 
 
 def test_shipped_tracks_include_a_constant_radius_layout():
@@ -35,9 +40,17 @@ def test_pose_and_frenet_round_trip(name):
     d = np.linspace(-5.5, 5.5, 301)
     x, y, h = t.pose_at(s, d)
     s2, d2, h2 = t.frenet(x, y)
-    np.testing.assert_allclose(s2, s, atol=1e-9)
-    np.testing.assert_allclose(d2, d, atol=1e-9)
-    np.testing.assert_allclose(np.cos(h2 - h), 1.0, atol=1e-12)
+    # tol: float64: both directions use the same segment table (its own roundings cancel); pose_at
+    # and frenet round about 24 times plus 4 sin/cos/atan2/hypot (2 LIBM_ULPS each), each on a
+    # coordinate (<= max |x|, |y|, |s|) or on an angle <= 2π that s and d see times R:
+    # gamma(64) M, M = 2π R_max + the largest coordinate
+    radii = [g.radius_m for g in t.segments if g.kind == "arc"]
+    M = 2 * math.pi * max(radii, default=0.0) + np.abs(np.r_[x, y, s]).max()
+    np.testing.assert_allclose(s2, s, rtol=0, atol=gamma(64, U64) * M)  # tol: above
+    np.testing.assert_allclose(d2, d, rtol=0, atol=gamma(64, U64) * M)  # tol: above
+    # tol: the heading error (<= gamma(64) 2π, ~1e-13) has cos 1 − 1e-26: only cos's LIBM_ULPS
+    # ulps of 1 are left (2^-53 each below 1, 2^-52 above)
+    np.testing.assert_allclose(np.cos(h2 - h), 1.0, rtol=0, atol=2 * LIBM_ULPS * U64)
 
 
 def test_load_by_path_equals_load_by_name(tmp_path):
