@@ -208,11 +208,14 @@ def test_ou_noise_mean_reverts_and_gaussian_scale():
     for _ in range(300):
         x = ou.sample(rng)
     # stationary OU std (dt = 1, Euler): sigma / sqrt(1 - (1 - theta)^2)
+    # tol: statistics: 2000 independent processes, past their start by 0.85^300: the sample std's
+    # relative standard error is 1/sqrt(2·2000) = 1.6 %; 0.08 is 5 of it
     assert x.std() == pytest.approx(0.2 / np.sqrt(1 - 0.85**2), rel=0.08)
     ou.reset(np.arange(2000) < 1000)
     assert np.all(ou.state[:1000] == 0) and np.any(ou.state[1000:] != 0)
     g = ExplorationNoise("gaussian", 20000, 1, sigma=0.3).sample(rng)
-    assert g.std() == pytest.approx(0.3, rel=0.05)
+    # tol: statistics: 20000 draws, relative standard error of the std 1/sqrt(2·20000) = 0.5 %: 5 of it
+    assert g.std() == pytest.approx(0.3, rel=5 / np.sqrt(2 * 20000))
 
 
 def test_action_scale_bounds_policy_and_survives_save_load(tmp_path):

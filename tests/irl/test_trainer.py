@@ -1,6 +1,8 @@
 """LogReg-IRL trainer: the known-solution LMDP test, determinism, input and config checks."""
 
 import dataclasses
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,6 +11,9 @@ from comfort_irl.config import ConfigError, from_dict, to_dict
 from comfort_irl.rollout import ObsNormalizer
 from comfort_irl.irl import IRLConfig, train_logreg_irl
 from lmdp import make_lmdp, optimal_dynamics, sample_pairs, solve_lmdp, stationary
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import LIBM_ULPS, U32, U64, gamma  # noqa: E402
 
 K, GAMMA = 8, 0.9
 N_EXPERT, N_BASELINE = 20_000, 30_000  # unequal on purpose: ln(N̄/N*) = 0.405
@@ -37,10 +42,18 @@ def test_lmdp_solution_is_consistent():
     q, P_bar = make_lmdp(K, seed=0)
     V = solve_lmdp(q, P_bar, GAMMA)
     # eq. 12 holds, and eq. 15's conditional part: ln p*/p̄ = −q(s) − γV(s′) + V(s)
-    assert np.allclose(np.exp(-V), np.exp(-q) * (P_bar @ np.exp(-GAMMA * V)), rtol=1e-10)
+    # tol: V is a fixed point up to solve_lmdp's stop (|ΔV| < 1e-13, so |T V − V| <= γ 1e-13 for the
+    # contraction T) and float64 rounding: T and each check take 2 exp/log (2 LIBM_ULPS each) and
+    # an 8-term sum (8) and a few products (4), twice, each rounding worth up to 1 + max V of V
+    # (exp's error follows its argument, log's its value); the relative residual of eq. 12 is that
+    # of V; eq. 15's right side rounds 3 more times on its <= q + γV + V
+    resid = GAMMA * 1e-13 + 2 * gamma(2 * (2 * 2 * LIBM_ULPS + 8 + 4), U64) * (1 + V.max())
+    assert np.allclose(np.exp(-V), np.exp(-q) * (P_bar @ np.exp(-GAMMA * V)), rtol=resid, atol=0)  # tol: above
     P_star = optimal_dynamics(P_bar, V, GAMMA)
     s, s1 = np.nonzero(P_bar)
-    assert np.allclose(np.log(P_star[s, s1] / P_bar[s, s1]), -q[s] - GAMMA * V[s1] + V[s], atol=1e-10)
+    rhs = -q[s] - GAMMA * V[s1] + V[s]
+    assert np.allclose(np.log(P_star[s, s1] / P_bar[s, s1]), rhs, rtol=0,  # tol: above
+                       atol=resid + gamma(3, U64) * (q.max() + (1 + GAMMA) * V.max()))  # tol: above
 
 
 def test_recovers_state_cost_up_to_a_constant(lmdp_run):
@@ -169,6 +182,8 @@ def test_irl_stage_fits_its_normaliser_with_that_rule():
     assert hist["data"]["n_train_expert"] == hist["data"]["n_train_baseline"] == 36
     assert model.normalizer.kind == "fit" and model.normalizer.scale[2] == 3.0 and model.normalizer.offset[2] == 3.0
     # the other scales are the std of both classes pooled (36 + 36 of the 80 rows), not of one class
+    # tol: statistics: the 8 held-out rows move the std by about (8/80)·sqrt(2/7)/2 = 2.7 % (1 σ;
+    # -2.0 % for these seeded rows); one class's own std is >= 20 % off the pooled one here
     assert model.normalizer.scale[:2] == pytest.approx(np.concatenate([e, b])[:, :2].std(0), rel=0.05)
 
 
@@ -201,6 +216,9 @@ def test_history_and_model_are_json_artifacts(tmp_path):
     loaded = RewardModel.load(tmp_path / "rm", expected_obs_dim=5, expected_normalizer=model.normalizer)
     assert loaded.meta["training_data"]["n_expert"] == 600 and loaded.meta["config"]["gamma"] == 0.99
     # terminal pricing from the data: the failure step is priced at the baseline 1 % quantile
-    assert loaded.terminal.failure_step_reward == pytest.approx(hist["reward_stats"]["baseline"]["q01"], rel=1e-6)
+    # tol: the same two neighbouring float32 order statistics a, b, interpolated a + f (b − a) by
+    # np.quantile in float32 (a scalar q) and in float64 (a list of q): 3 float32 roundings on
+    # <= |b − a| + |value| <= 3 |value| for a, b of one sign; float64 JSON both ways is exact
+    assert loaded.terminal.failure_step_reward == pytest.approx(hist["reward_stats"]["baseline"]["q01"], rel=gamma(9, U32))
     s, s1 = data[2][:20], data[3][:20]
     assert np.array_equal(loaded.transition_reward(s, s1, np.ones(20, bool)), model.transition_reward(s, s1, np.ones(20, bool)))
