@@ -38,11 +38,13 @@ def test_single_env_under_gymnasium_029():
     obs, info = env.reset(seed=3)
     assert obs.shape == (31,) and obs.dtype == np.float32 and env.observation_space.contains(obs)
     assert info["distRaced"] == 0.0
-    # flying start on the axis, aligned, at 80 km/h (index 3 = speedX, 25 = trackPos, 0 = angle)
-    assert obs[3] == pytest.approx(80.0, abs=0.5) and obs[25] == pytest.approx(0.0, abs=1e-6) and obs[0] == pytest.approx(0.0, abs=1e-6)
+    # flying start on the axis, aligned, at 80 km/h (index 3 = speedX, 25 = trackPos, 0 = angle),
+    # without start noise (EnvConfig's default): float32 of (80/3.6)·3.6 is 80 exactly, 0/6 and 0 − 0 are 0
+    assert obs[3] == 80.0 and obs[25] == 0.0 and obs[0] == 0.0
     obs1, r, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
-    # 80 km/h for one 20 ms step is 0.444 m
-    assert info["distRaced"] == pytest.approx(80 / 3.6 * 0.02, rel=0.02)
+    # 80 km/h for one 20 ms step is 0.444 m. tol: physics: within one step the speed can change
+    # at most at the tyres' grip (μ = 1.6, with the downforce < 2 g): ½·2 g·dt² = 3.9 mm of 0.444 m
+    assert info["distRaced"] == pytest.approx(80 / 3.6 * 0.02, rel=0.5 * 2 * 9.80665 * 0.02**2 / (80 / 3.6 * 0.02))
     assert isinstance(r, float) and term is False and trunc is False
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan], dtype=np.float32))
@@ -167,6 +169,11 @@ def test_exported_networks_match_the_peers_modules(tmp_path):
     x, xn = peer_env.ObsNormalizer.torcs()(raw), peer_env.ObsNormalizer.torcs()(raw_next)
     peer_train.export_policy(ppo.policy, tmp_path / "pol", {"action_scale": 0.1})
     want = ppo.predict(x, deterministic=True)[0]
+    # tol: empirical, not derived (this runs only in the peers' pinned environment): the same
+    # float32 tanh MLP through SB3's modules (addmm; the float64 normaliser rounded to float32) and
+    # through the exported layers (x @ W.T + b; the normaliser in float32: inputs a few ulps
+    # apart); no worst-case bound (float_bounds.mlp_forward_error plus the inputs' error) is
+    # written for it yet; 1e-6 (and np.allclose's rtol 1e-5) of actions <= 0.1
     assert np.allclose(peer_models.PeerModel(tmp_path / "pol").policy(raw), np.clip(want, -1, 1) * 0.1, atol=1e-6)
 
     for method, cls in (("airl", BasicShapedRewardNet), ("gail", BasicRewardNet)):
@@ -184,5 +191,7 @@ def test_exported_networks_match_the_peers_modules(tmp_path):
             if method == "gail":
                 out = -torch.nn.functional.logsigmoid(-out)
         got = peer_models.PeerModel(tmp_path / method).reward(raw, raw_next, done)
+        # tol: empirical, not derived, as the policy above: imitation's modules and the exported
+        # layers, float32 inputs a few ulps apart, the running-norm and the potential's γ(1 − done)
         assert np.allclose(got, out.numpy(), atol=1e-5), method
 
