@@ -42,8 +42,9 @@ def test_single_env_under_gymnasium_029():
     # without start noise (EnvConfig's default): float32 of (80/3.6)·3.6 is 80 exactly, 0/6 and 0 − 0 are 0
     assert obs[3] == 80.0 and obs[25] == 0.0 and obs[0] == 0.0
     obs1, r, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
-    # 80 km/h for one 20 ms step is 0.444 m. tol: physics: within one step the speed can change
-    # at most at the tyres' grip (μ = 1.6, with the downforce < 2 g): ½·2 g·dt² = 3.9 mm of 0.444 m
+    # 80 km/h for one 20 ms step is 0.444 m.
+    # tol: physics: within one step the speed can change at most at the tyres' grip (μ = 1.6,
+    # with the downforce < 2 g): ½·2 g·dt² = 3.9 mm of 0.444 m
     assert info["distRaced"] == pytest.approx(80 / 3.6 * 0.02, rel=0.5 * 2 * 9.80665 * 0.02**2 / (80 / 3.6 * 0.02))
     assert isinstance(r, float) and term is False and trunc is False
     with pytest.raises(ValueError, match="finite"):
