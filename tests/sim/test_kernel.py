@@ -1,6 +1,8 @@
 """The kernel's known answers: range finders, signs, v*t, v^2/R, leaving the Z course, step accuracy."""
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,6 +11,9 @@ from comfort_irl.sim.controller import lane_keeping_steer, speed_gear_control
 from comfort_irl.sim.kernel import Simulator
 from comfort_irl.sim.observation import IDX_TRACK, IDX_WHEEL_SPIN, SENSOR_INDEX as SI
 from comfort_irl.sim.vehicle import GRAVITY
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import gamma  # noqa: E402
 
 HALF = 6.0
 
@@ -67,7 +72,13 @@ def test_constant_speed_on_a_straight_covers_v_t():
     log = drive(sim, 250)  # 5 s
     speeds = np.array([row[2][0, SI["speedX"]] for row in log]) / 3.6
     dist = log[-1][0][0]
-    assert dist == pytest.approx(np.sum(speeds) * 0.02, rel=2e-3)
+    # tol: quadrature: the kernel integrates v over 10 substeps a step, this sums each step's end
+    # speed × dt; within a step v stays between its ends (no reversal within 20 ms), so they differ
+    # by <= dt × the speeds' total variation; the float32 speedX one rounding each
+    tv = np.abs(np.diff(np.r_[80.0 / 3.6, speeds])).sum()
+    assert dist == pytest.approx(np.sum(speeds) * 0.02, rel=0.02 * tv / dist + gamma(2))  # tol: above
+    # tol: physics: the speed controller's start transient (a dip to 79.35 km/h) and its hold of
+    # 80 km/h: within 1 % here; 2 % of v·t
     assert dist == pytest.approx(80.0 / 3.6 * 5.0, rel=0.02)
     assert abs(log[-1][2][0, SI["trackPos"]]) < 1e-6  # no steering, no drift
 
@@ -82,6 +93,8 @@ def test_steady_state_on_the_constant_radius_curve_gives_v2_over_r():
     sel = (d > 200.0) & (d < 500.0)  # well inside the 628 m arc
     assert sel.sum() > 100
     expected = v[sel] ** 2 / 200.0 / GRAVITY
+    # tol: physics: the car's path radius is R − d for the lane keeper's small offset d, its speed
+    # and v̇_y wander a little; a_y = v²/R within 2 % (0.3 % seen)
     np.testing.assert_allclose(ay[sel], expected, rtol=0.02)
     # a left turn: right wheels run faster than left ones (TORCS order FR, FL, RR, RL)
     w = log[int(np.flatnonzero(sel)[50])][2][0, IDX_WHEEL_SPIN]
