@@ -47,7 +47,7 @@ def test_course_end_from_distRaced_with_the_start_behind_the_line():
     try:
         infos, _, r, te, tr = drive(env)
         d = np.array([i["distRaced"] for i in infos])
-        assert d[0] == pytest.approx(-1.0, abs=1e-6)  # on the grid, 1 m behind the line
+        assert d[0] == -1.0  # the reset's state: on the grid, s = −grid_m = −1 m, printed "-1"
         # distFromStart was ~3304 m there: the old rule (distFromStart >= 600) ended at step 1
         assert te and not tr and infos[-1]["success"] and r > 0
         assert d[-1] >= 600.0 > d[-2]
@@ -81,6 +81,8 @@ def test_control_period_jitter_and_physical_ay_on_the_arc():
         assert mid.sum() > 500
         assert np.median(np.abs(est[mid] - truth[mid])) < 0.003
         v = np.array([o[3] for o in obs[1:]]) / 3.6
+        # tol: physics: the path radius is R − d for the lane keeper's offset d, and the estimate
+        # differences the track heading over the server's clock; medians within 2 %
         assert np.median(est[mid]) == pytest.approx(np.median(v[mid] ** 2 / 200.0 / GRAVITY), rel=0.02)
     finally:
         env.close()
@@ -99,7 +101,7 @@ def test_off_track_sensors_and_race_restart():
         assert obs[-1][25] > 1.0 and np.all(obs[-1][6:25] == -1.0)
         assert math.isfinite(infos[-1]["lat_acc_g"])
         obs2, info2 = env.reset()
-        assert info2["distRaced"] == pytest.approx(-1.0, abs=1e-6) and abs(obs2[25]) < 1e-3
+        assert info2["distRaced"] == -1.0 and abs(obs2[25]) < 1e-3  # back on the grid: "-1" exactly
     finally:
         env.close()
         srv.close()
