@@ -6,6 +6,7 @@ import csv
 import math
 import os
 import shutil
+import sys
 from pathlib import Path
 
 import h5py
@@ -19,6 +20,9 @@ from comfort_irl.data.minari_io import dataset_id, minari_datasets_path, write_d
 from comfort_irl.rollout import rollout_course
 
 from toy_data_env import ToyVectorEnv, lane_keeper
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import actor_pre_error, gamma, tanh_diff_bound  # noqa: E402
 
 
 def _generate(run, policies, M=2, seed=0, track="toy", **kw):
@@ -112,7 +116,9 @@ def test_applied_noise_bounds_and_spread(tmp_path, toy_policies, w):
         noise = (a - p)[np.abs(a) < 1.0]  # unclipped steps
         assert noise.size > 200
         assert np.all(np.abs(noise) <= w * (1 + 1e-5))
-        # U(-w, w) has standard deviation w/sqrt(3) (sampling error here ~3 %).
+        # U(-w, w) has standard deviation w/sqrt(3).
+        # tol: statistics: the sample std of N draws of U(−w, w) has a relative standard error
+        # sqrt((μ4/σ⁴ − 1)/4N) = sqrt(0.2/N): 2.5 % for the N = 320 here; 0.12 is ~5 of it
         assert np.std(noise) == pytest.approx(w / math.sqrt(3), rel=0.12)
         assert abs(np.mean(noise)) < 0.15 * w
         assert all(t.meta["steer_noise"] == w for t in trajs)
@@ -122,6 +128,7 @@ def test_gaussian_noise_spread(tmp_path, toy_policies):
     _generate(tmp_path, toy_policies, M=4, baseline_noise=0.05, noise_distribution="gaussian")
     trajs = read_trajectories(tmp_path, "baseline")
     noise = np.concatenate([(t.actions - t.actions_policy).ravel() for t in trajs])
+    # tol: statistics: the std of N = 320 normal draws has a relative standard error 1/sqrt(2N) = 4 %: 3 of it
     assert np.std(noise) == pytest.approx(0.05, rel=0.12)
 
 
@@ -233,7 +240,17 @@ def test_experts_loaded_from_run_and_routed_per_car(tmp_path):
         assert [t.meta["model"] for t in trajs] == ["expert_00", "expert_00", "expert_02", "expert_02"]
         for t in trajs:
             pol = Policy.load(tmp_path / "experts" / t.meta["model"])
-            np.testing.assert_allclose(t.actions_policy, pol(t.observations[:-1]), atol=1e-6)
+            x = pol.normalizer(t.observations[:-1])
+            with torch.no_grad():
+                pre = pol.actor.pre(torch.from_numpy(x)).numpy().astype(np.float64)
+            want = pol(t.observations[:-1])
+            # tol: tests/float_bounds.py: the rollout's forwards (a batch of the env's cars) and this
+            # one (the episode's rows): other GEMM shapes, each within e_p of the exact pre-activation,
+            # so their tanh differ by <= 2 e_p sech² + 4 ulps each, times action_scale (one rounding)
+            s = pol.actor.action_scale
+            bound = s * tanh_diff_bound(pre, pre, 2 * actor_pre_error(pol.actor, x)) + gamma(1) * 2 * np.abs(want)
+            err = np.abs(t.actions_policy.astype(np.float64) - want)
+            assert np.all(err <= bound), (err.max(), bound[err > bound])
 
 
 def test_fig5_shows_a_finished_expert_episode(tmp_path, monkeypatch):

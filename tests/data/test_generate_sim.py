@@ -40,6 +40,8 @@ def test_sim_noise_and_measures(two_runs):
         noise = np.concatenate([(t.actions - t.actions_policy).ravel() for t in trajs])
         unclipped = np.concatenate([np.abs(t.actions).ravel() < 1 for t in trajs])
         assert np.all(np.abs(noise[unclipped]) <= w * (1 + 1e-5))
+        # tol: statistics: the std of N draws of U(−w, w) has a relative standard error sqrt(0.2/N):
+        # 0.86 % for the N = 2724 unclipped steps of two ~1360-step episodes; 0.05 is ~6 of it
         assert np.std(noise[unclipped]) == pytest.approx(w / math.sqrt(3), rel=0.05)
         for t in trajs:
             assert np.all(np.isfinite(t.lat_acc_g)) and np.all(np.isfinite(t.lat_acc_proxy_g))
