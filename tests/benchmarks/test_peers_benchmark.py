@@ -23,6 +23,11 @@ def _load(name: str, path: Path):
     return mod
 
 
+sys.path.insert(0, str(ROOT / "tests"))
+from float_bounds import ACT_ULPS, gamma  # noqa: E402
+
+F32_ULPS = ACT_ULPS["tanh"]  # a float32 tanh, exp or log1p of torch: within 4 ulps (2 roundings each)
+
 peer_models = _load("peer_models", ROOT / "benchmarks" / "peers" / "peer_models.py")
 peers = _load("peers_benchmark", ROOT / "benchmarks" / "peers.py")
 
@@ -47,7 +52,9 @@ def test_policy_forward_on_hand_set_weights(tmp_path):
     obs[:, 0] = [1.0, 2.0, 9.0]
     got = m.policy(obs)[:, 0]
     want = [0.0, 0.1 * 2 * math.tanh(0.5), 0.1 * 1.0]  # the last one clipped at 1
-    assert got == pytest.approx(want, abs=1e-6)
+    # tol: float32: (x − 1)/2, ×1, +0, ×2 are exact; tanh F32_ULPS ulps, 0.1's float32 rounding
+    # and the product's: relative gamma(2 F32_ULPS + 2)
+    assert got == pytest.approx(want, rel=gamma(2 * F32_ULPS + 2), abs=0)
 
 
 def test_airl_and_gail_rewards_on_hand_set_weights(tmp_path):
@@ -70,9 +77,15 @@ def test_airl_and_gail_rewards_on_hand_set_weights(tmp_path):
     s_next[:, 1] = [2.0, 2.0]  # h(s') = 6
     done = np.array([False, True])
     airl = peer_models.PeerModel(tmp_path / "airl").reward(s, s_next, done)
-    assert airl == pytest.approx([2 + 0.9 * 6 - 3, -2 + 0 - 3], abs=1e-5)
+    # tol: float32: g = (s0 − 1)/sqrt(fl(4 − 1e-5) + 1e-5) within gamma(4) of ±2 (the variance's
+    # two roundings, sqrt, the division); γ(1 − done)h(s′) gamma(3) of 5.4 (0.9's rounding, two
+    # products); two sums on <= 2 + 5.4 + 3: gamma(6) of 10.4 in all
+    assert airl == pytest.approx([2 + 0.9 * 6 - 3, -2 + 0 - 3], rel=0, abs=gamma(6) * 10.4)
     gail = peer_models.PeerModel(tmp_path / "gail").reward(s, s_next, done)
-    assert gail == pytest.approx([math.log1p(math.exp(2.0)), math.log1p(math.exp(-2.0))], abs=1e-5)  # -log σ(-L)
+    want = [math.log1p(math.exp(2.0)), math.log1p(math.exp(-2.0))]  # −log σ(−L)
+    # tol: float32 logsigmoid of L = ±2 (within gamma(4)·2, passed on with slope σ <= 1): its exp
+    # and log1p F32_ULPS ulps each, a sum: gamma(4 F32_ULPS + 2) of <= 2.13
+    assert gail == pytest.approx(want, rel=0, abs=gamma(4) * 2 + gamma(4 * F32_ULPS + 2) * 2.13)
     with pytest.raises(ValueError, match="has no policy"):
         peer_models.PeerModel(tmp_path / "gail").policy(s)
 
