@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import sys
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import pytest
 
@@ -12,6 +14,9 @@ from comfort_irl.torcs.install import TorcsError, load_install, robot_xml
 from comfort_irl.torcs.race import race_xml
 from comfort_irl.torcs.trackxml import (LEAD_IN_M, RUNOFF_M, TrackExportError, closed_layout, export_track,
                                         track_xml)
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import LIBM_ULPS, U64, gamma  # noqa: E402
 
 
 def end_pose(segments):
@@ -37,12 +42,19 @@ def test_the_loop_closes_and_keeps_the_course(name):
     assert abs(x) < 1e-6 and abs(y) < 1e-6 and abs(h) < 1e-9  # back at the start line, heading 0
     course = [s for s in layout.segments if s.part == "course"]
     assert len(course) == len(track.segments)
-    assert sum(s.arc_length_m for s in course) == pytest.approx(track.length_m, abs=1e-9)
+    # the same lengths (an arc's r·radians(θ), as the TOML parser computes it) summed in the same order
+    assert sum(s.arc_length_m for s in course) == track.length_m
     assert layout.segments[len(course)].length_m == RUNOFF_M and layout.segments[-1].length_m >= LEAD_IN_M
     # the course's end pose in TORCS is the TOML's
     xe, ye, he = end_pose(course)
     tx, ty, th = track.pose_at([track.length_m])
-    assert (xe, ye) == pytest.approx((float(tx[0]), float(ty[0])), abs=1e-6) and he == pytest.approx(float(th[0]), abs=1e-9)
+    # tol: float64: end_pose (turns of radians(θ), from 0) and the track's table (turns of
+    # (r·radians θ)/r, from −300 m) integrate the same segments: each side 2 (sin/cos + 3) roundings
+    # a segment, a sin or cos 2 LIBM_ULPS, each on <= M = the course length plus its radii (every
+    # coordinate, every R·angle); the heading 4 roundings a segment a side, on <= 2π
+    n, M = len(course), track.length_m + sum(g.radius_m for g in track.segments if g.kind == "arc")
+    e_xy, e_h = gamma(2 * n * 2 * (2 * LIBM_ULPS + 3), U64) * M, gamma(8 * n, U64) * 2 * math.pi
+    assert (xe, ye) == pytest.approx((float(tx[0]), float(ty[0])), rel=0, abs=e_xy) and he == pytest.approx(float(th[0]), rel=0, abs=e_h)  # tol: above
     assert layout.loop_length_m == pytest.approx(sum(s.arc_length_m for s in layout.segments))
 
 

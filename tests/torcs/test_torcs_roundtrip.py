@@ -57,6 +57,8 @@ def test_lap_round_trip(torcs_install, tmp_path, name):
     assert 0.0 <= d[0] < 1.0 and d[-1] >= track.length_m > d[-2]  # rolling start at the line, end by distRaced
     speed0 = steps[0][0][3]
     assert abs(speed0 - 80.0) < 2.0
+    # tol: timing, not rounding: TORCS's control period alternates 0.020/0.022 s from where the
+    # race's clock starts, so two laps of one course may differ by a few steps
     assert len(again) == pytest.approx(len(steps), abs=3)
     t = np.array([i["time"] for _, i in steps])
     assert set(np.round(np.diff(t), 3).tolist()) <= {0.02, 0.022}
@@ -79,6 +81,8 @@ def test_lap_round_trip(torcs_install, tmp_path, name):
     assert np.all(np.isfinite(lat))
     if name != "straight":
         rmin = min(sg.radius_m for sg in track.segments if sg.kind == "arc")
+        # tol: physics: the peak |a_y| is the floor v²/R_min plus the lane keeper's overshoot at
+        # the bends' entries (a curvature step) and the speed's wander; within 15 %
         assert np.max(np.abs(lat)) == pytest.approx((80 / 3.6) ** 2 / rmin / 9.80665, rel=0.15)
 
 
