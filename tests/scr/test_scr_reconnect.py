@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,14 @@ from comfort_irl.rollout import rollout_course
 from comfort_irl.scr.client_env import SCRClientEnv, SCRConnectionError, make_scr_vector_env
 from comfort_irl.scr.connection import free_udp_port
 from comfort_irl.sim import EnvConfig, lane_keeping_steer, make_env
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import gamma  # noqa: E402
+
+# A start state through the protocol: the server prints each float64 sensor with 6 significant
+# digits (%g: within half a unit of the 6th, <= 5e-6 of the value; 0 stays 0), the client and the
+# built-in env each round to float32 (one U32 each)
+PRINTED_RTOL = 5e-6 + gamma(2)
 
 SEED = 5
 CFG = EnvConfig()  # the server process's task (comfort-irl serve's defaults)
@@ -94,7 +103,7 @@ def test_a_server_killed_mid_episode_and_restarted_is_reconnected(servers):
         # the built-in env's reset(seed=SEED), to the protocol's printed precision
         obs, _ = env.reset()
         ref, _ = make_env(CFG).reset(seed=SEED)
-        np.testing.assert_allclose(obs, ref, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(obs, ref, rtol=PRINTED_RTOL, atol=0)  # tol: PRINTED_RTOL
         obs, r, te, tr, info = drive(env, obs)
         assert te and not tr and info["success"] and "scr_reconnected" not in info and env.reconnects == 1
     finally:
@@ -167,7 +176,7 @@ def test_a_server_that_dies_in_the_handshake_is_identified_again_when_it_restart
         t.join(120.0)
         assert not t.is_alive() and "obs" in result
         ref, _ = make_env(CFG).reset(seed=SEED)  # the restarted server's first start (seed SEED)
-        np.testing.assert_allclose(result["obs"], ref, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(result["obs"], ref, rtol=PRINTED_RTOL, atol=0)  # tol: PRINTED_RTOL
     finally:
         env.close()
         for p in servers.procs:
