@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import re
 import socket
 import time
@@ -58,7 +59,10 @@ def test_init_without_angles_gets_torcs_fallback(server, client):
 def test_controls_are_applied_clipped_and_bad_gear_ignored(server, client):
     s0 = client.init()
     s1 = codec.parse_state(client.control(CarControl(accel=1.0, gear=2, steer=0.5)))
-    assert s1.speedX == pytest.approx(s0.speedX + 1.0 * 0.02 * 3.6, rel=1e-5)
+    # tol: both speeds (36 to 40 km/h) travel with 6 significant digits (%g): half a unit of the
+    # 6th each, 1e-4 between them; the float64 sums are far below
+    half = 0.5 * 10.0 ** (math.floor(math.log10(abs(s0.speedX))) - 5)
+    assert s1.speedX == pytest.approx(s0.speedX + 1.0 * 0.02 * 3.6, rel=0, abs=2 * half)  # tol: above
     assert s1.gear == 2 and s1.trackPos == pytest.approx(0.01)
     assert s1.curLapTime == pytest.approx(0.02)
     client.send(b"(accel 7)(steer -3)(gear 9)")  # clipped to 1 / -1; gear 9 does not exist
@@ -256,6 +260,8 @@ def test_client_env_reads_past_states_the_server_stepped_on_its_own():
         time.sleep(0.25)  # the server steps on every 20 ms meanwhile
         obs, _, _, _, info = env.step(np.zeros(1, np.float32))
         assert info["scr_skipped_states"] >= 3
+        # tol: timing: the server steps on every 20 ms by itself, so it may have stepped once more
+        # since the state the env read: one step, plus 1 ms for the printed time's rounding
         assert info["time"] == pytest.approx(srv._cars[0].sim.time_s, abs=0.021)
         assert np.isnan(info["lat_acc_g"])  # track=None: no heading to estimate the yaw rate
     finally:
