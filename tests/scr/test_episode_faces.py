@@ -78,4 +78,7 @@ def test_the_three_faces_agree(server, case, reward):
     elif expected == (True, True) and FINISH_BONUS[kind]:
         assert r_env == r_scr == FINISH_REWARD[kind]
     else:  # the step's own reward, to the protocol's printed precision
+        # tol: empirical, not derived: one step's reward from the printed observation (6 significant
+        # digits) against the built-in one: the kai terms' slopes reach 13 per rad or trackPos unit,
+        # and its Yac is a difference of two printed speedY over 20 ms
         assert np.isfinite(r_env) and r_scr == pytest.approx(r_env, rel=1e-4, abs=1e-4)

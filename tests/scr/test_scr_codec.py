@@ -4,6 +4,8 @@ TORCS capture, parsed and formatted as ``scr_server`` does."""
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +17,14 @@ from comfort_irl.scr.codec import (
     format_state, parse_control, parse_init, parse_state, server_event,
 )
 from comfort_irl.sim.observation import SCR_DEFAULT_TRACK_ANGLES_DEG
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import gamma  # noqa: E402
+
+# What a float survives on the wire (format_float: rounded to float32, then %g): half a unit of
+# the 6th significant digit (<= 5e-6 of it), the float32 rounding (U32, or 2^-150 absolute below
+# the normal range) and the float64 parse (U64)
+PRINTED_REL, PRINTED_ABS = 5e-6 + gamma(2), 2.0**-149
 
 # A state message captured from TORCS + scr_server (quoted in a public SCR client's sources;
 # its line breaks inside "55.2448" and "-6.55104" removed). MSVC wrote the exponent "e-005".
@@ -138,7 +148,8 @@ def test_control_round_trip_is_exact(a, b, s, g, m):
     c = CarControl(accel=a, brake=b, gear=g, steer=s, meta=m)
     assert parse_control(format_control(c)) == c
     short = parse_control(format_control(c, full_precision=False))
-    assert short.steer == pytest.approx(s, abs=1e-6, rel=1e-5)
+    # tol: PRINTED_REL, PRINTED_ABS (a sum of the two, not the max pytest.approx would take)
+    assert abs(short.steer - s) <= PRINTED_REL * abs(s) + PRINTED_ABS, (short.steer, s)
 
 
 @pytest.mark.parametrize("msg", [

@@ -5,6 +5,8 @@ the server keeps serving a correct episode."""
 from __future__ import annotations
 
 import socket
+import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
@@ -15,6 +17,9 @@ from comfort_irl.scr.server import SCRServer, ServerConfig
 
 from fakecar import FakeCar
 from rawclient import RawClient
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import U64, gamma  # noqa: E402
 
 VALID = codec.format_control(CarControl(accel=0.5, brake=0.0, gear=2, steer=0.125))
 INIT = codec.format_init()
@@ -91,7 +96,9 @@ def test_junk_never_reaches_the_car(fuzz_server, own, foreign, steer):
     reply = owner.control(ctrl)  # the only answer is the state after this control
     s = codec.parse_state(reply)
     assert car.inputs[n0:] == [(steer, 0.5, 0.0, 2)]
-    assert s.trackPos == pytest.approx(car.lat, abs=1e-5)
+    # tol: printed: half a unit of the 6th significant digit, the float32 rounding (or 2^-150 below
+    # its normal range) and the parse: as test_scr_codec's PRINTED_REL, PRINTED_ABS
+    assert abs(s.trackPos - car.lat) <= (5e-6 + gamma(2)) * abs(car.lat) + 2.0**-149, (s.trackPos, car.lat)
     with pytest.raises(socket.timeout):
         stranger.recv(0.001)
     assert srv.stats()[0]["dropped_total"] - dropped0 == len(own) + len(foreign)
@@ -112,7 +119,11 @@ def test_after_the_fuzz_a_whole_episode_is_served(fuzz_server):
         last = codec.parse_state(msg)
         steps += 1
         assert steps < 1000
-    assert last.distRaced >= 3.0 and last.curLapTime == pytest.approx(0.02 * steps, rel=1e-5)
+    # tol: the clock, k steps of 0.02 s summed in float64 (gamma(k) of it, far below the printed
+    # digits), rounds to float32 and prints as the decimal 0.02 k exactly (<= 5 significant digits:
+    # the float32 error 6e-8 is below half a unit of the 6th, 5e-7); parsed and 0.02 * steps are
+    # each its nearest or next float64
+    assert last.distRaced >= 3.0 and last.curLapTime == pytest.approx(0.02 * steps, rel=gamma(2, U64), abs=0)
     assert srv._cars[0].sim.inputs == [(0.0, 1.0, 0.0, 1)] * steps
 
 
