@@ -21,9 +21,9 @@ def test_table_ii_to_table_iii_paper_convention():
     for name, pct in PAPER_TABLE_III_PERCENT.items():
         if name == "false_baseline_rate":
             continue
-        assert round(100 * ind[name], 2) == pytest.approx(pct, abs=1e-9), name
+        assert round(100 * ind[name], 2) == pct, name  # both the float nearest to one 2-decimal number
     # 52474/194437 = 26.988 %: rounds to 26.99, the paper prints 27.00 (its rounding, 0.01 pp).
-    assert 100 * ind["false_baseline_rate"] == pytest.approx(26.9877, abs=1e-4)
+    assert 100 * ind["false_baseline_rate"] == pytest.approx(26.9877, abs=5e-5)  # tol: 4 decimals: half a unit
     assert abs(100 * ind["false_baseline_rate"] - PAPER_TABLE_III_PERCENT["false_baseline_rate"]) < 0.015
 
 

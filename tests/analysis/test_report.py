@@ -113,6 +113,8 @@ def test_report_shows_the_comfort_measures(tmp_path):
     # a 1 Hz sine of amplitude 0.1 g: W_d(1 Hz) = 1.011, a_w = 1.011 × 0.1 × 9.80665 / √2 = 0.701 m/s²
     # (0.3 % low over 60 s: the filter's start transient)
     wd = runs[0]["iso2631_wd_rms_m_s2"]
+    # tol: physics and digits: the start transient (0.3 %), Table 3's 1.011 (±0.05 %) and 0.701's
+    # own 3 decimals (±0.07 %): 0.42 %, 0.5 % allowed
     assert wd == pytest.approx(0.701, rel=0.005)
     assert f"| 0 | yes | 0.11 | 0.005 | – | {wd:.3f} (fairly uncomfortable) |" in md
     assert f"| ISO 2631-1 W_d RMS [m/s²] | {runs[1]['iso2631_wd_rms_m_s2']:.4g} |" in md  # the median run (0.2 g)

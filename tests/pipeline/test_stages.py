@@ -144,6 +144,7 @@ def test_results_carry_the_measured_numbers(finished_run):
     assert ds["expert"]["comfort_rate"] == 1.0 and ds["baseline"]["comfort_rate"] == 0.0
     m = res["classifier"]["train"]["matrix"]
     assert sum(map(sum, m)) + sum(map(sum, res["classifier"]["heldout"]["matrix"])) == ds["expert"]["transitions"] + ds["baseline"]["transitions"]
+    # tol: the paper's Table III prints 73.01 %: half a unit in the last place
     assert res["classifier"]["paper"]["indices_paper_convention"]["specificity"] == pytest.approx(0.7301, abs=5e-5)
     assert len(res["gradients"]["sensors"]) == 31
     assert res["shaped"]["seeds"][0]["seed"] == 5
@@ -231,7 +232,8 @@ def test_course_entry_names_a_course_file_by_its_track_name(tmp_path):
     p.write_text(Path(load_track("lane_change").source).read_text().replace('name = "lane_change"', 'name = "my_course"'))
     c = course_entry(load_pipeline_config("quick", overrides=[f"env.track={p}"]))
     assert c["track"] == "my_course" and c["track_setting"] == str(p)
-    assert c["length_m"] == pytest.approx(447.17, abs=0.01) and c["width_m"] == 12.0 and c["min_radius_m"] == 250.0
+    # tol: 447.17 m, 150 + 25 + 150 + 4·250·radians(7), printed to 2 decimals: half a unit
+    assert c["length_m"] == pytest.approx(447.17, abs=0.005) and c["width_m"] == 12.0 and c["min_radius_m"] == 250.0
     assert c["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 250 / 9.80665)
 
 
