@@ -4,6 +4,7 @@ judgement, the permutation control, the one normalisation path, resume per cell.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,9 @@ from comfort_irl.analysis.stats import bootstrap_median_diff_ci
 from comfort_irl.pipeline import rewards as R
 from comfort_irl.pipeline import shaped as S
 from comfort_irl.sim.env import EnvConfig
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import U32  # noqa: E402
 
 COMFORT_KEYS = ("lat_acc_g", "lat_acc_proxy_g")
 
@@ -132,7 +136,8 @@ def test_selector_picks_the_best_finished_return_and_stops_after_patience():
 
 def test_survival_reward_hand_values():
     r = R.SurvivalReward(0.99)(None, None, np.array([False, True, True]), np.array([False, False, True]))
-    np.testing.assert_allclose(r, [1.0, 0.0, 1.0 + 99.0], rtol=1e-6)
+    # float32: 0.99/0.01 = 99 − 9e-14 rounds to 99, and 1 + 99 is exact
+    np.testing.assert_array_equal(r, [1.0, 0.0, 1.0 + 99.0])
 
 
 def test_reward_scales_known_answer():
@@ -174,7 +179,23 @@ def test_kai_from_sensors_matches_the_env_reward():
     obs = traj.observations
     keep = ~traj.terminated
     ours = R._per_step_values("kai", None, obs[:-1][keep], obs[1:][keep], cfg.control_dt)
-    np.testing.assert_allclose(ours, traj.rewards[keep], atol=2e-3)
+    # tol: the env's kai reward reads its float64 state, ours the float32 sensors (U32 of each),
+    # and the reward is stored in float32 (U32 of it); the terms' largest slopes: 0.2/η·3√3/8 = 13
+    # per rad of angle or unit of trackPos, 0.3/100 per km/h of speedX, 0.3·3√3/8 = 0.195 per
+    # km/h/s of Yac = Δ speedY/dt; steps whose |Yac| lies within its error of the 5 km/h/s switch
+    # (a jump) are left out
+    from comfort_irl.sim.observation import IDX_ANGLE, IDX_SPEED_X, IDX_SPEED_Y, IDX_TRACK_POS
+
+    s, s1 = obs[:-1][keep].astype(np.float64), obs[1:][keep].astype(np.float64)
+    yac = (s1[:, IDX_SPEED_Y] - s[:, IDX_SPEED_Y]) / cfg.control_dt
+    e_yac = U32 * (np.abs(s[:, IDX_SPEED_Y]) + np.abs(s1[:, IDX_SPEED_Y])) / cfg.control_dt
+    want = traj.rewards[keep].astype(np.float64)
+    bound = (U32 * np.abs(want) + 13 * U32 * (np.abs(s1[:, IDX_ANGLE]) + np.abs(s1[:, IDX_TRACK_POS]))
+             + 0.003 * U32 * np.abs(s1[:, IDX_SPEED_X]) + 0.195 * e_yac + 1e-12)
+    far = np.abs(np.abs(yac) - 5.0) > e_yac
+    assert far.sum() >= far.size - 2
+    err = np.abs(ours - want)[far]
+    assert np.all(err <= bound[far]), (err.max(), bound[far][err > bound[far]])
 
 
 def test_permutation_keeps_class_sizes_and_changes_labels():
