@@ -46,5 +46,8 @@ def test_generate_over_scr_matches_builtin(tmp_path):
     a, b = load_irl_arrays(builtin_run), load_irl_arrays(scr_run)
     assert a.num_expert == b.num_expert and a.num_baseline == b.num_baseline
     # SCR prints sensors with a few significant digits; the trajectories agree to that precision
+    # tol: empirical, as tests/scr/test_scr_client_env.py's observations (within 150 units of the
+    # 6th printed digit, 1.5e-4 to 1.5e-3 of a value): the printing's half unit plus its feedback
+    # through the controllers over whole episodes; atol for sensors near 0
     np.testing.assert_allclose(b.expert_s, a.expert_s, rtol=1e-3, atol=2e-3)
-    np.testing.assert_allclose(b.baseline_s[:200], a.baseline_s[:200], rtol=1e-3, atol=2e-3)
+    np.testing.assert_allclose(b.baseline_s[:200], a.baseline_s[:200], rtol=1e-3, atol=2e-3)  # tol: above
