@@ -57,7 +57,8 @@ def test_learner_losses_are_the_td_and_actor_losses():
         y = r + cfg.gamma * (1 - d) * lr.critic_target(s2, lr.actor_target.unit(s2))
         critic = float(((lr.critic(s, a) - y) ** 2).mean())
         actor = float(-lr.critic(s, lr.actor.unit(s)).mean())
-    assert got == pytest.approx({"critic_loss": critic, "actor_loss": actor}, rel=1e-6)
+    # the same modules on the same tensors, and mse_loss is (x - y)·(x - y) then mean as here: the same bits
+    assert got == {"critic_loss": critic, "actor_loss": actor}
     assert torch.equal(lr.flat, before)  # nothing learned
 
 

@@ -67,7 +67,9 @@ def test_linear_and_dropout_free_options():
 def test_lecun_normal_init():
     torch.manual_seed(0)
     w = mlp(400, hidden=(300,))[1].weight.detach()
-    assert float(w.std()) == pytest.approx(1 / 20, rel=0.05)
+    # tol: statistics: the std of N = 120000 normal draws has a relative standard error 1/sqrt(2N)
+    # = 0.2 %: 5 of it
+    assert float(w.std()) == pytest.approx(1 / 20, rel=5 / (2 * w.numel()) ** 0.5)
 
 
 @pytest.mark.parametrize("kwargs", [{"in_dim": 0}, {"in_dim": 3, "hidden": (0,)}, {"in_dim": 3, "dropout_in": 1.0}])
@@ -83,8 +85,9 @@ def test_fast_dropout_rate_scale_and_gradient(p):
     x = torch.ones(400_000, requires_grad=True)
     y = d(x)
     kept = y > 0
-    # binomial sd of the drop fraction is ~1e-3 here
-    assert float(1 - kept.float().mean()) == pytest.approx(p, abs=4e-3)
+    # tol: statistics: the drop fraction of N = 400000 draws has the binomial sd sqrt(p(1-p)/N)
+    # (6e-4 to 8e-4 here): 5 of it
+    assert float(1 - kept.float().mean()) == pytest.approx(p, abs=5 * (p * (1 - p) / x.numel()) ** 0.5)
     assert torch.allclose(y[kept], torch.tensor(1 / (1 - p)))
     y.sum().backward()
     assert torch.equal(x.grad, y.detach())  # d(x·m/(1−p))/dx = m/(1−p)

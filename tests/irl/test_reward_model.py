@@ -99,6 +99,9 @@ def test_state_cost_gradient_is_wrt_raw_state():
         e = np.zeros(D)
         e[k] = h
         fd = (mr.state_cost(s + e).astype(np.float64) - mr.state_cost(s - e)) / (2 * h)
+        # tol: an estimate, not a bound: central differences of float32 q (|q| ~ 1) over 2h err by
+        # the rounding, ~U32 |q|/h = 7e-6 (what is seen), plus the truncation h²/6 times q's third
+        # derivative (the smooth SELU net's, not bounded here); 2e-3 leaves room for curvier weights
         assert np.allclose(g[:, k], fd, atol=2e-3)
 
 

@@ -184,7 +184,8 @@ def test_tracks_lists_each_course_with_its_floor(capsys):
     assert main(["tracks", "--speed", "40", "--json", "--track", "bend_r150_right"]) == 0
     js = json.loads(capsys.readouterr().out)
     assert js["speed_kmh"] == 40.0 and [t["name"] for t in js["tracks"]] == ["bend_r150_right"]
-    assert js["tracks"][0]["floor_g"] == pytest.approx((40 / 3.6) ** 2 / 150 / 9.80665, abs=1e-4)
+    # tol: the command rounds floor_g to 4 decimals: half a unit in the last place
+    assert js["tracks"][0]["floor_g"] == pytest.approx((40 / 3.6) ** 2 / 150 / 9.80665, abs=5e-5)
 
 
 def test_tracks_generate_writes_the_seeds_course(tmp_path, capsys):

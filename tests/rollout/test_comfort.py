@@ -142,7 +142,7 @@ def test_rollout_noise_within_bounds_and_clipped_and_seeded():
         assert np.all(t.actions <= 1.0) and np.all(t.actions >= -1.0)
         assert np.all(d <= 0.005 + 1e-6) and np.all(d >= -0.2 - 1e-6)
         assert np.any(t.actions == 1.0)  # clipping happened
-        np.testing.assert_allclose(t.actions_policy, 0.995, rtol=1e-6)
+        np.testing.assert_array_equal(t.actions_policy, np.float32(0.995))  # stored as float32, exactly
     again = rollout_course(policy, venv, num_cars=2, seed=7, steer_noise=0.2)
     np.testing.assert_array_equal(again[0].actions, trajs[0].actions)
     other = rollout_course(policy, venv, num_cars=2, seed=8, steer_noise=0.2)
