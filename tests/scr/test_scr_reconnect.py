@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +25,14 @@ from comfort_irl.scr.client_env import SCRClientEnv, SCRConnectionError, make_sc
 from comfort_irl.scr.connection import GONE_AFTER_S, free_udp_port
 from comfort_irl.scr.server import SCRServer, ServerConfig
 from comfort_irl.sim import EnvConfig, lane_keeping_steer, make_env
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from float_bounds import gamma  # noqa: E402
+
+# A start state through the protocol: the server prints each float64 sensor with 6 significant
+# digits (%g: within half a unit of the 6th, <= 5e-6 of the value; 0 stays 0), the client and the
+# built-in env each round to float32 (one U32 each)
+PRINTED_RTOL = 5e-6 + gamma(2)
 
 SEED = 5
 CFG = EnvConfig()  # the server process's task (comfort-irl serve's defaults)
@@ -99,7 +108,7 @@ def test_a_server_killed_mid_episode_and_restarted_is_reconnected(servers):
         # the built-in env's reset(seed=SEED), to the protocol's printed precision
         obs, _ = env.reset()
         ref, _ = make_env(CFG).reset(seed=SEED)
-        np.testing.assert_allclose(obs, ref, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(obs, ref, rtol=PRINTED_RTOL, atol=0)  # tol: PRINTED_RTOL
         obs, r, te, tr, info = drive(env, obs)
         assert te and not tr and info["success"] and "scr_reconnected" not in info and env.reconnects == 1
     finally:
@@ -172,7 +181,7 @@ def test_a_server_that_dies_in_the_handshake_is_identified_again_when_it_restart
         t.join(120.0)
         assert not t.is_alive() and "obs" in result
         ref, _ = make_env(CFG).reset(seed=SEED)  # the restarted server's first start (seed SEED)
-        np.testing.assert_allclose(result["obs"], ref, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(result["obs"], ref, rtol=PRINTED_RTOL, atol=0)  # tol: PRINTED_RTOL
     finally:
         env.close()
         for p in servers.procs:
