@@ -301,7 +301,7 @@ def test_a_server_that_dies_in_the_handshake_and_is_relaunched_at_once_is_identi
         assert any("died between ***identified*** and the first state and is back" in r.getMessage()
                    for r in caplog.records)
         ref, _ = make_env(CFG).reset(seed=SEED)  # the new server's first start, seeded by our init
-        np.testing.assert_allclose(result["obs"], ref, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(result["obs"], ref, rtol=PRINTED_RTOL, atol=0)  # tol: PRINTED_RTOL
     finally:
         env.close()
         for srv in relaunched:
