@@ -5,6 +5,7 @@ comparison on another machine, the cost of pinning, and a small probe of every n
     python benchmarks/portable_numerics.py compare --out runs/portable   # rerun it here, compare with the committed ones
     python benchmarks/portable_numerics.py compare --run RUN             # compare a finished run (no rerun)
     python benchmarks/portable_numerics.py cost --rounds 1               # the profile in both modes: wall, CPU, ratio
+    python benchmarks/portable_numerics.py cost-fixed --runs N,P         # the same fixed work in both modes
     python benchmarks/portable_numerics.py probe                         # kernel digests for a cross-CPU check
 
 Digests are SHA-256 of each network's tensors (names, dtypes, shapes, bytes, in name order): the
@@ -192,6 +193,44 @@ def probe() -> dict:
     return out
 
 
+def cmd_cost_fixed(args) -> int:
+    """The same work in both modes: controls cells (learned and ``kai`` rewards, both trainers)
+    trained for a fixed budget with no stop (``controls_grid.py --patience -1``), one worker,
+    modes alternated for ``--rounds``. The whole profile's wall time also counts how long each
+    mode's policies trained before the first-finish stop, which differs between them; this
+    counts only what a step costs. ``--runs NATIVE_RUN,PORTABLE_RUN``: finished paper runs of
+    each mode (their reward models)."""
+    runs = dict(zip(("native", "portable"), args.runs.split(",")))
+    rounds: dict[str, list] = {"native": [], "portable": []}
+    for i in range(args.rounds):
+        for mode in ("native", "portable"):
+            out = Path(runs[mode]) / "bench_cells" / f"cost_fixed_{i}"
+            if out.exists():
+                shutil.rmtree(out)
+            cmd = [sys.executable, str(HERE / "controls_grid.py"), "--run", runs[mode], "--rewards", "learned,kai",
+                   "--trainers", "constrained,plain", "--seeds", "900", "--patience", "-1", "--workers", "1",
+                   "--set", f"total_env_steps={args.steps}", "--out", str(out)]
+            t0, c0 = time.perf_counter(), _children_cpu()
+            proc = subprocess.run(cmd, env={**os.environ, "COMFORT_IRL_NUMERICS": mode}, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise SystemExit(f"portable_numerics: controls_grid ({mode}) failed: {proc.stderr.strip().splitlines()[-1:]}")
+            res = json.loads(proc.stdout)
+            cells = {f"{c['reward']}_{c['trainer']}": sum(x["train_wall_s"] for x in c["cells"]) for c in res["conditions"]}
+            steps = sum(x["env_steps"] for c in res["conditions"] for x in c["cells"])
+            rounds[mode].append({"wall_s": round(time.perf_counter() - t0, 1), "cpu_s": round(_children_cpu() - c0, 1),
+                                 "env_steps": steps, "train_wall_s": {k: round(v, 2) for k, v in cells.items()}})
+    med = lambda xs: sorted(xs)[len(xs) // 2]  # noqa: E731
+    out = {"steps_per_cell": args.steps, "cpu": _machine("native")["cpu_model"], "rounds": rounds}
+    cells = sorted(rounds["native"][0]["train_wall_s"])
+    out["ratio_train_wall_portable_over_native"] = {
+        c: round(med([r["train_wall_s"][c] for r in rounds["portable"]]) / med([r["train_wall_s"][c] for r in rounds["native"]]), 3)
+        for c in cells}
+    for k in ("wall_s", "cpu_s"):
+        out[f"ratio_{k}_portable_over_native"] = round(med([r[k] for r in rounds["portable"]]) / med([r[k] for r in rounds["native"]]), 3)
+    print(json.dumps(out, indent=1))
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -204,12 +243,16 @@ def main() -> int:
             p.add_argument("--run", default=None, help="a finished portable run to digest instead of running one")
         if name == "cost":
             p.add_argument("--rounds", type=int, default=1)
+    p = sub.add_parser("cost-fixed")
+    p.add_argument("--runs", required=True, help="NATIVE_RUN,PORTABLE_RUN: finished paper runs of each mode")
+    p.add_argument("--steps", type=int, default=20000, help="env steps per cell")
+    p.add_argument("--rounds", type=int, default=2)
     sub.add_parser("probe")
     args = ap.parse_args()
     if args.cmd == "probe":
         print(json.dumps(probe()))
         return 0
-    return {"record": cmd_record, "compare": cmd_compare, "cost": cmd_cost}[args.cmd](args)
+    return {"record": cmd_record, "compare": cmd_compare, "cost": cmd_cost, "cost-fixed": cmd_cost_fixed}[args.cmd](args)
 
 
 if __name__ == "__main__":
