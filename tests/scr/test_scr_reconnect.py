@@ -89,13 +89,19 @@ def drive(env, obs, limit=5000):
     raise AssertionError("no episode end")
 
 
+def _first_steps(env, n: int = 30):
+    """Reset with SEED and drive ``n`` lane-keeping steps, none of which ends the episode; the last observation."""
+    obs, _ = env.reset(seed=SEED)
+    for _ in range(n):
+        obs, _, te, tr, _ = env.step(np.array([lane_keeping_steer(obs)], np.float32))
+        assert not (te or tr)
+    return obs
+
+
 def test_a_server_killed_mid_episode_and_restarted_is_reconnected(servers):
     env = SCRClientEnv("127.0.0.1", servers.port, CFG, connect_timeout_s=120.0, step_timeout_s=1.0)
     try:
-        obs, _ = env.reset(seed=SEED)
-        for _ in range(30):
-            obs, _, te, tr, _ = env.step(np.array([lane_keeping_steer(obs)], np.float32))
-            assert not (te or tr)
+        obs = _first_steps(env)
         servers.restart()
         last = obs
         obs, r, te, tr, info = env.step(np.array([lane_keeping_steer(obs)], np.float32))
@@ -248,10 +254,7 @@ def test_a_race_killed_while_our_controls_were_on_their_way_is_found_in_a_second
     relay.start()
     env = SCRClientEnv("127.0.0.1", relay.port, CFG, connect_timeout_s=30.0, step_timeout_s=30.0)
     try:
-        obs, _ = env.reset(seed=SEED)
-        for _ in range(30):
-            obs, _, te, tr, _ = env.step(np.array([lane_keeping_steer(obs)], np.float32))
-            assert not (te or tr)
+        obs = _first_steps(env)
         relay.die.set()
         last, t0 = obs, time.monotonic()
         obs, r, te, tr, info = env.step(np.array([lane_keeping_steer(obs)], np.float32))
