@@ -28,6 +28,7 @@ except ImportError:  # gymnasium 0.29 (imitation 1.0.1's pin, benchmarks/peers):
 
 from ..config import field
 from .controller import ControllerParams, speed_gear_scalar
+from .frames import FrameHistory, check_frames
 from .episode import (
     FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, KAI_TERMS, REWARD_KINDS, TUTORIAL_TERMS, end_reward, kai_scalar, state_episode_ends,
     tutorial_scalar,
@@ -74,6 +75,11 @@ class EnvConfig:
     track_angles_deg: tuple[float, ...] = field(SCR_DEFAULT_TRACK_ANGLES_DEG, "the 19 range-finder angles [deg], + looks right")
     simulator: str = field("builtin", "'builtin' (this package's kernel) or 'scr://HOST:PORT': drive a TORCS with scr_server "
                            "(or any SCR server) through comfort_irl.scr.client_env; comfort_irl.rollout.envs dispatches on it")
+    frames: int = field(1, "K: the observation is the last K sensor frames, K*31 values, oldest first, padded at reset by "
+                           "repeating the first (1: the paper's 31 sensors; sim/frames.py)")
+    frame_encoding: Literal["stack", "delta"] = field(
+        "stack", "how the K frames are given: stack (raw frames) or delta (the older blocks as frame differences "
+                 "x_t - x_{t-1}, the newest frame raw and last)")
 
     def __post_init__(self) -> None:
         if self.simulator != "builtin" and not self.simulator.startswith("scr://"):
@@ -88,6 +94,12 @@ class EnvConfig:
             raise ValueError("start noise half-widths must be >= 0")
         if len(self.track_angles_deg) != 19:
             raise ValueError("track_angles_deg needs 19 angles")
+        check_frames(self.frames, self.frame_encoding)
+
+    @property
+    def obs_dim(self) -> int:
+        """Values in one observation: K frames of the 31 sensors."""
+        return self.frames * OBS_DIM
 
     @property
     def start_speed(self) -> float:
