@@ -46,7 +46,7 @@ def main() -> None:
 
     from comfort_irl.config import to_dict
     from comfort_irl.pipeline.config import load_run_config
-    from comfort_irl.pipeline.controls import trainer_config
+    from comfort_irl.pipeline.shaped import trainer_config
     from comfort_irl.pipeline.rewards import scales_for_run
     from comfort_irl.pipeline.shaped import cell_key, model_digest, run_cells
 
@@ -56,7 +56,7 @@ def main() -> None:
     seeds = [int(s) for s in args.seeds.split(",")]
     extra = dict(kv.split("=", 1) for kv in args.overrides)
     extra = {k: _value(v) for k, v in extra.items()}
-    plain_scale = args.plain_action_scale if args.plain_action_scale is not None else cfg.controls.plain_action_scale
+    plain_scale = args.plain_action_scale if args.plain_action_scale is not None else cfg.shaped.plain_action_scale
     out = Path(args.out) if args.out else run / "bench_cells" / args.tag
     out.mkdir(parents=True, exist_ok=True)
     scales = scales_for_run(run, tuple(rewards), args.normalisation, cfg.shaped.ddpg.gamma, cfg.env.control_dt)

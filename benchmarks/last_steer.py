@@ -122,7 +122,7 @@ def main() -> None:
     from comfort_irl.agents.ddpg import train_ddpg
     from comfort_irl.irl import train_logreg_irl
     from comfort_irl.pipeline.config import load_run_config
-    from comfort_irl.pipeline.controls import trainer_config
+    from comfort_irl.pipeline.shaped import trainer_config
     from comfort_irl.pipeline.rewards import TrainingReward
     from comfort_irl.sim import make_vector_env
 
@@ -137,7 +137,7 @@ def main() -> None:
     out = run / "experiments" / "last_steer"
     model.save(out / "reward_model")
     grad = model.state_cost_gradient(np.concatenate([es, bs]))[:, -1]
-    bound = args.action_scale if args.action_scale is not None else cfg.controls.plain_action_scale
+    bound = args.action_scale if args.action_scale is not None else cfg.shaped.plain_action_scale
     ddpg = trainer_config("plain", cfg.shaped.ddpg, bound)
     reward = TrainingReward("learned_last_steer", "kai", model.transition_reward, 1.0)
     cells = []

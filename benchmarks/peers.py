@@ -53,7 +53,8 @@ import peer_models  # noqa: E402
 from comfort_irl.analysis.stats import summarize  # noqa: E402
 from comfort_irl.config import config_hash, from_dict, to_dict  # noqa: E402
 from comfort_irl.io import atomic_write_text, read_json, write_json  # noqa: E402
-from comfort_irl.pipeline.controls import ControlsConfig, trainer_config  # noqa: E402
+from comfort_irl.pipeline.controls import ControlsConfig  # noqa: E402
+from comfort_irl.pipeline.shaped import trainer_config  # noqa: E402
 from comfort_irl.pipeline.shaped import ShapedConfig, judge  # noqa: E402
 from comfort_irl.sim.env import EnvConfig  # noqa: E402
 
@@ -190,7 +191,7 @@ def run_ddpg_on_peer_rewards(s: Setup, records: dict[str, dict], log) -> tuple[d
     out.mkdir(parents=True, exist_ok=True)
     jobs, results = [], {}
     for trainer in s.trainers:
-        ddpg = to_dict(trainer_config(trainer, s.shaped.ddpg, s.controls.plain_action_scale))
+        ddpg = to_dict(trainer_config(trainer, s.shaped.ddpg, s.shaped.plain_action_scale))
         for tag, stem in sorted(stems.items()):
             m, seed = records[tag]["method"], int(records[tag]["seed"])
             key = config_hash({"reward": _digest(stem), "scale": scales[tag]["scale"], "ddpg": ddpg, "env": to_dict(s.env),

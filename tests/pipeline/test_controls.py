@@ -257,13 +257,15 @@ def test_controls_config_errors():
     with pytest.raises(ValueError, match="learned reward must be"):
         ControlsConfig(rewards=("kai",))
     with pytest.raises(ValueError, match="plain_action_scale"):
-        ControlsConfig(plain_action_scale=0.0)
+        S.ShapedConfig(plain_action_scale=0.0)
+    with pytest.raises(ValueError, match="shaped.trainer"):
+        S.ShapedConfig(trainer="fancy")
     with pytest.raises(ValueError, match="eval_interval"):
         S.ShapedConfig(ddpg=DDPGConfig(eval_interval=0))
 
 
 def test_plain_trainer_drops_the_constraints_only():
-    from comfort_irl.pipeline.controls import trainer_config
+    from comfort_irl.pipeline.shaped import trainer_config
 
     shaped = S.ShapedConfig().ddpg
     plain = trainer_config("plain", shaped, 0.25)

@@ -17,6 +17,7 @@ from comfort_irl.scr.client_env import (
 )
 from comfort_irl.scr.server import SCRServer, ServerConfig
 from comfort_irl.sim import EnvConfig, lane_keeping_steer, make_env, make_vector_env
+from comfort_irl.sim.observation import OBS_DIM
 
 sys.path.insert(0, str(Path(__file__).parents[1]))
 from float_bounds import U64, gamma  # noqa: E402
@@ -329,3 +330,62 @@ def test_envconfig_simulator_dispatches_to_scr():
         venv.close()
         single.close()
         srv.close()
+
+
+# --- EnvConfig.frames: the client's K-frame state is the last K printed states ----------------------
+
+def expected_frames_state(seen, k, encoding):
+    """The K-frame state after the frames ``seen`` (oldest first, padded with frame 0), by hand."""
+    window = [seen[max(0, len(seen) - k + j)] for j in range(k)]
+    if encoding == "delta":
+        window = [window[j + 1] - window[j] for j in range(k - 1)] + [window[-1]]
+    return np.concatenate(window).astype(np.float32)
+
+@pytest.fixture
+def server2():
+    srv = start_server(EnvConfig(), num_cars=2)
+    yield srv
+    srv.close()
+
+
+def _drive(env, steps, seed):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for t in range(steps):
+        obs, _, te, tr, _ = env.step(np.array([0.04 * np.sin(t / 7.0) + float(lane_keeping_steer(obs))], np.float32))
+        out.append(obs)
+        if te or tr:
+            break
+    return np.array(out)
+
+
+@pytest.mark.parametrize("encoding", ["stack", "delta"])
+def test_scr_client_state_is_the_last_k_frames(server2, encoding):
+    uri = f"scr://127.0.0.1:{server2.ports[0]}"
+    one = make_scr_env(uri, EnvConfig())
+    try:
+        frames = _drive(one, 40, seed=4)
+    finally:
+        one.close()
+    many = make_scr_env(uri, EnvConfig(frames=3, frame_encoding=encoding))
+    try:
+        states = _drive(many, 40, seed=4)
+    finally:
+        many.close()
+    assert many.observation_space.shape == (93,)
+    for t in range(len(frames)):  # the same server, seed and actions: the same printed states
+        np.testing.assert_array_equal(states[t], expected_frames_state(list(frames[: t + 1]), 3, encoding))
+
+
+def test_scr_vector_env_state(server2):
+    uri = f"scr://127.0.0.1:{server2.ports[0]}"
+    venv = make_scr_vector_env(uri, EnvConfig(frames=2), num_envs=2, seed=1)
+    try:
+        obs, _ = venv.reset(seed=1)
+        assert obs.shape == (2, 62)
+        np.testing.assert_array_equal(obs[:, :OBS_DIM], obs[:, OBS_DIM:])  # padded with the first frame
+        prev = obs[:, OBS_DIM:].copy()
+        obs, *_ = venv.step(np.zeros((2, 1), np.float32))
+        np.testing.assert_array_equal(obs[:, :OBS_DIM], prev)
+    finally:
+        venv.close()

@@ -299,6 +299,17 @@ def train_ddpg(
             venv.close()
 
 
+def _torcs_normalizer(env_spec: Any, obs_dim: int) -> ObsNormalizer:
+    """The fixed TORCS scales for the env's K-frame state (``EnvConfig.frames``, its encoding);
+    features past the K frames pass unscaled."""
+    frames = int(getattr(env_spec, "frames", 1) or 1)
+    base = ObsNormalizer.torcs(frames=frames).dim
+    if obs_dim < base:
+        raise ValueError(f"train_ddpg: obs_normalization 'torcs' needs {frames} frame(s) of the 31 sensors first, the env "
+                         f"has {obs_dim} features")
+    return ObsNormalizer.torcs(extra=obs_dim - base, frames=frames, encoding=getattr(env_spec, "frame_encoding", "stack"))
+
+
 def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, progress, evaluator,
            curves, t_start, comfort_info=True) -> tuple[Policy, TrainingHistory]:
     n = int(venv.num_envs)
@@ -307,10 +318,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     obs_dim = int(np.prod(obs_space.shape))
     act_dim = int(np.prod(act_space.shape))
     if cfg.obs_normalization == "torcs":
-        base = ObsNormalizer.torcs().dim
-        if obs_dim < base:
-            raise ValueError(f"train_ddpg: obs_normalization 'torcs' needs the 31 sensors first, the env has {obs_dim} features")
-        normalizer = ObsNormalizer.torcs(extra=obs_dim - base)
+        normalizer = _torcs_normalizer(env_spec if env_spec is not None else getattr(venv, "cfg", None), obs_dim)
     else:
         normalizer = ObsNormalizer.identity(obs_dim)
     if evaluator is None:

@@ -141,12 +141,13 @@ def _spatial_sigma(cfg, obs_dim: int) -> float | torch.Tensor:
         return float(cfg.smooth_sigma)
     from ..sim.observation import OBS_DIM, SENSOR_INDEX
 
-    if obs_dim != OBS_DIM:
-        raise ValueError(f"DDPGConfig.smooth_sigma_range = {cfg.smooth_sigma_range}: needs the {OBS_DIM} TORCS sensors, "
-                         f"the observation has {obs_dim} features")
+    if obs_dim % OBS_DIM:
+        raise ValueError(f"DDPGConfig.smooth_sigma_range = {cfg.smooth_sigma_range}: needs frames of the {OBS_DIM} TORCS "
+                         f"sensors, the observation has {obs_dim} features")
     sigma = torch.full((obs_dim,), float(cfg.smooth_sigma))
-    for i in range(1, 20):
-        sigma[SENSOR_INDEX[f"track{i}"]] = float(cfg.smooth_sigma_range)
+    for k in range(obs_dim // OBS_DIM):  # the range finders of every frame (sim.frames)
+        for i in range(1, 20):
+            sigma[k * OBS_DIM + SENSOR_INDEX[f"track{i}"]] = float(cfg.smooth_sigma_range)
     return sigma
 
 
@@ -155,12 +156,13 @@ def _actor_mirror(cfg, obs_dim: int, act_dim: int):
     sign flip of the one steering action; None when off."""
     if not getattr(cfg, "mirror_actor", False):
         return None
-    from ..sim.observation import OBS_DIM, mirror_map
+    from ..sim.frames import frame_mirror_map
+    from ..sim.observation import OBS_DIM
 
-    if obs_dim != OBS_DIM or act_dim != 1:
-        raise ValueError(f"DDPGConfig.mirror_actor = True: needs the {OBS_DIM} TORCS sensors and one steering action, "
-                         f"the env has {obs_dim} features and {act_dim} action(s)")
-    perm, sign = mirror_map()
+    if obs_dim % OBS_DIM or act_dim != 1:
+        raise ValueError(f"DDPGConfig.mirror_actor = True: needs frames of the {OBS_DIM} TORCS sensors and one steering "
+                         f"action, the env has {obs_dim} features and {act_dim} action(s)")
+    perm, sign = frame_mirror_map(obs_dim // OBS_DIM)
     return perm, sign, (-1.0,)
 
 

@@ -16,6 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..sim.frames import frame_sensor_names
 from ..sim.observation import OBS_DIM, SENSOR_NAMES
 
 __all__ = [
@@ -48,10 +49,10 @@ def _gradients(model: Any, states: np.ndarray, batch: int) -> np.ndarray:
     for i in range(0, states.shape[0], batch):
         g = _as_numpy(model.state_cost_gradient(states[i : i + batch]))
         n = min(batch, states.shape[0] - i)
-        if g.shape != (n, OBS_DIM):
-            raise ValueError(f"model.state_cost_gradient: expected shape ({n}, {OBS_DIM}), got {g.shape}")
+        if g.shape != (n, states.shape[1]):
+            raise ValueError(f"model.state_cost_gradient: expected shape ({n}, {states.shape[1]}), got {g.shape}")
         out.append(g)
-    return np.concatenate(out) if out else np.zeros((0, OBS_DIM))
+    return np.concatenate(out) if out else np.zeros((0, states.shape[1]))
 
 
 def state_cost_gradients(
@@ -60,8 +61,13 @@ def state_cost_gradients(
     *,
     batch: int = 65536,
     rank_by: str | None = None,
+    frame_encoding: str = "stack",
 ) -> dict[str, Any]:
     """∂q̃(s)/∂s for every state, summarised per sensor and set beside the paper's reading.
+
+    A K-frame state (``sim.frames``; ``frame_encoding`` says how its older blocks are given) has
+    K·31 rows, named by ``frames.frame_sensor_names``; the paper's reading is compared with the
+    present frame's, which carry the sensors' own names.
 
     model: has ``state_cost_gradient(states) -> (N, 31)`` on raw states (``comfort_irl.irl.
       RewardModel``); put in evaluation mode first if it has ``eval()``.
@@ -72,12 +78,13 @@ def state_cost_gradients(
     "paper_comparison": compare_with_paper(...)}``.
     """
     s = np.asarray(states, dtype=np.float32)
-    if s.ndim != 2 or s.shape[1] != OBS_DIM:
-        raise ValueError(f"states: expected shape (N, {OBS_DIM}), got {s.shape}")
+    if s.ndim != 2 or s.shape[1] % OBS_DIM or s.shape[1] == 0:
+        raise ValueError(f"states: expected shape (N, K·{OBS_DIM}), got {s.shape}")
     if s.shape[0] == 0:
         raise ValueError("states: no states given")
     grads = _gradients(model, s, batch)
-    table = gradient_table(grads, states=s, rank_by=rank_by or "mean_abs_times_std")
+    names = frame_sensor_names(s.shape[1] // OBS_DIM, frame_encoding)
+    table = gradient_table(grads, states=s, names=names, rank_by=rank_by or "mean_abs_times_std")
     return {"gradients": grads, "table": table, "paper_comparison": compare_with_paper(table)}
 
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..io import ArtifactError, read_json
+from ..sim.frames import check_frames, stack_episode
 from ..sim.observation import OBS_DIM
 from .minari_io import CLASS_LABELS, EPISODES_SIDECAR, NAMESPACE, SIDECAR_FORMAT, find_datasets
 from ..rollout.schema import SchemaError, Trajectory
@@ -31,8 +32,9 @@ class IRLArrays:
     """Transitions (s, s′) of both classes, as LogReg-IRL reads them (paper eqs. 21 and 23).
 
     Fields (N* expert and N̄ baseline transitions):
-      expert_s, expert_s_next          (N*, 31) float32  raw states s and s′ (SCR units)
-      baseline_s, baseline_s_next      (N̄, 31) float32
+      expert_s, expert_s_next          (N*, K·31) float32  raw states s and s′ (SCR units): the last
+                                                        K frames, oldest first (``sim.frames``)
+      baseline_s, baseline_s_next      (N̄, K·31) float32
       expert_episode, baseline_episode (N*,), (N̄,) int64  Minari episode id of each transition
       expert_model, baseline_model     (N*,), (N̄,) int64  expert model index (into ``models``)
       expert_terminated, baseline_terminated  (N*,), (N̄,) bool  s′ ends a terminated episode
@@ -40,6 +42,7 @@ class IRLArrays:
                                                         baseline rows, the order of ``s``/``s_next``
       models                           tuple[str]        model names
       source                           str               the datasets folder read
+      frames, frame_encoding           int, str          K and the encoding of the states
     """
 
     expert_s: np.ndarray
@@ -55,14 +58,18 @@ class IRLArrays:
     labels: np.ndarray
     models: tuple[str, ...] = ()
     source: str = ""
+    frames: int = 1
+    frame_encoding: str = "stack"
 
     def __post_init__(self) -> None:
+        dim = self.frames * OBS_DIM
         for cls in ("expert", "baseline"):
             n = getattr(self, f"{cls}_s").shape[0]
             for name in ("s", "s_next"):
                 arr = getattr(self, f"{cls}_{name}")
-                if arr.ndim != 2 or arr.shape != (n, OBS_DIM):
-                    raise SchemaError(f"IRLArrays.{cls}_{name}: expected shape ({n}, {OBS_DIM}), got {arr.shape}")
+                if arr.ndim != 2 or arr.shape != (n, dim):
+                    raise SchemaError(f"IRLArrays.{cls}_{name}: expected shape ({n}, {dim}) ({self.frames} frame(s) of "
+                                      f"{OBS_DIM} sensors), got {arr.shape}")
             for name in ("episode", "model", "terminated"):
                 arr = getattr(self, f"{cls}_{name}")
                 if arr.shape != (n,):
@@ -186,8 +193,12 @@ def _check_episode(ep: dict, eid: int, name: str, expected_label: int) -> dict[s
     return out
 
 
-def load_irl_arrays(path: str | Path) -> IRLArrays:
+def load_irl_arrays(path: str | Path, frames: int = 1, frame_encoding: str = "stack") -> IRLArrays:
     """The (s, s′) arrays and labels of a run's expert and baseline datasets, checked.
+
+    The datasets hold 31-sensor frames; ``frames`` = K > 1 builds the K-frame states of
+    ``sim.frames`` from each episode (``stack_episode``: the state the env returned at each
+    step), so one dataset serves every K.
 
     ``path`` is a run folder, its ``datasets`` folder or the ``datasets/comfort-irl`` folder.
     Checks: both datasets exist and open; every episode has (T+1, 31) finite observations,
@@ -195,6 +206,7 @@ def load_irl_arrays(path: str | Path) -> IRLArrays:
     ``comfort_irl.data.minari_io`` with the class's label η on every row; the sidecar lists
     the same episodes. Raises ``DatasetError`` naming dataset, episode and field otherwise.
     """
+    check_frames(frames, frame_encoding)
     root = resolve_datasets_root(path)
     parts: dict[str, dict[str, list[np.ndarray]]] = {}
     models: tuple[str, ...] = ()
@@ -206,8 +218,9 @@ def load_irl_arrays(path: str | Path) -> IRLArrays:
         for eid, ep in _iter_episodes(ds, name):
             d = _check_episode(ep, eid, name, CLASS_LABELS[cls])
             T = d["actions"].shape[0]
-            acc["s"].append(d["observations"][:-1])
-            acc["s_next"].append(d["observations"][1:])
+            states = stack_episode(d["observations"], frames, frame_encoding)
+            acc["s"].append(states[:-1])
+            acc["s_next"].append(states[1:])
             acc["episode"].append(np.full(T, eid, dtype=np.int64))
             acc["model"].append(d["model_index"][:-1].astype(np.int64))
             acc["terminated"].append(np.asarray(d["terminations"], dtype=bool))
@@ -237,6 +250,8 @@ def load_irl_arrays(path: str | Path) -> IRLArrays:
         labels=np.concatenate([np.ones(n_e, np.int8), -np.ones(n_b, np.int8)]),
         models=models,
         source=str(root),
+        frames=int(frames),
+        frame_encoding=frame_encoding,
     )
 
 

@@ -28,7 +28,7 @@ from .shaped import ShapedConfig
 
 __all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "ComfortConfig", "NumericsConfig", "check_numerics", "DERIVED_COMFORT", "load_pipeline_config", "save_run_config", "load_run_config", "read_run_config", "PROFILES"]
 
-PROFILES = ("paper", "quick")
+PROFILES = ("paper", "quick", "history")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,6 +163,7 @@ def _check_sections(data: dict[str, Any], source: str) -> dict[str, Any]:
     as in a saved config.json, which holds the derived copies, and are then dropped; any that
     differs is a ``ConfigError`` naming it."""
     data = _check_comfort_copies(data, source)
+    data = _moved_plain_scale(data, source)
     experts = data.get("experts")
     if not (isinstance(experts, Mapping) and "env" in experts):
         return data
@@ -174,6 +175,23 @@ def _check_sections(data: dict[str, Any], source: str) -> dict[str, Any]:
         experts_env = from_dict(EnvConfig, apply_overrides(to_dict(env), given), source=f"{source}.experts.env")
         _refuse_derived_env(experts_env, env, source, keys=list(given))
     return dict(data, experts={k: v for k, v in experts.items() if k != "env"})
+
+
+def _moved_plain_scale(data: dict[str, Any], source: str) -> dict[str, Any]:
+    """controls.plain_action_scale moved to shaped.plain_action_scale (the shaped stage trains on
+    the plain trainer by default): an older file's value is carried over; two that differ are refused."""
+    controls = data.get("controls")
+    if not (isinstance(controls, Mapping) and "plain_action_scale" in controls):
+        return data
+    value = controls["plain_action_scale"]
+    shaped = dict(data.get("shaped") or {}) if isinstance(data.get("shaped", {}), Mapping) else data.get("shaped")
+    if not isinstance(shaped, dict):
+        return data  # from_dict reports [shaped] itself
+    if shaped.get("plain_action_scale", value) != value:
+        raise ConfigError(f"{source}: controls.plain_action_scale = {value!r} and shaped.plain_action_scale = "
+                          f"{shaped['plain_action_scale']!r}: the setting is shaped.plain_action_scale now; give it once")
+    shaped["plain_action_scale"] = value
+    return dict(data, controls={k: v for k, v in controls.items() if k != "plain_action_scale"}, shaped=shaped)
 
 
 def _check_comfort_copies(data: dict[str, Any], source: str) -> dict[str, Any]:

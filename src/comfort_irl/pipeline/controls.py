@@ -8,9 +8,10 @@ trainers with the same seeds, settings and oracle-free stop as the shaped stage
 
 * ``constrained``: the shaped stage's DDPG (CAPS smoothness terms, the mirror actor, ±0.05 bound);
 * ``plain``: DDPG as in the paper, no smoothness terms, no mirror, and an actor bound
-  (``plain_action_scale``) that lets the car exceed the comfort threshold.
+  (``shaped.plain_action_scale``) that lets the car exceed the comfort threshold.
 
-The learned × constrained cell is the shaped stage's own result when its key matches (it is
+The learned reward's cell under the shaped stage's own trainer (``shaped.trainer``, plain by
+default) is the shaped stage's result when its key matches (it is
 copied, not retrained). Each cell is written when it finishes, so a killed stage resumes with
 the cells still missing. ``RUN/controls/summary.json`` holds per condition the finished and
 comfort rates, median max |a_y| (physical, proxy) and max lateral jerk with 95 % bootstrap
@@ -29,13 +30,12 @@ from ..config import field, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
 from .rewards import NORMALISATIONS, PERMUTED_MODEL, REWARDS, scales_for_run, train_permuted_model
-from .shaped import SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells
+from .shaped import SHAPED_DIR, TRAINERS, ShapedConfig, cell_key, cell_workers, model_digest, run_cells, trainer_config
 
 __all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "controls_jobs", "run_controls"]
 
 CONTROLS_DIR = "controls"
 MIN_SEEDS_FOR_VERDICT = 5  # fewer seeds per condition give counts, not a verdict
-TRAINERS = ("constrained", "plain")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,8 +46,6 @@ class ControlsConfig:
                                                                "so its learned-reward cells are reused)")
     rewards: tuple[str, ...] = field(REWARDS, f"reward conditions, any of {list(REWARDS)}")
     trainers: tuple[str, ...] = field(TRAINERS, f"trainers, any of {list(TRAINERS)}")
-    plain_action_scale: float = field(0.1, "actor bound of the plain trainer [fraction of the steering lock]; 0.1 allows "
-                                           "about 0.7 g at 80 km/h, past the threshold (docs/decisions.md)")
     normalisation: str = field("learned_rms", f"reward normalisation, one of {list(NORMALISATIONS)} (see pipeline/rewards.py)")
     permutation_seed: int = field(0, "seed of the episode-label shuffle of the permutation control")
     workers: int = field(0, "parallel processes; 0 = one per core")
@@ -63,32 +61,23 @@ class ControlsConfig:
             raise ValueError("controls.rewards: the learned reward must be among the conditions (it is what they control)")
         if self.normalisation not in NORMALISATIONS:
             raise ValueError(f"controls.normalisation: expected one of {list(NORMALISATIONS)}, got {self.normalisation!r}")
-        if not 0 < self.plain_action_scale <= 1:
-            raise ValueError(f"controls.plain_action_scale: expected 0 < scale <= 1, got {self.plain_action_scale}")
         if self.workers < 0:
             raise ValueError(f"controls.workers must be >= 0, got {self.workers}")
 
 
-def trainer_config(trainer: str, shaped: DDPGConfig, plain_action_scale: float) -> DDPGConfig:
-    """The DDPG settings of a trainer: the shaped stage's, or the same without its constraints."""
-    if trainer == "constrained":
-        return shaped
-    if trainer == "plain":
-        return dataclasses.replace(shaped, smooth_temporal=0.0, smooth_spatial=0.0, smooth_sigma_range=0.0,
-                                   mirror_actor=False, action_scale=plain_action_scale)
-    raise ValueError(f"trainer {trainer!r}: expected one of {list(TRAINERS)}")
-
-
-def _ensure_permuted(run: Path, irl_config: Any, seed: int) -> None:
-    """Train the permutation control's reward model once per (IRL config, seed)."""
+def _ensure_permuted(run: Path, irl_config: Any, seed: int, env_config: EnvConfig) -> None:
+    """Train the permutation control's reward model once per (IRL config, seed, state)."""
     from ..config import config_hash
 
     stamp = run / PERMUTED_MODEL
-    want = config_hash({"irl": to_dict(irl_config), "seed": seed, "learned_model": model_digest(run, "learned")})
+    state = {"frames": env_config.frames, "frame_encoding": env_config.frame_encoding}
+    want = config_hash({"irl": to_dict(irl_config), "seed": seed, "learned_model": model_digest(run, "learned"),
+                        **(state if env_config.frames > 1 else {})})
     labels = stamp.parent / "labels.json"
     if stamp.with_suffix(".json").exists() and labels.exists() and read_json(labels).get("key") == want:
         return
-    _, record = train_permuted_model(run, irl_config, seed)
+    _, record = train_permuted_model(run, irl_config, seed, frames=env_config.frames,
+                                     frame_encoding=env_config.frame_encoding)
     write_json(labels, {**record, "key": want})
 
 
@@ -102,13 +91,14 @@ def controls_jobs(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedC
     out = run / CONTROLS_DIR
     out.mkdir(parents=True, exist_ok=True)
     if "permuted" in controls.rewards:
-        _ensure_permuted(run, irl_config, controls.permutation_seed)
+        _ensure_permuted(run, irl_config, controls.permutation_seed, env_config)
     gamma = shaped.ddpg.gamma
-    scales = scales_for_run(run, controls.rewards, controls.normalisation, gamma, env_config.control_dt)
+    scales = scales_for_run(run, controls.rewards, controls.normalisation, gamma, env_config.control_dt,
+                            env_config.frames, env_config.frame_encoding)
     env = to_dict(env_config)
     jobs = []
     for trainer in controls.trainers:
-        ddpg = to_dict(trainer_config(trainer, shaped.ddpg, controls.plain_action_scale))
+        ddpg = to_dict(trainer_config(trainer, shaped.ddpg, shaped.plain_action_scale))
         for reward in controls.rewards:
             digest, scale = model_digest(run, reward), scales[reward]["scale"]
             for s in controls.seeds:

@@ -81,13 +81,17 @@ class TrainingReward:
 
     name: one of ``REWARDS``; env_reward: the env's reward setting the car drives with (the
     hand rewards are the env's own, computed by the fused env step); fn: ``reward(s, s′, term,
-    success)`` replacing the env's reward, or None to use it; scale: the normalisation factor.
+    success)`` on the env's (K-frame) states, replacing the env's reward, or None to use it;
+    scale: the normalisation factor; frames, frame_encoding: the state ``fn`` reads
+    (``sim.frames``), rebuilt from a recorded course run's 31-sensor frames.
     """
 
     name: str
     env_reward: str
     fn: Callable[..., np.ndarray] | None
     scale: float
+    frames: int = 1
+    frame_encoding: str = "stack"
 
     def ddpg_config(self, cfg: DDPGConfig) -> DDPGConfig:
         """``cfg`` with this reward's factor: the single path by which any reward is scaled."""
@@ -101,17 +105,19 @@ class TrainingReward:
         else:
             term = np.asarray(traj.terminated, dtype=bool)
             succ = term & bool(traj.success)
-            obs = np.asarray(traj.observations)
+            from ..sim.frames import stack_episode
+
+            obs = stack_episode(traj.observations, self.frames, self.frame_encoding)
             r = np.asarray(self.fn(obs[:-1], obs[1:], term, succ), dtype=np.float64)
         return float(r.sum() * self.scale)
 
 
-def dataset_transitions(run_dir: str | Path) -> dict[str, np.ndarray]:
+def dataset_transitions(run_dir: str | Path, frames: int = 1, frame_encoding: str = "stack") -> dict[str, np.ndarray]:
     """The non-terminal (s, s′) transitions of both datasets of a run, pooled (the normalisation's
-    reference set)."""
+    reference set), as K-frame states (``sim.frames``)."""
     from ..data.loader import load_irl_arrays
 
-    a = load_irl_arrays(run_dir)
+    a = load_irl_arrays(run_dir, frames, frame_encoding)
     keep_e, keep_b = ~a.expert_terminated, ~a.baseline_terminated
     return {"s": np.concatenate([a.expert_s[keep_e], a.baseline_s[keep_b]]),
             "s_next": np.concatenate([a.expert_s_next[keep_e], a.baseline_s_next[keep_b]])}
@@ -119,9 +125,12 @@ def dataset_transitions(run_dir: str | Path) -> dict[str, np.ndarray]:
 
 def _per_step_values(name: str, fn: Callable | None, s: np.ndarray, s_next: np.ndarray, control_dt: float) -> np.ndarray:
     from ..sim.episode import kai_reward, tutorial_reward
+    from ..sim.frames import current_frame
     from ..sim.observation import IDX_SPEED_Y
 
     term = np.zeros(s.shape[0], dtype=bool)
+    if name in ("kai", "tutorial"):  # the env's rewards read the present sensors
+        s, s_next = current_frame(s), current_frame(s_next)
     if name == "kai":  # kai's Yac is Δ speedY / Δt [km/h/s], as gym_torcs_kai computes it from the sensors
         yac = (s_next[:, IDX_SPEED_Y].astype(np.float64) - s[:, IDX_SPEED_Y]) / control_dt
         return kai_reward(s_next, yac)[0]
@@ -167,15 +176,17 @@ def permute_episode_labels(n_expert: int, n_baseline: int, seed: int) -> np.ndar
     return labels
 
 
-def train_permuted_model(run_dir: str | Path, irl_config: Any, seed: int, *, progress: bool = False):
-    """LogReg-IRL with the same configuration on the run's datasets, episode labels shuffled;
-    saved to ``RUN/controls/permuted/reward_model``. Returns (model, record)."""
+def train_permuted_model(run_dir: str | Path, irl_config: Any, seed: int, *, progress: bool = False,
+                         frames: int = 1, frame_encoding: str = "stack"):
+    """LogReg-IRL with the same configuration on the run's datasets (the same K-frame states as
+    the learned reward's), episode labels shuffled; saved to ``RUN/controls/permuted/reward_model``.
+    Returns (model, record)."""
     from ..data.loader import load_irl_arrays
     from ..io import write_json
     from ..irl import train_logreg_irl
 
     run = Path(run_dir)
-    a = load_irl_arrays(run)
+    a = load_irl_arrays(run, frames, frame_encoding)
     pools = []  # (episode key, s, s_next) of every pooled episode, experts first
     for cls in ("expert", "baseline"):
         s, s_next, ep = getattr(a, f"{cls}_s"), getattr(a, f"{cls}_s_next"), getattr(a, f"{cls}_episode")
@@ -203,8 +214,12 @@ def train_permuted_model(run_dir: str | Path, irl_config: Any, seed: int, *, pro
     return model, record
 
 
-def build_reward(name: str, run_dir: str | Path, gamma: float, scale: float = 1.0) -> TrainingReward:
-    """The condition ``name`` of a run, ready for the trainer (models loaded from the run)."""
+def build_reward(name: str, run_dir: str | Path, gamma: float, scale: float = 1.0, frames: int = 1,
+                 frame_encoding: str = "stack") -> TrainingReward:
+    """The condition ``name`` of a run, ready for the trainer (models loaded from the run and
+    checked to read ``frames`` frames of the sensors)."""
+    from ..sim.observation import OBS_DIM
+
     if name not in REWARDS:
         raise ValueError(f"reward condition {name!r}: expected one of {list(REWARDS)}")
     run = Path(run_dir)
@@ -214,19 +229,20 @@ def build_reward(name: str, run_dir: str | Path, gamma: float, scale: float = 1.
         stem = run / (LEARNED_MODEL if name == "learned" else PERMUTED_MODEL)
         if not stem.with_suffix(".json").exists():
             raise ArtifactError(f"{stem}.json: no {name} reward model")
-        return TrainingReward(name, "kai", RewardModel.load(stem).transition_reward, scale)
+        model = RewardModel.load(stem, expected_obs_dim=frames * OBS_DIM)
+        return TrainingReward(name, "kai", model.transition_reward, scale, frames, frame_encoding)
     if name == "survival":
-        return TrainingReward(name, "kai", SurvivalReward(gamma), scale)
-    return TrainingReward(name, name, None, scale)
+        return TrainingReward(name, "kai", SurvivalReward(gamma), scale, frames, frame_encoding)
+    return TrainingReward(name, name, None, scale, frames, frame_encoding)
 
 
 def scales_for_run(run_dir: str | Path, names: tuple[str, ...], normalisation: str, gamma: float,
-                   control_dt: float) -> dict[str, dict[str, float]]:
-    """Normalisation factors of the conditions ``names`` on a run's datasets."""
-    ref = dataset_transitions(run_dir)
+                   control_dt: float, frames: int = 1, frame_encoding: str = "stack") -> dict[str, dict[str, float]]:
+    """Normalisation factors of the conditions ``names`` on a run's datasets (K-frame states)."""
+    ref = dataset_transitions(run_dir, frames, frame_encoding)
     needed = set(names) | ({"learned"} if normalisation == "learned_rms" else set())
     values = {}
     for name in [n for n in REWARDS if n in needed]:
-        fn = build_reward(name, run_dir, gamma).fn
+        fn = build_reward(name, run_dir, gamma, frames=frames, frame_encoding=frame_encoding).fn
         values[name] = _per_step_values(name, fn, ref["s"], ref["s_next"], control_dt)
     return reward_scales(values, normalisation)

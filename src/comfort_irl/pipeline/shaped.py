@@ -11,10 +11,12 @@ evaluations that finished, the one with the highest return under its training re
 does the comfort test judge that policy (``judge``). Seeds run in parallel processes; each
 finished seed is written at once, so a killed stage resumes with the seeds still missing.
 
-The actor carries the CAPS smoothness terms (Mysore et al. 2021), a larger spatial σ on the range
-finders and a left-right equivariant actor: constraints on the policy, not reward terms. Why each
-setting: docs/decisions.md. The controls stage (``controls.py``) runs the same function on other
-rewards and on a plain trainer.
+The trainer (``ShapedConfig.trainer``) is by default the paper's: plain DDPG, no smoothness terms,
+no mirror, an actor bound that lets the car exceed the threshold. ``constrained`` adds the CAPS
+smoothness terms (Mysore et al. 2021), a larger spatial σ on the range finders and a left-right
+equivariant actor: constraints on the policy, not reward terms. Why each setting:
+docs/decisions.md. The controls stage (``controls.py``) runs the same function on other rewards
+under both trainers.
 """
 
 from __future__ import annotations
@@ -34,10 +36,23 @@ from .. import numerics
 from ..io import ArtifactError, CurveWriter, read_json, write_json
 from ..sim.env import EnvConfig
 
-__all__ = ["ShapedConfig", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_workers", "cell_key", "SHAPED_DIR"]
+__all__ = ["ShapedConfig", "TRAINERS", "trainer_config", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_workers", "cell_key", "SHAPED_DIR"]
 
 SHAPED_DIR = "shaped"
 REWARD_MODEL_STEM = "irl/reward_model"
+TRAINERS = ("constrained", "plain")
+
+
+def trainer_config(trainer: str, constrained: DDPGConfig, plain_action_scale: float) -> DDPGConfig:
+    """The DDPG settings of a trainer: ``constrained`` (``ShapedConfig.ddpg``: CAPS, mirror actor,
+    its bound) or ``plain``, the paper's DDPG: the same without those constraints, bounded at
+    ``plain_action_scale`` of the steering lock."""
+    if trainer == "constrained":
+        return constrained
+    if trainer == "plain":
+        return dataclasses.replace(constrained, smooth_temporal=0.0, smooth_spatial=0.0, smooth_sigma_range=0.0,
+                                   mirror_actor=False, action_scale=plain_action_scale)
+    raise ValueError(f"trainer {trainer!r}: expected one of {list(TRAINERS)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +65,10 @@ class ShapedConfig:
                              help="DDPG hyperparameters: the experts' trainer and settings, plus CAPS smoothness "
                                   "λ_T = 300, λ_S = 1000 with σ = 1.0 on the range finders and a left-right equivariant "
                                   "actor (docs/decisions.md)")
+    trainer: str = field("plain", "the trainer of the stage's policies: plain (the paper's DDPG: no CAPS terms, no mirror, "
+                                  "bound plain_action_scale) or constrained (ddpg as given: CAPS, mirror actor, its bound)")
+    plain_action_scale: float = field(0.1, "actor bound of the plain trainer [fraction of the steering lock]; 0.1 allows "
+                                           "about 0.7 g at 80 km/h, past the threshold (docs/decisions.md)")
     stop_patience: int = field(
         0, "oracle-free stop: evaluations to go on after the first deterministic course run that finishes; the "
            "reported policy is the finished evaluation of highest return under the training reward "
@@ -69,6 +88,10 @@ class ShapedConfig:
             raise ValueError(f"shaped.comfort_threshold_g must be > 0, got {self.comfort_threshold_g}")
         if self.workers < 0:
             raise ValueError(f"shaped.workers must be >= 0, got {self.workers}")
+        if self.trainer not in TRAINERS:
+            raise ValueError(f"shaped.trainer: expected one of {list(TRAINERS)}, got {self.trainer!r}")
+        if not 0 < self.plain_action_scale <= 1:
+            raise ValueError(f"shaped.plain_action_scale: expected 0 < scale <= 1, got {self.plain_action_scale}")
         if self.stop_patience < -1:
             raise ValueError(f"shaped.stop_patience must be >= -1, got {self.stop_patience}")
         if self.ddpg.eval_interval <= 0:
@@ -243,7 +266,7 @@ def _run_cell(job: dict[str, Any]) -> dict[str, Any]:
     env_config = from_dict(EnvConfig, job["env"], source="env")
     torch.set_num_threads(max(1, ddpg.torch_threads))
     run, out, tag, seed = Path(job["run"]), Path(job["out"]), job["tag"], int(job["seed"])
-    reward = build_reward(job["reward"], run, ddpg.gamma, job["scale"])
+    reward = build_reward(job["reward"], run, ddpg.gamma, job["scale"], env_config.frames, env_config.frame_encoding)
     tb = CurveWriter(out / "tb" / tag)  # TensorBoard curves when tensorboard is installed
     try:
         policy, rec = train_and_select(env_config, ddpg, reward, seed=seed, patience=job["patience"],
@@ -335,16 +358,16 @@ def _log_cell(log, job, m) -> None:
 
 
 def shaped_jobs(run: Path, config: ShapedConfig, env_config: EnvConfig, progress: bool) -> list[dict[str, Any]]:
-    """The stage's cells: the learned reward (normalisation factor 1 by definition) on the shaped trainer."""
-    ddpg, env = to_dict(config.ddpg), to_dict(env_config)
+    """The stage's cells: the learned reward (normalisation factor 1 by definition) on the stage's trainer."""
+    ddpg, env = to_dict(trainer_config(config.trainer, config.ddpg, config.plain_action_scale)), to_dict(env_config)
     digest = model_digest(run, "learned")
     return [{"stage": "train-shaped", "run": str(run), "out": str(run / SHAPED_DIR), "tag": f"seed{s:03d}",
-             "reward": "learned", "trainer": "constrained", "scale": 1.0, "ddpg": ddpg,
+             "reward": "learned", "trainer": config.trainer, "scale": 1.0, "ddpg": ddpg,
              "env": env, "seed": s, "patience": config.stop_patience, "threshold_g": config.comfort_threshold_g,
              "measure": config.measure, "progress": progress,
              "key": cell_key("learned", 1.0, ddpg, env, s, config.stop_patience, config.comfort_threshold_g,
                              config.measure, digest),
-             "figure_title": f"Shaped-reward DDPG, seed {s} (cf. paper Fig. 7)"} for s in config.seeds]
+             "figure_title": f"Shaped-reward DDPG ({config.trainer} trainer), seed {s} (cf. paper Fig. 7)"} for s in config.seeds]
 
 
 def summarize_cells(cells: list[dict[str, Any]]) -> dict[str, Any]:
@@ -382,15 +405,16 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
     # on scr:// one cell at a time, here (the server's ports hold one training run's cars)
     done = run_cells(jobs, cell_workers(config.workers, env_config), executor=executor if env_config.simulator == "builtin" else None)
     seeds = [done[j["tag"]] for j in jobs]
-    d = config.ddpg
+    d = trainer_config(config.trainer, config.ddpg, config.plain_action_scale)
     stop = ("trains the whole step budget" if config.stop_patience < 0 else
             "stops at the first evaluation that finishes the course" if config.stop_patience == 0 else
             f"stops {config.stop_patience} evaluations after the first that finishes the course")
-    note = (f"DDPG with the learned reward only (eq. 24 plus the reward model's terminal pricing), {len(seeds)} seeds. "
-            f"Actor bounded to ±{d.action_scale:g} of the steering lock, γ = {d.gamma:g}, CAPS λ_T = {d.smooth_temporal:g}, "
-            f"λ_S = {d.smooth_spatial:g} (σ = {d.smooth_sigma:g}"
+    caps = (f", CAPS λ_T = {d.smooth_temporal:g}, λ_S = {d.smooth_spatial:g} (σ = {d.smooth_sigma:g}"
             + (f", {d.smooth_sigma_range:g} on the range finders" if d.smooth_sigma_range > 0 else "") + ")"
-            + (", left-right equivariant actor" if d.mirror_actor else "") + ". "
+            if d.smooth_temporal or d.smooth_spatial else ", no smoothness terms")
+    note = (f"DDPG ({config.trainer} trainer) with the learned reward only (eq. 24 plus the reward model's terminal "
+            f"pricing), {len(seeds)} seeds. Actor bounded to ±{d.action_scale:g} of the steering lock, γ = {d.gamma:g}"
+            + caps + (", left-right equivariant actor" if d.mirror_actor else "") + ". "
             f"No oracle: every {d.eval_interval} env steps (at most {d.total_env_steps}) the deterministic policy drives "
             f"the course without its lateral acceleration being read; training {stop}, and the reported policy is the "
             f"finished evaluation with the highest learned-reward return. The comfort test ({config.comfort_threshold_g} g, "

@@ -89,7 +89,7 @@ def run_irl(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[
     from ..irl import train_logreg_irl
     from ..irl.plots import plot_loss_curves
 
-    arrays = load_irl_arrays(run_dir)
+    arrays = load_irl_arrays(run_dir, cfg.env.frames, cfg.env.frame_encoding)
     model, history = train_logreg_irl(
         arrays.expert_s, arrays.expert_s_next, arrays.baseline_s, arrays.baseline_s_next, cfg.irl,
         progress=progress, expert_groups=arrays.expert_episode, baseline_groups=arrays.baseline_episode,
@@ -195,7 +195,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
 
     run = Path(run_dir)
     model = RewardModel.load(run / "irl" / "reward_model")
-    arrays = load_irl_arrays(run)
+    arrays = load_irl_arrays(run, cfg.env.frames, cfg.env.frame_encoding)
     clf = evaluate_density_ratio_classifier(model, arrays, None, holdout_fraction=cfg.analysis.holdout_fraction, seed=cfg.analysis.seed)
     paper_idx = classifier_indices(PAPER_TABLE_II)
     classifier = {
@@ -207,8 +207,9 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
                  f"a state is classified expert when F(s) > 0. Held-out episodes: {clf['split_source']}."),
     }
 
-    grads = state_cost_gradients(model, arrays.s)
-    fig8 = plot_gradient_histograms(grads["gradients"], run / "figures" / "fig8_gradients.png")
+    grads = state_cost_gradients(model, arrays.s, frame_encoding=cfg.env.frame_encoding)
+    # Fig. 8 shows the present frame's 31 sensors (the older frames' rows are in the table)
+    fig8 = plot_gradient_histograms(grads["gradients"][:, -31:], run / "figures" / "fig8_gradients.png")
     comp = {r["sensor"]: r for r in grads["paper_comparison"]["sensors"]}
     sensors = []
     for r in grads["table"]:
@@ -219,7 +220,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     pc = grads["paper_comparison"]
     gradients = {"sensors": sensors,
                  "agreement": {"agree": pc["num_agree"], "total": pc["num_compared"], "disagree": pc["disagree"]},
-                 "note": "∂q̃(s)/∂s with respect to the raw 31 sensors (networks in evaluation mode), over every state s of both "
+                 "note": "∂q̃(s)/∂s with respect to the raw sensors of every frame of the state (networks in evaluation mode), over every state s of both "
                          "datasets; ranked by mean |gradient| × the sensor's standard deviation (its effect on q̃ over the data). "
                          + pc["summary"] + "."}
 

@@ -28,11 +28,12 @@ import numpy as np
 from ..config import to_dict
 from ..io import ArtifactError, write_json
 from ..sim.env import EnvConfig
+from ..sim.observation import OBS_DIM, SENSOR_INDEX
 from ..sim.track import load_track
-from .controls import CONTROLS_DIR, trainer_config
+from .controls import CONTROLS_DIR
 from .rewards import REWARDS, scales_for_run
-from .shaped import (REWARD_MODEL_STEM, SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells,
-                     summarize_cells)
+from .shaped import (REWARD_MODEL_STEM, SHAPED_DIR, TRAINERS, ShapedConfig, cell_key, cell_workers, model_digest, run_cells,
+                     summarize_cells, trainer_config)
 
 __all__ = ["TRANSFER_DIR", "run_transfer", "run_transfer_command", "sensor_coverage", "expert_reference", "course_env"]
 
@@ -54,12 +55,14 @@ def _lane_keeper(half_width_m: float) -> Callable[[np.ndarray], np.ndarray]:
     return lambda obs: lane_keeping_steer(obs, params).reshape(-1, 1)
 
 
-def expert_reference(run: Path) -> dict[str, np.ndarray]:
-    """The expert dataset's non-terminal (s, s′) transitions: the states where the learned reward
-    says what comfortable driving is (the baseline's also span every off-road reading)."""
+def expert_reference(run: Path, env_config: EnvConfig | None = None) -> dict[str, np.ndarray]:
+    """The expert dataset's non-terminal (s, s′) transitions, as the run's K-frame states: the
+    states where the learned reward says what comfortable driving is (the baseline's also span
+    every off-road reading)."""
     from ..data.loader import load_irl_arrays
 
-    a = load_irl_arrays(run)
+    env_config = env_config or EnvConfig()
+    a = load_irl_arrays(run, env_config.frames, env_config.frame_encoding)
     keep = ~a.expert_terminated
     return {"s": a.expert_s[keep], "s_next": a.expert_s_next[keep]}
 
@@ -74,14 +77,16 @@ def sensor_coverage(run: Path, env_config: EnvConfig, model=None, reference: dic
     the learned reward's per-step median on both."""
     from ..irl import RewardModel
     from ..rollout import rollout_course
-    from ..sim.observation import SENSOR_INDEX
 
     model = model or RewardModel.load(run / REWARD_MODEL_STEM)
-    ref = reference or expert_reference(run)
+    from ..sim.frames import stack_episode
+
+    ref = reference or expert_reference(run, env_config)
     keeper = _lane_keeper(load_track(env_config.track).half_width_m)
     traj = rollout_course(keeper, env_config, num_cars=1, seed=0, steer_noise=0.0, comfort_info=False)[0]
-    obs = np.asarray(traj.observations, dtype=np.float64)
-    cols = [SENSOR_INDEX[f"track{i}"] for i in range(1, 20)]
+    obs = stack_episode(traj.observations, env_config.frames, env_config.frame_encoding).astype(np.float64)
+    # the present frame's range finders (the last 31 values of a K-frame state)
+    cols = [obs.shape[1] - OBS_DIM + SENSOR_INDEX[f"track{i}"] for i in range(1, 20)]
     tail = 100 * (1 - central) / 2
     lo, hi = np.percentile(ref["s"][:, cols], [tail, 100 - tail], axis=0)
     finders = obs[:, cols]
@@ -108,8 +113,10 @@ def sensor_coverage(run: Path, env_config: EnvConfig, model=None, reference: dic
 
 
 def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, seeds: Sequence[int],
-          control: str, scale: float, progress: bool) -> tuple[list[dict[str, Any]], dict[str, dict[str, Any]]]:
-    ddpg = to_dict(trainer_config("constrained", shaped.ddpg, 1.0))
+          control: str, scale: float, progress: bool, trainer: str) -> tuple[list[dict[str, Any]], dict[str, dict[str, Any]]]:
+    ddpg = to_dict(trainer_config(trainer, shaped.ddpg, shaped.plain_action_scale))
+    # the constrained trainer's tags keep their older form ({course}_{reward}_seedNNN)
+    part = "" if trainer == "constrained" else f"_{trainer}"
     courses: dict[str, dict[str, Any]] = {}
     jobs = []
     own_env = to_dict(env_config)
@@ -128,10 +135,13 @@ def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: Shape
         for reward, sc in (("learned", 1.0), (control, scale)):
             digest = model_digest(run, reward)
             for s in seeds:
-                reuse_tag = (f"seed{s:03d}" if reward == "learned" else f"{reward}_constrained_seed{s:03d}") if same else None
-                jobs.append({"stage": "transfer", "run": str(run), "out": str(out), "tag": f"{track.name}_{reward}_seed{s:03d}",
+                # on the run's own course a cell may be the shaped stage's or the controls' (equal keys only)
+                reuse_tag = (f"seed{s:03d}" if reward == "learned" and trainer == shaped.trainer
+                             else f"{reward}_{trainer}_seed{s:03d}") if same else None
+                jobs.append({"stage": "transfer", "run": str(run), "out": str(out),
+                             "tag": f"{track.name}_{reward}{part}_seed{s:03d}",
                              **({"reuse_tag": reuse_tag} if reuse_tag else {}), "course": track.name,
-                             "reward": reward, "trainer": "constrained", "scale": sc, "ddpg": ddpg, "env": env, "seed": s,
+                             "reward": reward, "trainer": trainer, "scale": sc, "ddpg": ddpg, "env": env, "seed": s,
                              "patience": shaped.stop_patience, "threshold_g": shaped.comfort_threshold_g,
                              "measure": shaped.measure, "progress": progress,
                              "key": cell_key(reward, sc, ddpg, env, s, shaped.stop_patience, shaped.comfort_threshold_g,
@@ -154,6 +164,7 @@ def _condition(cells: list[dict[str, Any]], reward: str, floor_g: float) -> dict
 
 def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, *,
                  control: str = "kai", normalisation: str = "learned_rms", seeds: Sequence[int] | None = None,
+                 trainer: str = "constrained",
                  workers: int | None = None, progress: bool = True,
                  log: Callable[[str], None] | None = None, executor: Any = None) -> dict[str, Any]:
     """Train, select (no oracle) and judge the learned reward and ``control`` on every course of
@@ -167,15 +178,18 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
     if not tracks:
         raise ValueError("transfer: no tracks given")
     seeds = tuple(shaped.seeds if seeds is None else seeds)
-    scales = scales_for_run(run, ("learned", control), normalisation, shaped.ddpg.gamma, env_config.control_dt)
-    jobs, courses = _jobs(run, tracks, env_config, shaped, seeds, control, scales[control]["scale"], progress)
+    if trainer not in TRAINERS:
+        raise ValueError(f"transfer: trainer {trainer!r}: expected one of {list(TRAINERS)}")
+    scales = scales_for_run(run, ("learned", control), normalisation, shaped.ddpg.gamma, env_config.control_dt,
+                            env_config.frames, env_config.frame_encoding)
+    jobs, courses = _jobs(run, tracks, env_config, shaped, seeds, control, scales[control]["scale"], progress, trainer)
     (run / TRANSFER_DIR).mkdir(parents=True, exist_ok=True)
     workers = cell_workers(shaped.workers if workers is None else workers, env_config)  # 1 on scr://
     done = run_cells(jobs, workers, reuse=[run / SHAPED_DIR, run / CONTROLS_DIR],
                      executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
     from ..irl import RewardModel
 
-    model, ref = RewardModel.load(run / REWARD_MODEL_STEM), expert_reference(run)
+    model, ref = RewardModel.load(run / REWARD_MODEL_STEM), expert_reference(run, env_config)
     own = load_track(env_config.track).name
     rows = []
     for name, c in courses.items():
@@ -184,11 +198,12 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
         rows.append({"track": name, "source": c["source"], "length_m": c["length_m"], "max_episode_steps": c["max_episode_steps"],
                      "centripetal_floor_g": c["centripetal_floor_g"], "trained_on": name == own,
                      "conditions": cond, "sensors": sensor_coverage(run, c["env"], model, ref)})
-    result = {"courses": rows, "control": control, "reward_scale": {r: scales[r]["scale"] for r in ("learned", control)},
+    result = {"courses": rows, "control": control, "trainer": trainer, "reward_scale": {r: scales[r]["scale"] for r in ("learned", control)},
               "normalisation": normalisation, "seeds": list(seeds), "trained_on": own,
               "stop_patience": shaped.stop_patience, "comfort_threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure,
               "target_speed_kmh": env_config.target_speed_kmh}
-    write_json(run / TRANSFER_DIR / "summary.json", result)
+    write_json(run / TRANSFER_DIR / f"summary_{trainer}.json", result)  # each trainer's table kept
+    write_json(run / TRANSFER_DIR / "summary.json", result)  # the latest, which the report shows
     return result
 
 
@@ -207,7 +222,8 @@ def run_transfer_command(args: Any) -> int:
     executor = executor_from_args(args)
     try:
         res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
-                           seeds=args.seeds, workers=args.workers, progress=not args.no_progress, executor=executor)
+                           seeds=args.seeds, workers=args.workers, progress=not args.no_progress, executor=executor,
+                           trainer=args.trainer or cfg.shaped.trainer)
     finally:
         if executor is not None:
             executor.close()

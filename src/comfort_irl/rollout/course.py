@@ -18,6 +18,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from ..sim.frames import current_frame
 from ..vector import info_array, true_next_obs
 from .comfort import ComfortResult, Measure, comfort_test
 from .schema import Trajectory
@@ -55,7 +56,8 @@ def rollout_course(
 ) -> list[Trajectory]:
     """Drive ``num_cars`` cars down the course once and return their trajectories.
 
-    policy: any callable raw obs batch (N, 31) → steering (N, 1) or (N,) in [-1, 1].
+    policy: any callable raw obs batch (N, K·31: the env's ``frames``) → steering (N, 1) or (N,) in [-1, 1];
+      the trajectory records the present frame (N, 31) of each step.
     env_config: a ``comfort_irl.sim.EnvConfig`` (or an already built SAME_STEP vector env with
       ``num_envs == num_cars``, which is reset with ``seed`` and left open).
     steer_noise: half-width w of the uniform noise a' = clip(a + U(-w, w), -1, 1) (paper:
@@ -121,7 +123,9 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
     success = np.zeros(n, dtype=bool)
     cols: dict[str, list[np.ndarray]] = {k: [] for k in (
         "obs", "a_pol", "a", "r", "term", "trunc", "dist", "lat", "proxy")}
-    last_obs = np.zeros_like(obs)
+    # a trajectory records the present 31-sensor frame; a K-frame state is rebuilt from them
+    # (sim.frames.stack_episode), so one recording serves every EnvConfig.frames
+    last_obs = np.zeros_like(current_frame(obs))
     reconnected = False
     for _ in range(max_steps):
         a_pol = np.asarray(policy(obs), dtype=np.float64).reshape(n, 1)
@@ -131,7 +135,7 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
         trunc = np.asarray(trunc, dtype=bool)
         ended = term | trunc
         true_next = true_next_obs(info, np.asarray(next_obs), ended)
-        cols["obs"].append(obs)
+        cols["obs"].append(current_frame(obs))
         cols["a_pol"].append(a_pol.astype(np.float32))
         cols["a"].append(a.astype(np.float32))
         cols["r"].append(np.asarray(reward, dtype=np.float32).reshape(n))
@@ -144,7 +148,7 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
         newly = active & ended
         reconnected |= bool((info_array(info, "scr_reconnected", n, ended, default=0.0)[newly] > 0.5).any())
         success[newly] = step_success[newly]
-        last_obs[newly] = true_next[newly]
+        last_obs[newly] = current_frame(true_next)[newly]
         length[active] += 1
         active &= ~ended
         obs = np.asarray(next_obs, dtype=np.float32)

@@ -71,11 +71,17 @@ class ObsNormalizer:
         return int(self.offset.shape[0])
 
     @classmethod
-    def torcs(cls, extra: int = 0) -> "ObsNormalizer":
-        """The fixed TORCS scales of the 31 sensors; ``extra`` features appended after them (e.g.
-        the last steering command, already in [-1, 1]) pass unscaled."""
+    def torcs(cls, extra: int = 0, frames: int = 1, encoding: str = "stack") -> "ObsNormalizer":
+        """The fixed TORCS scales of the 31 sensors, for each of ``frames`` frames (``sim.frames``:
+        a "delta" block, a frame difference, keeps its sensor's scale and no offset); ``extra``
+        features appended after them (e.g. the last steering command, already in [-1, 1]) pass
+        unscaled."""
+        from ..sim.frames import check_frames
+
+        check_frames(frames, encoding)
         off, sc = _torcs_offset_scale()
-        return cls(np.r_[off, np.zeros(extra)], np.r_[sc, np.ones(extra)], "torcs")
+        older = np.zeros_like(off) if encoding == "delta" else off
+        return cls(np.r_[np.tile(older, frames - 1), off, np.zeros(extra)], np.r_[np.tile(sc, frames), np.ones(extra)], "torcs")
 
     @classmethod
     def identity(cls, dim: int) -> "ObsNormalizer":

@@ -1,7 +1,7 @@
 """A Gymnasium env that drives any SCR server: TORCS patched with ``scr_server``, or ours.
 
 ``SCRClientEnv`` has the built-in env's contract (``comfort_irl.sim.env.ZCourseEnv``): the same
-observation (the 31 sensors, float32) and action (steering in [-1, 1]) spaces, the same
+observation (the 31 sensors, float32, or the last ``EnvConfig.frames`` of them) and action (steering in [-1, 1]) spaces, the same
 speed/gear controller fed the observation, the same rewards and episode ends, the same info
 keys. What differs is where the numbers come from:
 
@@ -79,7 +79,8 @@ from ..sim.env import EnvConfig, observation_space
 from ..sim.episode import FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, REWARD_KINDS, end_reward, episode_end, kai_reward, tutorial_reward
 from ..sim.layout import KMH
 from ..sim.track import RUNOFF_M
-from ..sim.observation import IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_SPEED_Y, IDX_TRACK_POS
+from ..sim.frames import FrameHistory
+from ..sim.observation import IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_SPEED_Y, IDX_TRACK_POS, OBS_DIM
 from ..sim.vehicle import GRAVITY
 from . import codec
 from .codec import CarControl, CarState
@@ -131,7 +132,9 @@ class SCRClientEnv(gym.Env):
                  max_reconnects: int = 3) -> None:
         self.cfg = cfg or EnvConfig()
         self.controller = controller or ControllerParams()
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self.cfg.frames, self.cfg.frame_encoding)
+        # the env steps on one 31-sensor frame; what it returns is the K-frame state of EnvConfig.frames
+        self._history = FrameHistory(1, self.cfg.frames, self.cfg.frame_encoding)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.cfg.control_dt)}
         if track is True:
@@ -154,7 +157,7 @@ class SCRClientEnv(gym.Env):
                                    retry_s=retry_s)
         # compile / load the controller and reward now: a slow first step would let a server
         # with TORCS timing (10 ms) run on without us
-        dummy = np.zeros(self.observation_space.shape, np.float32)
+        dummy = np.zeros(OBS_DIM, np.float32)
         speed_gear_control(dummy[IDX_SPEED_X], dummy[IDX_RPM], dummy[IDX_GEAR], self.cfg.target_speed_kmh, self.controller)
         kai_reward(dummy, np.float64(0.0)) if self.cfg.reward == "kai" else tutorial_reward(dummy)
         episode_end(0.0, 1.0, 0.0, 0.0, 0, 0.0, 0, 0.0, False)
@@ -195,7 +198,7 @@ class SCRClientEnv(gym.Env):
         self._d0 = min(0.0, float(state.distRaced))
         info = {"distRaced": state.distRaced, "lat_acc_g": 0.0, "lat_acc_proxy_g": 0.0, "success": False,
                 "time": state.curLapTime}
-        return self._obs.copy(), info
+        return self._history.reset(np.array([0]), self._obs[None])[0].copy(), info
 
     def _set(self, state: CarState) -> None:
         self._state = state
@@ -282,7 +285,7 @@ class SCRClientEnv(gym.Env):
             info["scr_event"] = event
         if skipped:
             info["scr_skipped_states"] = skipped
-        return obs.copy(), reward, terminated, truncated, info
+        return self._history.push(obs[None])[0].copy(), reward, terminated, truncated, info
 
     def _reconnect(self, exc: SCRServerSilent):
         """The server went silent mid-episode: identify again (bounded) and end the episode as
@@ -304,7 +307,7 @@ class SCRClientEnv(gym.Env):
         info = {"distRaced": s0.distRaced, "lat_acc_g": 0.0, "lat_acc_proxy_g": 0.0, "success": False,
                 "time": s0.curLapTime, "rewards": {k: 0.0 for k in terms}, "scr_reconnected": True,
                 "scr_reconnects": self.reconnects}
-        return self._obs.copy(), 0.0, False, True, info
+        return self._history.observation()[0].copy(), 0.0, False, True, info
 
     def close(self) -> None:
         self._conn.close()

@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from .jit import CACHE
-from .observation import IDX_ANGLE, IDX_SPEED_X, IDX_TRACK_POS
+from .observation import IDX_ANGLE, IDX_SPEED_X, IDX_TRACK_POS, OBS_DIM
 
 __all__ = ["ControllerParams", "speed_gear_control", "speed_gear_scalar", "lane_keeping_steer", "LaneKeepingParams"]
 
@@ -106,12 +106,13 @@ class LaneKeepingParams:
 
 
 def lane_keeping_steer(obs, params: LaneKeepingParams = LaneKeepingParams()) -> np.ndarray:
-    """Steering command in [-1, 1] from observations of shape (31,) or (N, 31).
+    """Steering command in [-1, 1] from observations of shape (K·31,) or (N, K·31) (it reads the
+    present frame, the last 31 values: ``sim.frames``).
 
     SCR signs: angle > 0 means the road points to the car's left (steer left, +); trackPos > 0
     means the car is left of the axis (steer right, -).
     """
-    o = np.asarray(obs, dtype=np.float64)
+    o = np.asarray(obs, dtype=np.float64)[..., -OBS_DIM:]
     angle = o[..., IDX_ANGLE]
     err_m = o[..., IDX_TRACK_POS] * params.half_width_m
     v = np.maximum(o[..., IDX_SPEED_X] / 3.6, 5.0)

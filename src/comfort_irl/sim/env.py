@@ -179,8 +179,11 @@ def _env_step_parallel(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, 
                    b0, min(b0 + block, n))
 
 
-def observation_space() -> gym.spaces.Box:
-    """The 31 sensors' Box (angle in [-pi, pi], gear -1..6, rpm >= 0, range finders -1..200 m)."""
+def observation_space(frames: int = 1, encoding: str = "stack") -> gym.spaces.Box:
+    """The observation's Box: the 31 sensors' bounds (angle in [-pi, pi], gear -1..6, rpm >= 0,
+    range finders -1..200 m) for each of the K frames; a "delta" block (a frame difference) is
+    unbounded."""
+    check_frames(frames, encoding)
     low = np.full(OBS_DIM, -np.inf, dtype=np.float32)
     high = np.full(OBS_DIM, np.inf, dtype=np.float32)
     low[IDX_ANGLE], high[IDX_ANGLE] = -np.pi, np.pi
@@ -189,7 +192,9 @@ def observation_space() -> gym.spaces.Box:
     for i in range(1, 20):
         j = SENSOR_INDEX[f"track{i}"]
         low[j], high[j] = -1.0, TRACK_MAX_RANGE_M
-    return gym.spaces.Box(low, high, dtype=np.float32)
+    older = (np.full(OBS_DIM, -np.inf, np.float32), np.full(OBS_DIM, np.inf, np.float32)) if encoding == "delta" else (low, high)
+    return gym.spaces.Box(np.concatenate([older[0]] * (frames - 1) + [low]),
+                          np.concatenate([older[1]] * (frames - 1) + [high]), dtype=np.float32)
 
 
 def build_simulator(cfg: EnvConfig, num_cars: int = 1, *, track: str | None = None,
@@ -304,7 +309,8 @@ class ZCourseEnv(gym.Env):
 
     ## Observation space
     ``Box(31,)`` float32, the paper's Table I in SCR's units and signs (agents normalise; see
-    ``rollout/normalization.py``):
+    ``rollout/normalization.py``); with ``EnvConfig.frames = K`` the last K such frames,
+    ``Box(K*31,)``, oldest first, padded at reset by repeating the first (``sim/frames.py``):
 
     | index | name            | unit  | meaning                                                   |
     |-------|-----------------|-------|-----------------------------------------------------------|
@@ -352,7 +358,8 @@ class ZCourseEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.cfg.control_dt)}
         self._core = _EnvCore(self.cfg, 1)
-        self.observation_space = observation_space()
+        self._frames = FrameHistory(1, self.cfg.frames, self.cfg.frame_encoding)
+        self.observation_space = observation_space(self.cfg.frames, self.cfg.frame_encoding)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
 
     @property
@@ -367,14 +374,14 @@ class ZCourseEnv(gym.Env):
         super().reset(seed=seed)
         self._core.reset(np.array([0]), [self.np_random])
         info = {k: (v[0].item() if isinstance(v, np.ndarray) else v) for k, v in _reset_info(self._core).items()}
-        return self._core.obs[0].copy(), info
+        return self._frames.reset(np.array([0]), self._core.obs[:1])[0].copy(), info
 
     def step(self, action: Any):
         steer = _check_action(action, 1)
         obs, reward, terminated, info = self._core.step(steer)
         out = {k: v[0].item() for k, v in info.items() if k != "rewards"}
         out["rewards"] = {k: float(v[0]) for k, v in info["rewards"].items()}
-        return obs[0].copy(), float(reward[0]), bool(terminated[0]), False, out
+        return self._frames.push(obs)[0].copy(), float(reward[0]), bool(terminated[0]), False, out
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -410,7 +417,8 @@ class ZCourseVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps or self.cfg.max_episode_steps)
         self._core = _EnvCore(self.cfg, self.num_envs)
-        self.single_observation_space = observation_space()
+        self._frames = FrameHistory(self.num_envs, self.cfg.frames, self.cfg.frame_encoding)
+        self.single_observation_space = observation_space(self.cfg.frames, self.cfg.frame_encoding)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
@@ -426,12 +434,13 @@ class ZCourseVectorEnv(VectorEnv):
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         idx = np.arange(self.num_envs)
         self._core.reset(idx, self._rngs)
-        return self._core.obs.copy(), _reset_info(self._core)
+        return self._frames.reset(idx, self._core.obs).copy(), _reset_info(self._core)
 
     def step(self, actions: Any):
         steer = _check_action(actions, self.num_envs)
         core = self._core
         obs, reward, terminated, info = core.step(steer)
+        obs = self._frames.push(obs)
         truncated = (core.steps >= self.max_episode_steps) & ~terminated
         done = terminated | truncated
         if done.any():
@@ -444,7 +453,7 @@ class ZCourseVectorEnv(VectorEnv):
             for k in list(final_info):
                 final_info[f"_{k}"] = done.copy()
             core.reset(idx, [self._rngs[i] for i in idx])
-            obs = core.obs
+            obs = self._frames.reset(idx, core.obs[idx])
             for k, v in _reset_info(core).items():  # as SyncVectorEnv: the new episode's reset info
                 info[k][idx] = v[idx]
             info = {**info, "final_obs": final_obs, "_final_obs": done.copy(),

@@ -26,7 +26,7 @@ import numpy as np
 from .observation import OBS_DIM, mirror_map
 
 __all__ = ["ENCODINGS", "FrameHistory", "stack_episode", "current_frame", "frame_mirror_map", "frame_count",
-           "check_frames"]
+           "check_frames", "frame_sensor_names"]
 
 ENCODINGS = ("stack", "delta")
 
@@ -81,6 +81,21 @@ def frame_mirror_map(frames: int, track_angles_deg: Sequence[float] | None = Non
     perm1, sign1 = mirror_map(*(() if track_angles_deg is None else (tuple(track_angles_deg),)))
     perm = tuple(k * OBS_DIM + p for k in range(frames) for p in perm1)
     return perm, tuple(sign1) * frames
+
+
+def frame_sensor_names(frames: int, encoding: str = "stack") -> tuple[str, ...]:
+    """Names of the K·31 values: the present frame's are the sensors' own (``speedY``); an older
+    frame's carry its lag (``speedY@t-1``), a difference block a Δ (``ΔspeedY`` is x_t − x_{t−1},
+    ``ΔspeedY@t-1`` is x_{t−1} − x_{t−2})."""
+    from .observation import SENSOR_NAMES
+
+    check_frames(frames, encoding)
+    out = []
+    for k in range(frames - 1):
+        lag = frames - 1 - k  # the block's newest frame is t - (lag - 1) for a difference, t - lag for a raw frame
+        for n in SENSOR_NAMES:
+            out.append(f"{n}@t-{lag}" if encoding == "stack" else (f"Δ{n}" if lag == 1 else f"Δ{n}@t-{lag - 1}"))
+    return (*out, *SENSOR_NAMES)
 
 
 class FrameHistory:
