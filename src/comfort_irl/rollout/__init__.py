@@ -2,7 +2,9 @@
 the learners (agents, data, irl), below the analyses and the pipeline.
 
 - ``course.rollout_course``: N cars down the course in one vector env, one ``Trajectory`` each
-  (``steering_noise``, ``evaluate_policy``).
+  (``evaluate_policy``).
+- ``noise``: the steering noise added to the policy's steering: ``steering_noise`` (one draw of
+  the law), ``SteeringNoise`` (a white, held or Ornstein–Uhlenbeck process, step by step).
 - ``comfort.comfort_test`` / ``max_abs_after``: the paper's acceptance rule and max |a_y|.
 - ``measures.comfort_measures``: RMS a_y, lateral jerk, ISO 2631-1 W_d RMS and comfort band, time
   above 0.1 g and the threshold, steering rate (``ComfortResult.measures``).
@@ -12,9 +14,10 @@ the learners (agents, data, irl), below the analyses and the pipeline.
 """
 
 from .comfort import START_TRANSIENT_S, ComfortResult, comfort_test, max_abs_after
-from .course import evaluate_policy, rollout_course, steering_noise
+from .course import evaluate_policy, rollout_course
 from .envs import make_env, make_vector_env
 from .measures import MEASURE_KEYS, NUMERIC_MEASURE_KEYS, comfort_measures, measures_from_arrays
+from .noise import NOISE_PROCESSES, SteeringNoise, steering_noise
 from .normalization import ObsNormalizer
 from .schema import SchemaError, Trajectory
 
@@ -22,4 +25,5 @@ __all__ = [
     "rollout_course", "steering_noise", "evaluate_policy", "comfort_test", "ComfortResult", "max_abs_after",
     "START_TRANSIENT_S", "Trajectory", "SchemaError", "ObsNormalizer", "make_env", "make_vector_env",
     "comfort_measures", "measures_from_arrays", "MEASURE_KEYS", "NUMERIC_MEASURE_KEYS",
+    "SteeringNoise", "NOISE_PROCESSES",
 ]

@@ -2,7 +2,8 @@
 
 ``rollout_course`` drives ``num_cars`` cars down the course in one vector env (all cars are
 stepped by one call), adds uniform (or Gaussian) noise to the policy's steering as in the
-paper's §IV-B (a' = clip(a + U(-w, w), -1, 1)) and returns one :class:`Trajectory` per car.
+paper's §IV-B (a' = clip(a + U(-w, w), -1, 1)), white or with a correlation time
+(``noise.py``), and returns one :class:`Trajectory` per car.
 Each car is recorded up to its FIRST episode end only; what the SAME_STEP autoreset starts
 afterwards is never mixed into its data. The true final observation comes from
 ``info["final_obs"]``.
@@ -13,32 +14,16 @@ A deterministic evaluation is ``rollout_course(policy, env_config, steer_noise=0
 
 from __future__ import annotations
 
-import math
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from ..vector import info_array, true_next_obs
 from .comfort import ComfortResult, Measure, comfort_test
+from .noise import SteeringNoise, check_noise_process, steering_noise
 from .schema import Trajectory
 
 __all__ = ["rollout_course", "steering_noise", "evaluate_policy"]
-
-
-def steering_noise(
-    rng: np.random.Generator, shape: tuple[int, ...], width: float, distribution: str = "uniform"
-) -> np.ndarray:
-    """Noise added to the steering: U(-width, width) ("uniform", the paper's) or
-    N(0, width²) ("gaussian"). ``width`` 0 gives zeros without drawing."""
-    if width < 0 or not math.isfinite(width):
-        raise ValueError(f"steer_noise must be a finite number >= 0, got {width!r}")
-    if width == 0:
-        return np.zeros(shape, dtype=np.float64)
-    if distribution == "uniform":
-        return rng.uniform(-width, width, size=shape)
-    if distribution == "gaussian":
-        return rng.normal(0.0, width, size=shape)
-    raise ValueError(f"noise_distribution must be 'uniform' or 'gaussian', got {distribution!r}")
 
 
 def rollout_course(
@@ -49,6 +34,8 @@ def rollout_course(
     seed: int = 0,
     steer_noise: float = 0.0,
     noise_distribution: str = "uniform",
+    noise_process: str = "white",
+    noise_time_s: float = 0.5,
     meta: Mapping[str, Any] | None = None,
     max_steps: int | None = None,
     comfort_info: bool = True,
@@ -60,17 +47,25 @@ def rollout_course(
       ``num_envs == num_cars``, which is reset with ``seed`` and left open).
     steer_noise: half-width w of the uniform noise a' = clip(a + U(-w, w), -1, 1) (paper:
       0.01 expert, 0.2 baseline); with ``noise_distribution="gaussian"`` the standard deviation.
+    noise_process: "white" (the paper's: a fresh draw every control step), "hold" (one draw
+      held for ``noise_time_s``, round(T / control_dt) steps, then a fresh one) or "ou" (an
+      Ornstein–Uhlenbeck process of time constant ``noise_time_s``, stationary from the first
+      step, of the law's standard deviation); ``noise.py`` defines them. hold and ou need the
+      env's control step (``env_config.control_dt``); each rollout starts them afresh.
+    noise_time_s: T [s], the correlation time of hold and ou (> 0; white ignores it).
     seed: seeds the env reset and the noise generator; car i's meta records ``seed`` and ``car``.
     max_steps: safety cap on vector steps (default: the env's time limit + 1, or 10⁶).
     comfort_info: False never reads the env's lateral-acceleration infos (the trajectory's a_y
       columns are NaN): an evaluation that must not see the comfort measure.
 
     Each car is recorded to its first episode end; its meta holds the given ``meta`` plus
-    steer_noise, noise_distribution, seed, car, control_dt_s (if the env config has one).
+    steer_noise, noise_distribution, noise_process, noise_time_s (None for white), seed, car,
+    control_dt_s (if the env config has one).
     """
     if num_cars < 1:
         raise ValueError(f"rollout_course: num_cars must be >= 1, got {num_cars}")
     steering_noise(np.random.default_rng(0), (0,), steer_noise, noise_distribution)  # validates
+    check_noise_process(noise_process, noise_time_s)
     own_env = not hasattr(env_config, "step")
     if own_env:
         from .envs import make_vector_env  # the built-in simulator or SCR clients, by env_config.simulator
@@ -86,7 +81,8 @@ def rollout_course(
         # the whole rollout is driven again with the same seed, up to REDRIVES times
         for _ in range(REDRIVES + 1):
             trajs, reconnected = _rollout(policy, venv, env_config if own_env else None, num_cars, seed, steer_noise,
-                                          noise_distribution, dict(meta or {}), max_steps, comfort_info)
+                                          noise_distribution, dict(meta or {}), max_steps, comfort_info,
+                                          noise_process, noise_time_s)
             if not reconnected:
                 return trajs
         raise RuntimeError(f"rollout_course: the SCR server went silent and came back in each of {REDRIVES + 1} runs")
@@ -109,8 +105,10 @@ def _control_dt(env_config: Any, venv: Any) -> float | None:
     return None
 
 
-def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_steps, comfort_info=True) -> tuple[list[Trajectory], bool]:
+def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_steps, comfort_info=True,
+             process="white", time_s=0.5) -> tuple[list[Trajectory], bool]:
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EED]))
+    noise = SteeringNoise(rng, n, width, distribution, process, time_s, _control_dt(env_config, venv))
     obs, _ = venv.reset(seed=int(seed))
     obs = np.asarray(obs, dtype=np.float32)
     if max_steps is None:
@@ -125,7 +123,7 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
     reconnected = False
     for _ in range(max_steps):
         a_pol = np.asarray(policy(obs), dtype=np.float64).reshape(n, 1)
-        a = np.clip(a_pol + steering_noise(rng, (n, 1), width, distribution), -1.0, 1.0)
+        a = np.clip(a_pol + noise(), -1.0, 1.0)
         next_obs, reward, term, trunc, info = venv.step(a.astype(np.float32))
         term = np.asarray(term, dtype=bool)
         trunc = np.asarray(trunc, dtype=bool)
@@ -158,7 +156,8 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
     for i in range(n):
         T = int(length[i])
         car_meta = dict(meta)
-        car_meta.update(steer_noise=float(width), noise_distribution=distribution, seed=int(seed), car=i)
+        car_meta.update(steer_noise=float(width), noise_distribution=distribution, noise_process=process,
+                        noise_time_s=None if process == "white" else float(time_s), seed=int(seed), car=i)
         if dt is not None:
             car_meta["control_dt_s"] = dt
         if "id" not in car_meta:
