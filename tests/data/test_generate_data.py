@@ -132,6 +132,34 @@ def test_gaussian_noise_spread(tmp_path, toy_policies):
     assert np.std(noise) == pytest.approx(0.05, rel=0.12)
 
 
+def test_baseline_noise_with_a_correlation_time_is_recorded(tmp_path, toy_policies):
+    """baseline_noise_process="hold" holds each baseline draw round(T/dt) = 10 control steps; the
+    expert noise stays white; the table, the CSV, the sidecar and the meta name process and T."""
+    import json
+    from types import SimpleNamespace
+
+    cfg = GenerateConfig(episodes_per_model=2, figures=False, baseline_noise_process="hold", baseline_noise_time_s=0.2)
+    env = ToyVectorEnv(4)
+    env.cfg = SimpleNamespace(control_dt=0.02)  # the control step rollout_course reads off a built env
+    s = generate_trajectories(tmp_path, cfg, env, progress=False, policies=toy_policies, track="toy")
+    for cls, want, steps in (("expert", ("white", None), 1), ("baseline", ("hold", 0.2), 10)):
+        trajs = read_trajectories(tmp_path, cls)
+        for t in trajs:
+            assert (t.meta["noise_process"], t.meta["noise_time_s"]) == want
+            noise = (t.actions - t.actions_policy).ravel().astype(np.float64)  # |a| < 1: never clipped here
+            # tol: float32: the applied and the policy's steering (|x| <= 1) are stored as float32, so their
+            # difference carries up to 2 half-ulps of 1 (1.2e-7) besides the noise; draws differ by far more
+            changed = np.flatnonzero(np.abs(np.diff(noise)) > 1e-6) + 1
+            np.testing.assert_array_equal(changed, np.arange(steps, t.num_steps, steps))
+        assert [(r["noise_process"], r["noise_time_s"]) for r in s["table"] if r["class"] == cls] == [want] * 4
+        side = json.loads((tmp_path / "datasets" / dataset_id(cls, "toy") / "episodes.json").read_text())
+        assert [(e["noise_process"], e["noise_time_s"]) for e in side["episodes"]] == [want] * 4
+    with open(tmp_path / "datasets" / "trajectories.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {(r["class"], r["noise_process"], r["noise_time_s"]) for r in rows} == {("expert", "white", ""),
+                                                                                  ("baseline", "hold", "0.2")}
+
+
 @pytest.fixture
 def written(tmp_path, toy_policies):
     _generate(tmp_path, toy_policies, M=1, figures=False)
@@ -214,8 +242,17 @@ def test_config_validation():
         GenerateConfig(baseline_noise=-0.1)
     with pytest.raises(ConfigError, match="unknown key"):
         from_dict(GenerateConfig, {"noise": 0.1})
+    with pytest.raises(ValueError, match=r"^baseline_noise_process: 'pink' is not 'white', 'hold' or 'ou'$"):
+        GenerateConfig(baseline_noise_process="pink")
+    for bad in (0.0, -0.5, math.nan, math.inf, True, "0.5"):
+        with pytest.raises(ValueError, match=r"^baseline_noise_time_s: must be a finite number of seconds > 0, got "):
+            GenerateConfig(baseline_noise_process="ou", baseline_noise_time_s=bad)
     c = GenerateConfig()
     assert (c.episodes_per_model, c.expert_noise, c.baseline_noise, c.noise_distribution) == (1, 0.01, 0.2, "uniform")
+    assert (c.baseline_noise_process, c.baseline_noise_time_s) == ("white", 0.5)
+    assert c.process_for("baseline") == c.process_for("expert") == ("white", None)
+    ou = GenerateConfig(baseline_noise_process="ou", baseline_noise_time_s=1)
+    assert (ou.process_for("baseline"), ou.process_for("expert")) == (("ou", 1.0), ("white", None))
     assert c.seed_for("expert") != c.seed_for("baseline")
 
 

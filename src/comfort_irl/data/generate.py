@@ -2,7 +2,10 @@
 
 Each accepted model (``RUN/experts/expert_XX.safetensors`` + ``.json``) is rolled out M times
 with uniform noise on its steering, a' = clip(a + U(−w, w), −1, 1): w = 0.01 gives *expert*
-trajectories, w = 0.2 *baseline* ones (paper §IV-B). All K·M cars of one class drive in ONE
+trajectories, w = 0.2 *baseline* ones (paper §IV-B). The paper draws the noise afresh every control
+step (white); ``baseline_noise_process`` can give the baseline a noise with a correlation time
+instead (held for T, or Ornstein–Uhlenbeck: ``rollout/noise.py``), a wander a driver could
+produce; the expert noise stays white. All K·M cars of one class drive in ONE
 vector-env call (``comfort_irl.rollout.rollout_course`` with a policy that routes
 each car's rows to its model), so generation costs two vector rollouts whatever K and M are.
 
@@ -50,7 +53,7 @@ __all__ = [
 CLASSES = ("expert", "baseline")
 TABLE_COLUMNS = (
     "dataset", "episode_id", "model", "model_index", "class", "noise_width", "noise_distribution",
-    "seed", "car", "steps", "distance_m", "success", "terminated", "truncated",
+    "noise_process", "noise_time_s", "seed", "car", "steps", "distance_m", "success", "terminated", "truncated",
     "max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g", "comfort_measure", "comfort_threshold_g",
     "comfort_satisfied", "comfort_reason",
 )
@@ -67,6 +70,12 @@ class GenerateConfig:
     baseline_noise: float = field(0.2, "half-width w of the steering noise for baseline trajectories (paper: 0.2)")
     noise_distribution: Literal["uniform", "gaussian"] = field(
         "uniform", "steering-noise law: uniform U(-w, w) (paper) or gaussian N(0, w^2)")
+    baseline_noise_process: Literal["white", "hold", "ou"] = field(
+        "white", "baseline steering-noise process: white, a fresh draw every control step (paper); hold, one draw "
+                 "held for baseline_noise_time_s; ou, Ornstein-Uhlenbeck of time constant baseline_noise_time_s with "
+                 "the law's standard deviation. The expert noise is always white")
+    baseline_noise_time_s: float = field(
+        0.5, "correlation time T [s] of the hold and ou baseline noise (> 0; white ignores it)")
     seed: int = field(0, "seed of the rollouts: env resets and steering noise (each class derives its own)")
     comfort_threshold_g: float = field(0.3, "comfort threshold [g] of the per-trajectory table; in a pipeline derived from comfort.threshold_g")
     comfort_measure: Literal["physical", "proxy"] = field(
@@ -82,6 +91,11 @@ class GenerateConfig:
                 raise ValueError(f"{name}: must be a finite number >= 0, got {v}")
         if self.noise_distribution not in ("uniform", "gaussian"):
             raise ValueError(f"noise_distribution: {self.noise_distribution!r} is not 'uniform' or 'gaussian'")
+        if self.baseline_noise_process not in ("white", "hold", "ou"):
+            raise ValueError(f"baseline_noise_process: {self.baseline_noise_process!r} is not 'white', 'hold' or 'ou'")
+        t = self.baseline_noise_time_s
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t) and t > 0):
+            raise ValueError(f"baseline_noise_time_s: must be a finite number of seconds > 0, got {t!r}")
         if not (math.isfinite(self.comfort_threshold_g) and self.comfort_threshold_g > 0):
             raise ValueError(f"comfort_threshold_g: must be a positive number, got {self.comfort_threshold_g}")
         if self.comfort_measure not in ("physical", "proxy"):
@@ -90,6 +104,13 @@ class GenerateConfig:
     def noise_for(self, cls: str) -> float:
         """Noise width of a class."""
         return self.expert_noise if cls == "expert" else self.baseline_noise
+
+    def process_for(self, cls: str) -> tuple[str, float | None]:
+        """Noise process and its correlation time T [s] of a class: the expert's is white
+        (T None), the baseline's ``baseline_noise_process`` (T None when white)."""
+        if cls == "expert" or self.baseline_noise_process == "white":
+            return "white", None
+        return self.baseline_noise_process, float(self.baseline_noise_time_s)
 
     def seed_for(self, cls: str) -> int:
         """Rollout seed of a class: distinct per class, fixed by ``seed``."""
@@ -157,6 +178,8 @@ def _rollout_class(cls, policies, names, config, env_config):
         seed=config.seed_for(cls),
         steer_noise=config.noise_for(cls),
         noise_distribution=config.noise_distribution,
+        noise_process=config.process_for(cls)[0],
+        noise_time_s=config.baseline_noise_time_s,  # white (the expert's) ignores it
     )
     out = []
     for i, t in enumerate(trajs):
@@ -180,6 +203,7 @@ def _table_rows(episodes, config, track) -> list[dict[str, Any]]:
             rows.append({
                 "dataset": dataset_id(cls, track), "episode_id": eid, "model": name, "model_index": k, "class": cls,
                 "noise_width": config.noise_for(cls), "noise_distribution": config.noise_distribution,
+                "noise_process": config.process_for(cls)[0], "noise_time_s": config.process_for(cls)[1],
                 "seed": t.meta.get("seed"), "car": t.meta.get("car"), "steps": t.num_steps,
                 "distance_m": round(t.distance_m, 4), "success": bool(t.success),
                 "terminated": bool(t.terminated[-1]), "truncated": bool(t.truncated[-1]),
@@ -224,6 +248,11 @@ def _totals(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _process_label(config: GenerateConfig) -> str:
+    process, time_s = config.process_for("baseline")
+    return "" if process == "white" else f", {process} T={time_s:g} s"
+
+
 def _figures(run_dir: Path, episodes, config) -> list[Path]:
     from ..rollout.figures import plot_lateral_acceleration
 
@@ -239,7 +268,7 @@ def _figures(run_dir: Path, episodes, config) -> list[Path]:
         plot_lateral_acceleration([ex], fig_dir / "fig5_expert_example.png", threshold_g=thr, measure="both",
                                   labels=[f"{ex_name}, w={config.expert_noise:g}"], title=ex_title),
         plot_lateral_acceleration([ba], fig_dir / "fig6_baseline_example.png", threshold_g=thr, measure="both",
-                                  labels=[f"{ba_name}, w={config.baseline_noise:g}"],
+                                  labels=[f"{ba_name}, w={config.baseline_noise:g}" + _process_label(config)],
                                   title="Baseline trajectory (paper Fig. 6)"),
     ]
     all_t = [t for cls in CLASSES for (t, _, _) in episodes[cls]]

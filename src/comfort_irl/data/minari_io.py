@@ -37,7 +37,9 @@ Each Minari episode is one ``Trajectory`` (T steps):
 
 Minari keeps no per-episode metadata it returns on load (only the integer seed), so
 ``episodes.json`` beside the data holds, per episode id: model name, class, label, noise
-width and distribution, seed, car index, success, steps, distance, max |a_y| (both measures)
+width, distribution, process and correlation time (``noise_process``: white, hold or ou;
+``noise_time_s``: T [s], null for white and for episodes written before there was a process:
+those are white), seed, car index, success, steps, distance, max |a_y| (both measures)
 and the trajectory's full ``meta``; plus the dataset's class and the list of models. It is
 plain JSON (format tag ``comfort-irl/episodes-v1``).
 
@@ -206,6 +208,8 @@ def episode_record(traj: Trajectory, episode_id: int, cls: str, model: str, mode
         "label": CLASS_LABELS[cls],
         "noise_width": float(traj.meta.get("steer_noise", float("nan"))),
         "noise_distribution": traj.meta.get("noise_distribution"),
+        "noise_process": traj.meta.get("noise_process", "white"),
+        "noise_time_s": traj.meta.get("noise_time_s"),
         "seed": traj.meta.get("seed"),
         "car": traj.meta.get("car"),
         "steps": traj.num_steps,
