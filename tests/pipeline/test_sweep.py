@@ -63,6 +63,27 @@ def test_points_are_every_combination_and_carry_the_seeds(tmp_path):
         point_config(load_pipeline_config("quick"), bad, grid_points(bad)[0]["values"])
 
 
+def test_the_noise_time_grid_holds_each_baseline_draw_for_T_at_two_widths():
+    """benchmarks/grids/baseline_noise_time.toml: w in {0.05, 0.2} x hold T in {0.02 (one control
+    step: the white noise), 0.25, 0.5, 1.0} s, the expert noise white; T = 0.02 holds each draw 1 step."""
+    from comfort_irl.rollout.noise import hold_steps
+
+    g = load_grid(Path(__file__).parents[2] / "benchmarks" / "grids" / "baseline_noise_time.toml")
+    pts = grid_points(g)
+    assert [tuple(p["values"].values()) for p in pts] == [(w, t) for w in (0.05, 0.2) for t in (0.02, 0.25, 0.5, 1.0)]
+    assert pts[4]["id"] == "04_baseline_noise-0.2_baseline_noise_time_s-0.02"
+    base = load_pipeline_config("quick")
+    for p in pts:
+        cfg = point_config(base, g, p["values"])
+        gen = cfg.generate
+        assert (gen.baseline_noise, gen.baseline_noise_time_s) == tuple(p["values"].values())
+        assert gen.process_for("baseline") == ("hold", gen.baseline_noise_time_s)
+        assert gen.process_for("expert") == ("white", None) and gen.noise_distribution == "uniform"
+        assert cfg.shaped.seeds == (100, 101, 102, 103, 104) and cfg.controls.trainers == ("plain",)
+    steps = [hold_steps(t, base.env.control_dt) for t in g.axes["generate.baseline_noise_time_s"]]
+    assert base.env.control_dt == 0.02 and steps == [1, 12, 25, 50]
+
+
 @pytest.fixture(scope="module")
 def swept(tmp_path_factory):
     run = tmp_path_factory.mktemp("sweep") / "run"
