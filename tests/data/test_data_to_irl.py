@@ -33,3 +33,27 @@ def test_toy_datasets_train_a_separating_classifier(tmp_path, toy_policies):
     assert g["gradients"].shape == (a.s.shape[0], 31)
     assert np.all(np.isfinite(g["gradients"]))
     assert g["paper_comparison"]["num_compared"] == 12
+
+
+def test_loader_builds_k_frame_pairs_from_the_recorded_frames(tmp_path, toy_policies):
+    """One 31-sensor dataset serves every K: the loader's (x, x′) for K = 3 are the hand-stacked
+    last three frames of each recorded episode (padded with its first), oldest first."""
+    from comfort_irl.data.loader import read_trajectories
+
+    cfg = GenerateConfig(episodes_per_model=2, baseline_noise=0.5, figures=False, seed=5)
+    generate_trajectories(tmp_path, cfg, ToyVectorEnv(4), progress=False, policies=toy_policies, track="toy")
+    one, three = load_irl_arrays(tmp_path), load_irl_arrays(tmp_path, frames=3)
+    assert three.expert_s.shape == (one.num_expert, 93) and three.frames == 3
+    np.testing.assert_array_equal(three.labels, one.labels)
+    rows = 0
+    for traj in read_trajectories(tmp_path, "expert"):
+        obs = traj.observations
+        for t in range(traj.num_steps):
+            x = np.concatenate([obs[max(0, t - 2)], obs[max(0, t - 1)], obs[t]])
+            x_next = np.concatenate([obs[max(0, t - 1)], obs[t], obs[t + 1]])
+            np.testing.assert_array_equal(three.expert_s[rows], x)
+            np.testing.assert_array_equal(three.expert_s_next[rows], x_next)
+            rows += 1
+    assert rows == three.num_expert
+    # the present frame is the 1-frame state
+    np.testing.assert_array_equal(three.baseline_s[:, -31:], one.baseline_s)
