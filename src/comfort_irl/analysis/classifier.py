@@ -25,6 +25,7 @@ __all__ = [
     "confusion_matrix",
     "classifier_indices",
     "evaluate_density_ratio_classifier",
+    "heldout_episodes",
     "PAPER_TABLE_II",
     "PAPER_TABLE_III_PERCENT",
 ]
@@ -153,20 +154,7 @@ def evaluate_density_ratio_classifier(
     "split_source"}``, the first three each with ``confusion_matrix`` (list of lists, Table II
     layout), ``indices`` (``classifier_indices``) and ``n``.
     """
-    source = "given"
-    if split is None:
-        meta = getattr(model, "meta", None)
-        meta = meta if isinstance(meta, dict) else {}
-        data = meta.get("training_data") or meta.get("data") or {}
-        if isinstance(data.get("holdout_episodes"), dict):
-            split = data["holdout_episodes"]
-            source = "model.meta (IRL training's held-out episodes)"
-        elif "val_expert_groups" in data and "val_baseline_groups" in data:
-            split = {"expert": data["val_expert_groups"], "baseline": data["val_baseline_groups"]}
-            source = "model.meta (IRL training's held-out episodes)"
-        else:
-            source = f"seeded episode split (seed {seed}, fraction {holdout_fraction}); not IRL's own"
-    held = _holdout_episodes(arrays, split, holdout_fraction, seed)
+    held, source = heldout_episodes(model, arrays, split, holdout_fraction=holdout_fraction, seed=seed)
     result: dict[str, Any] = {
         "holdout_episodes": {k: sorted(int(e) for e in v) for k, v in held.items()},
         "split_source": source,
@@ -185,6 +173,28 @@ def evaluate_density_ratio_classifier(
         cm = confusion_matrix(pred, true)
         result[name] = {"confusion_matrix": cm.tolist(), "indices": classifier_indices(cm), "n": int(cm.sum())}
     return result
+
+
+def heldout_episodes(model: Any, arrays: Any, split: Any = None, *, holdout_fraction: float = 0.2,
+                     seed: int = 0) -> tuple[dict[str, set[int]], str]:
+    """({"expert": ids, "baseline": ids}, where they came from): the episodes held out of IRL
+    training, as ``evaluate_density_ratio_classifier`` describes (``split`` given, else the
+    model's record, else a seeded split that is not IRL's own). ``arrays`` needs only
+    ``expert_episode`` and ``baseline_episode``."""
+    source = "given"
+    if split is None:
+        meta = getattr(model, "meta", None)
+        meta = meta if isinstance(meta, dict) else {}
+        data = meta.get("training_data") or meta.get("data") or {}
+        if isinstance(data.get("holdout_episodes"), dict):
+            split = data["holdout_episodes"]
+            source = "model.meta (IRL training's held-out episodes)"
+        elif "val_expert_groups" in data and "val_baseline_groups" in data:
+            split = {"expert": data["val_expert_groups"], "baseline": data["val_baseline_groups"]}
+            source = "model.meta (IRL training's held-out episodes)"
+        else:
+            source = f"seeded episode split (seed {seed}, fraction {holdout_fraction}); not IRL's own"
+    return _holdout_episodes(arrays, split, holdout_fraction, seed), source
 
 
 def _holdout_episodes(arrays: Any, split: Any, fraction: float, seed: int) -> dict[str, set[int]]:

@@ -6,7 +6,21 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["bootstrap_median_ci", "bootstrap_median_diff_ci", "fisher_exact_greater", "summarize"]
+__all__ = ["bootstrap_median_ci", "bootstrap_median_diff_ci", "fisher_exact_greater", "percentile_interval", "summarize"]
+
+
+def percentile_interval(resampled: Sequence[float], confidence: float = 0.95) -> tuple[float, float]:
+    """The (1−c)/2 and (1+c)/2 quantiles of bootstrap resamples of a statistic: its percentile
+    interval. Non-finite resamples (a statistic undefined on that resample) are left out; none
+    left gives (nan, nan)."""
+    if not 0 < confidence < 1:
+        raise ValueError(f"percentile_interval: confidence must be in (0, 1), got {confidence}")
+    x = np.asarray(resampled, dtype=np.float64).reshape(-1)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan"), float("nan")
+    lo, hi = np.quantile(x, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return float(lo), float(hi)
 
 
 def bootstrap_median_ci(values: Sequence[float], *, confidence: float = 0.95, n_resamples: int = 10_000, seed: int = 0) -> tuple[float, float]:
@@ -23,9 +37,7 @@ def bootstrap_median_ci(values: Sequence[float], *, confidence: float = 0.95, n_
         raise ValueError(f"bootstrap_median_ci: confidence must be in (0, 1), got {confidence}")
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, x.size, size=(n_resamples, x.size))
-    medians = np.median(x[idx], axis=1)
-    lo, hi = np.quantile(medians, [(1 - confidence) / 2, (1 + confidence) / 2])
-    return float(lo), float(hi)
+    return percentile_interval(np.median(x[idx], axis=1), confidence)
 
 
 def summarize(values: Sequence[float], *, confidence: float = 0.95, seed: int = 0) -> dict[str, float | int | list[float]]:
@@ -53,8 +65,8 @@ def bootstrap_median_diff_ci(a: Sequence[float], b: Sequence[float], *, confiden
     rng = np.random.default_rng(seed)
     mx = np.median(x[rng.integers(0, x.size, size=(n_resamples, x.size))], axis=1)
     my = np.median(y[rng.integers(0, y.size, size=(n_resamples, y.size))], axis=1)
-    lo, hi = np.quantile(mx - my, [(1 - confidence) / 2, (1 + confidence) / 2])
-    return {"diff": float(np.median(x) - np.median(y)), "ci95": [float(lo), float(hi)]}
+    lo, hi = percentile_interval(mx - my, confidence)
+    return {"diff": float(np.median(x) - np.median(y)), "ci95": [lo, hi]}
 
 
 def fisher_exact_greater(k_a: int, n_a: int, k_b: int, n_b: int) -> float:

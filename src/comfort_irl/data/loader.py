@@ -19,7 +19,7 @@ from ..sim.observation import OBS_DIM
 from .minari_io import CLASS_LABELS, EPISODES_SIDECAR, NAMESPACE, SIDECAR_FORMAT, find_datasets
 from ..rollout.schema import SchemaError, Trajectory
 
-__all__ = ["DatasetError", "IRLArrays", "load_irl_arrays", "read_trajectories", "resolve_datasets_root"]
+__all__ = ["DatasetError", "IRLArrays", "load_irl_arrays", "read_episodes", "read_trajectories", "resolve_datasets_root"]
 
 
 class DatasetError(ArtifactError):
@@ -242,6 +242,12 @@ def load_irl_arrays(path: str | Path) -> IRLArrays:
 
 def read_trajectories(path: str | Path, cls: str) -> list[Trajectory]:
     """The episodes of one class's dataset as ``Trajectory`` objects (the inverse of writing)."""
+    return [t for _, t in read_episodes(path, cls)]
+
+
+def read_episodes(path: str | Path, cls: str) -> list[tuple[int, Trajectory]]:
+    """``read_trajectories`` with each episode's Minari id (the ids ``IRLArrays`` and the IRL
+    stage's held-out record use)."""
     root = resolve_datasets_root(path)
     ds, sidecar, name = _open(root, cls)
     records = {e.get("episode_id"): e for e in sidecar.get("episodes", [])}
@@ -251,7 +257,7 @@ def read_trajectories(path: str | Path, cls: str) -> list[Trajectory]:
         rec = records.get(eid)
         if rec is None:
             raise DatasetError(f"dataset {name}, episode {eid}: not listed in {EPISODES_SIDECAR}")
-        out.append(Trajectory(
+        out.append((int(eid), Trajectory(
             observations=d["observations"],
             actions_policy=d["action_policy"][:-1].astype(np.float32),
             actions=d["actions"],
@@ -263,5 +269,5 @@ def read_trajectories(path: str | Path, cls: str) -> list[Trajectory]:
             lat_acc_proxy_g=d["lat_acc_proxy_g"][1:].astype(np.float64),
             success=bool(rec.get("success", False)),
             meta=dict(rec.get("meta", {})),
-        ))
+        )))
     return out
