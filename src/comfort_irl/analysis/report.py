@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 from ..io import atomic_write_text, write_json
 from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _measure_row, _median, _pct, _share, _table, _wd, render_html, render_md
-from .sections import controls_blocks, peers_blocks, sweep_blocks, torcs_blocks, transfer_blocks
+from .sections import controls_blocks, peers_blocks, reward_check_blocks, sweep_blocks, torcs_blocks, transfer_blocks
 
 __all__ = ["PAPER", "MEASURE_LABELS", "machines_line", "load_schema", "validate_results", "paper_comparison", "build_blocks", "peers_blocks",
            "write_report"]
@@ -198,6 +198,8 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
                      for i, s in enumerate(gr["sensors"])]))
     if "fig8_gradients" in figures:
         b.append(("img", figures["fig8_gradients"], "Fig. 8 — histograms of ∂q̃(s)/∂s per sensor"))
+    if results.get("reward_check"):
+        b.extend(reward_check_blocks(results["reward_check"], figures))
 
     sh = results["shaped"]
     b.append(("h2", "5. DDPG trained on the learned shaped reward only (Fig. 7)"))

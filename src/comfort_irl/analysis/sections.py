@@ -11,7 +11,7 @@ from typing import Any, Mapping
 
 from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _ci, _diff, _median, _pct, _table
 
-__all__ = ["controls_blocks", "transfer_blocks", "sweep_blocks", "peers_blocks", "PEERS_RESULTS", "torcs_blocks",
+__all__ = ["controls_blocks", "reward_check_blocks", "transfer_blocks", "sweep_blocks", "peers_blocks", "PEERS_RESULTS", "torcs_blocks",
            "TORCS_COMPARE"]
 
 
@@ -55,6 +55,32 @@ def controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: Ma
         b.append(("p", MEASURES_NOTE))
     if "controls_overlay" in figures:
         b.append(("img", figures["controls_overlay"], "Physical lateral acceleration of one seed per condition and trainer"))
+    return b
+
+
+def _rho(d: Mapping[str, Any] | None) -> str:
+    """'+0.42 [+0.31, +0.50], n 1,234' from a ``reward_check.spearman_check`` entry; '–' if undefined."""
+    if not d or d.get("rho") is None:
+        return "–" if not d else f"undefined, n {d.get('n', 0):,}"
+    lo, hi = d["ci95"]
+    ci = f" [{lo:+.2f}, {hi:+.2f}]" if lo is not None and hi is not None else ""
+    return f"{d['rho']:+.2f}{ci}, n {d['n']:,}"
+
+
+def reward_check_blocks(rc: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
+    """The reward check that needs no RL (``analysis/reward_check.py``): one row per group and cost."""
+    targets = rc.get("targets") or {"lat_acc_g": "|a_y| physical", "lat_acc_proxy_g": "|a_y| proxy",
+                                    "steer_rate_s": "steering rate"}
+    costs = rc.get("costs") or {"cost": "−r(x, x′)", "state_cost": "q̃(x)"}
+    b: list[Block] = [("h2", "Does the learned reward price comfort? A check without RL")]
+    if rc.get("note"):
+        b.append(("p", rc["note"]))
+    rows = [[g["name"], costs.get(k, k), g["episodes"]] + [_rho(g[k].get(t)) for t in targets]
+            for g in rc["groups"] for k in costs if g.get(k)]
+    b.append(_table(["group", "cost", "episodes"] + [f"ρ with {v} [95 % CI], n" for v in targets.values()], rows))
+    if "reward_check" in figures:
+        b.append(("img", figures["reward_check"], "The learned per-step cost against |a_y| physical: held-out expert and "
+                                                   "baseline transitions and the controls' visited states"))
     return b
 
 
