@@ -161,6 +161,20 @@ def test_results_carry_the_measured_numbers(finished_run):
 
 
 
+def test_results_and_report_carry_the_reward_check(finished_run):
+    """The analyse stage's reward check: the held-out datasets and every controls cell, re-driven
+    as it was judged (so its max |a_y| is the judged one, bit for bit)."""
+    run, _, _, _ = finished_run
+    rc = json.loads((run / "results.json").read_text())["reward_check"]
+    names = [g["name"] for g in rc["groups"]]
+    assert names[:3] == ["expert, held out", "baseline, held out", "expert + baseline, held out"]
+    assert len(names) == 3 + 8 and "plain × permuted" in names  # 2 trainers × 4 rewards
+    assert rc["split_source"].startswith("model.meta")
+    assert rc["controls"].startswith("8 controls policies re-driven") and "8 of them reproduced" in rc["controls"]
+    report = (run / "report.md").read_text()
+    assert "Does the learned reward price comfort?" in report and (run / "figures" / "reward_check.png").exists()
+
+
 def test_results_and_report_name_the_machine_and_its_numerics(finished_run):
     """Each stage records the CPU, numerics mode and library versions it ran with; results.json
     groups the stages by machine and the report says which CPU made the numbers."""

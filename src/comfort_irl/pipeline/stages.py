@@ -190,6 +190,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     from ..analysis.classifier import PAPER_TABLE_II, classifier_indices, evaluate_density_ratio_classifier
     from ..analysis.gradients import plot_gradient_histograms, state_cost_gradients
     from ..analysis.report import write_report
+    from ..analysis.reward_check import run_reward_check
     from ..data.loader import load_irl_arrays
     from ..irl import RewardModel
 
@@ -222,6 +223,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
                  "note": "∂q̃(s)/∂s with respect to the raw 31 sensors (networks in evaluation mode), over every state s of both "
                          "datasets; ranked by mean |gradient| × the sensor's standard deviation (its effect on q̃ over the data). "
                          + pc["summary"] + "."}
+    reward_check, reward_check_fig = run_reward_check(run, model, cfg)  # does the reward price comfort? (no RL)
 
     experts = read_json(run / "experts" / "summary.json")
     ds = read_json(run / "datasets" / "summary.json")["totals"]
@@ -257,6 +259,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "datasets": datasets,
         "classifier": classifier,
         "gradients": gradients,
+        "reward_check": reward_check,
         "shaped": {"seeds": shaped["seeds"], "summary": shaped["summary"], "note": shaped.get("note", "")},
         **({"controls": _controls_entry(controls)} if controls else {}),
         **({"transfer": transfer} if transfer else {}),
@@ -268,7 +271,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     figures = {}
     for name, rel in (("fig5_expert", "figures/fig5_expert_example.png"), ("fig6_baseline", "figures/fig6_baseline_example.png"),
                       ("trajectories_overlay", "figures/trajectories_overlay.png"), ("fig8_gradients", "figures/fig8_gradients.png"),
-                      ("controls_overlay", "figures/controls_overlay.png")):
+                      ("controls_overlay", "figures/controls_overlay.png"), ("reward_check", reward_check_fig)):
         if (run / rel).exists():
             figures[name] = rel
     for axis, rel in (sweep or {}).get("figures", {}).items():
@@ -279,7 +282,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         if (run / rel).exists():
             figures[f"fig7_seed{s:03d}"] = rel
     write_report(run, results, figures)
-    return ["results.json", "report.md", "report.html", _rel(run, [fig8])[0]], {"report": "report.md"}
+    return ["results.json", "report.md", "report.html", _rel(run, [fig8])[0], reward_check_fig], {"report": "report.md"}
 
 
 def course_entry(cfg: PipelineConfig) -> dict[str, Any]:
