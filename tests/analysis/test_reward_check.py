@@ -124,6 +124,28 @@ def test_terminal_transitions_are_left_out():
     assert res["lat_acc_g"]["rho"] == 1.0 and res["steer_rate_s"]["n"] == 4
 
 
+def test_recorded_frames_are_stacked_into_the_states_the_model_takes():
+    from comfort_irl.io import ArtifactError
+    from comfort_irl.sim.frames import stack_episode
+
+    seen = []
+
+    class TwoFrames(_Model):
+        obs_dim = 62
+
+        def transition_reward(self, s, s_next, terminated, success=None):
+            seen.append((s, s_next))
+            return super().transition_reward(s, s_next, terminated)
+
+    traj = _traj([0.0, 0.1, 0.3, 0.2], terminated_last=False)
+    group_from_trajectories("g", "dataset", TwoFrames(), [(0, traj)], control_dt=0.02, frames=2, encoding="delta")
+    x = stack_episode(traj.observations, 2, "delta")
+    assert np.array_equal(seen[0][0], x[:-1]) and np.array_equal(seen[0][1], x[1:])
+    assert seen[0][0][0, 0] == 0.0 and seen[0][0][1, 0] == 1.0  # the delta block: frame 1 − frame 0
+    with pytest.raises(ArtifactError, match="takes 62 values per state; 1 frame"):
+        group_from_trajectories("g", "dataset", TwoFrames(), [(0, traj)], control_dt=0.02, frames=1)
+
+
 # ------------------------------------------------------------------ a tiny run, end to end
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):

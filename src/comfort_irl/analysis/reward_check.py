@@ -79,12 +79,14 @@ def average_ranks(x: Sequence[float]) -> np.ndarray:
 
 def _weighted_pearson(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> float:
     """Pearson correlation of a and b with a[i], b[i] counted w[i] times, from raw moments (exact
-    on ranks of samples up to ~10⁴, so identical rankings give exactly ±1); NaN when either is
-    constant."""
-    W, Sa, Sb = w.sum(), w @ a, w @ b
-    cov = W * (w @ (a * b)) - Sa * Sb
-    va = W * (w @ (a * a)) - Sa * Sa
-    vb = W * (w @ (b * b)) - Sb * Sb
+    on ranks of samples up to a few thousand, so identical rankings give exactly ±1); NaN when
+    either is constant. Sums, not BLAS dot products: a BLAS call on a busy machine can wait
+    milliseconds for its threads, and the bootstrap makes thousands."""
+    wa, wb = w * a, w * b
+    W, Sa, Sb = w.sum(), wa.sum(), wb.sum()
+    cov = W * (wa * b).sum() - Sa * Sb
+    va = W * (wa * a).sum() - Sa * Sa
+    vb = W * (wb * b).sum() - Sb * Sb
     if not (va > 0 and vb > 0):
         return float("nan")
     return float(np.clip(cov / np.sqrt(va * vb), -1.0, 1.0))
