@@ -92,7 +92,7 @@ def test_quadratic_cost_median_and_share():
 
 
 def test_bad_shapes():
-    with pytest.raises(ValueError, match=r"states: expected shape \(N, 31\)"):
+    with pytest.raises(ValueError, match=r"states: expected shape \(N, K·31\)"):
         state_cost_gradients(LinearCost(np.zeros(OBS_DIM)), np.zeros((4, 30)))
 
     class Wrong:

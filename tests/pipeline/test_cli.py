@@ -74,7 +74,7 @@ def test_stage_on_a_run_without_config(tmp_path, capsys):
 
 # (subcommand arguments, text the one error line must contain: the option and what was expected)
 BAD_VALUES = [
-    (["reproduce", "--profile", "nosuch", "--out", "{tmp}/r"], "argument --profile: expected paper | quick or the path of a profile .toml file, got 'nosuch'"),
+    (["reproduce", "--profile", "nosuch", "--out", "{tmp}/r"], "argument --profile: expected history | paper | quick or the path of a profile .toml file, got 'nosuch'"),
     (["reproduce", "--profile", "{tmp}/missing.toml", "--out", "{tmp}/r"], "argument --profile: profile file"),
     (["reproduce", "--out", "{tmp}/a_file"], "argument --out: expected a directory to write into"),
     (["train-experts", "--profile", "quick", "--set", "experts.kk=3", "--out", "{tmp}/r"], "experts: unknown key(s) ['kk']"),
@@ -97,7 +97,7 @@ BAD_VALUES = [
     (["serve", "--target-speed", "nan"], "argument --target-speed: expected a finite number > 0"),
     (["serve", "--seed", "-1"], "argument --seed: expected an integer >= 0"),
     (["serve", "--port"], "argument --port: expected one argument"),
-    (["config", "--profile", "nosuch"], "argument --profile: expected paper | quick"),
+    (["config", "--profile", "nosuch"], "argument --profile: expected history | paper | quick"),
     (["config", "--profile", "quick", "--set", "experts.k=abc"], "experts.k"),
     (["tracks", "--speed", "0"], "argument --speed: expected a finite number > 0, got '0'"),
     (["tracks", "--track", "nosuch"], "argument --track: expected a track name or track TOML file"),

@@ -150,9 +150,9 @@ def test_results_carry_the_measured_numbers(finished_run):
     assert res["shaped"]["seeds"][0]["seed"] == 5
     conds = {(c["trainer"], c["reward"]): c for c in res["controls"]["conditions"]}
     assert set(conds) == {(t, r) for t in ("constrained", "plain") for r in ("learned", "kai", "survival", "permuted")}
-    # the learned x constrained cell is the shaped stage's seed, copied, not retrained
-    assert conds[("constrained", "learned")]["seeds"][0]["max_lat_acc_g"] == res["shaped"]["seeds"][0]["max_lat_acc_g"]
-    assert conds[("constrained", "learned")]["reward_scale"] == 1.0
+    # the learned x plain cell (the shaped stage's trainer, shaped.trainer) is the shaped stage's seed, copied, not retrained
+    assert conds[("plain", "learned")]["seeds"][0]["max_lat_acc_g"] == res["shaped"]["seeds"][0]["max_lat_acc_g"]
+    assert conds[("plain", "learned")]["reward_scale"] == 1.0
     assert len(res["controls"]["verdict"]) == 2
     report = (run / "report.md").read_text()
     assert report.index("What the controls show") < report.index("The paper's numbers beside ours")
@@ -285,12 +285,14 @@ def test_transfer_on_a_second_course_reuses_the_own_course_cells(finished_run, t
     own, other = t["courses"]
     assert own["trained_on"] and not other["trained_on"]
     shaped = json.loads((run / "shaped" / "seed005.json").read_text())["metrics"]
-    kai = json.loads((run / "controls" / "kai_constrained_seed005.json").read_text())["metrics"]
+    kai = json.loads((run / "controls" / "kai_plain_seed005.json").read_text())["metrics"]  # transfer's default: shaped.trainer
+    assert t["trainer"] == "plain"
     assert own["conditions"][0]["seeds"][0]["max_lat_acc_g"] == shaped["max_lat_acc_g"]
     assert own["conditions"][1]["seeds"][0]["max_lat_acc_g"] == kai["max_lat_acc_g"]
     assert own["centripetal_floor_g"] == pytest.approx((80 / 3.6) ** 2 / 500 / 9.80665)
     assert other["centripetal_floor_g"] == 0.0 and "floor_ratio" not in other["conditions"][0]
-    assert (run / "transfer" / "straight_learned_seed005.json").exists() and (run / "transfer" / "straight_kai_seed005.json").exists()
+    assert (run / "transfer" / "straight_learned_plain_seed005.json").exists()
+    assert (run / "transfer" / "straight_kai_plain_seed005.json").exists()
     assert own["sensors"]["lane_keeper_finished"] and other["sensors"]["lane_keeper_finished"]
     assert 0 <= own["sensors"]["steps_outside_frac"] <= 1
     res = json.loads((run / "results.json").read_text())

@@ -15,6 +15,35 @@ __all__ = ["controls_blocks", "reward_check_blocks", "transfer_blocks", "sweep_b
            "TORCS_COMPARE"]
 
 
+def profiles_blocks(profiles: list[Mapping[str, Any]]) -> list[Block]:
+    """The first table when two runs are compared: each profile's learned reward beside every
+    control, per trainer (comfortable of n seeds, median max |a_y| physical with its interval,
+    one-sided Fisher p that the learned reward is comfortable more often)."""
+    b: list[Block] = [("h2", "Both profiles: the learned reward beside every control")]
+    b.append(("p", " ".join(
+        f"**{p['profile']}** (`{p['run']}`): {p['frames']} frame(s)"
+        + (f" ({p.get('frame_encoding')})" if p["frames"] > 1 else "")
+        + f", baseline noise {p['baseline_noise']}, seeds {p['seeds'][0]}–{p['seeds'][-1]} ({len(p['seeds'])})."
+        for p in profiles)))
+    keys = list(dict.fromkeys((c["trainer"], c["reward"]) for p in profiles for c in p["conditions"]))
+    rows = []
+    for trainer, reward in keys:
+        row = [trainer, reward]
+        for p in profiles:
+            c = next((c for c in p["conditions"] if (c["trainer"], c["reward"]) == (trainer, reward)), None)
+            if c is None:
+                row += ["–", "–", "–"]
+                continue
+            pv = c.get("comfort_p_learned_better")
+            row += [f"{c['comfortable']}/{c['n']}", _ci(c.get("max_lat_acc_g")), "–" if pv is None else f"{pv:.3g}"]
+        rows.append(row)
+    head = ["trainer", "reward"]
+    for p in profiles:
+        head += [f"{p['profile']}: comfortable", f"{p['profile']}: max |a_y| physical [g]", f"{p['profile']}: Fisher p"]
+    b.append(_table(head, rows))
+    return b
+
+
 def controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
     """The first section: what the controls say about whether the learned reward carries the result."""
     b: list[Block] = [("h2", "Is it the learned reward? What the controls show")]

@@ -157,7 +157,7 @@ def _run_dir(text: str) -> str:
 
 def _add_config_args(p: argparse.ArgumentParser, *, needs_profile: bool) -> None:
     if needs_profile:
-        p.add_argument("--profile", type=_profile, default="paper", help="paper | quick | path to a profile .toml (default: paper)")
+        p.add_argument("--profile", type=_profile, default="paper", help="paper | history | quick | path to a profile .toml (default: paper)")
     p.add_argument("--config", dest="config_file", default=None, help="a TOML file of overrides, applied after the profile")
     p.add_argument("--set", dest="overrides", action="append", default=[], type=_override, metavar="SECTION.KEY=VALUE",
                    help="override one setting, e.g. --set experts.k=3 (repeatable)")

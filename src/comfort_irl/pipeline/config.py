@@ -37,6 +37,8 @@ class AnalysisConfig:
 
     holdout_fraction: float = field(0.2, "share of each class's episodes held out for the classifier's held-out confusion matrix when the IRL split is unknown")
     seed: int = field(0, "seed of that split")
+    compare_run: str = field("", "another finished run (e.g. the paper profile's beside the history profile's): the "
+                                 "report's first table puts its learned reward and controls beside this run's")
 
     def __post_init__(self) -> None:
         if not 0 < self.holdout_fraction < 1:

@@ -33,9 +33,9 @@ import numpy as np
 
 from ..analysis.sections import PEERS_RESULTS, TORCS_COMPARE
 from ..config import config_hash, to_dict
-from ..io import read_json, write_json
+from ..io import ArtifactError, read_json, write_json
 from ..sim.track import centripetal_floor_g, load_track  # re-exported: the one implementation is sim.track's
-from .config import PipelineConfig
+from .config import PipelineConfig, load_run_config
 from .manifest import Manifest, Stage, run_stages
 
 __all__ = [
@@ -263,6 +263,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "reward_check": reward_check,
         "shaped": {"seeds": shaped["seeds"], "summary": shaped["summary"], "note": shaped.get("note", "")},
         **({"controls": _controls_entry(controls)} if controls else {}),
+        **({"profiles": profiles_entry(run, cfg, controls)} if controls and cfg.analysis.compare_run else {}),
         **({"transfer": transfer} if transfer else {}),
         **({"sweep": sweep} if sweep else {}),
         "timings": timings,
@@ -284,6 +285,37 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
             figures[f"fig7_seed{s:03d}"] = rel
     write_report(run, results, figures)
     return ["results.json", "report.md", "report.html", _rel(run, [fig8])[0], reward_check_fig], {"report": "report.md"}
+
+
+def profiles_entry(run: Path, cfg: PipelineConfig, controls: dict[str, Any]) -> list[dict[str, Any]]:
+    """This run's controls beside those of ``analysis.compare_run`` (its results.json): per run the
+    profile, state, baseline noise, seeds and per (trainer, reward) the comfortable count, median
+    max |a_y| with its interval and the one-sided Fisher p against the learned reward."""
+    other = Path(cfg.analysis.compare_run)
+    if not other.is_absolute() and not other.exists():
+        other = run / other
+    res_path = other / "results.json"
+    if not res_path.exists():
+        raise ArtifactError(f"analysis.compare_run = {cfg.analysis.compare_run!r}: {res_path} not found (run "
+                            f"`comfort-irl reproduce` there first, or leave analysis.compare_run empty)")
+    them = read_json(res_path)
+    if not them.get("controls"):
+        raise ArtifactError(f"analysis.compare_run: {res_path} has no controls table (run `comfort-irl controls` there)")
+    other_cfg = load_run_config(other)
+
+    def entry(name, c, conf, path):
+        g = conf.generate
+        noise = (f"±{g.baseline_noise:g} {g.noise_distribution}, " +
+                 ("white" if g.baseline_noise_process == "white" else f"{g.baseline_noise_process} T = {g.baseline_noise_time_s:g} s"))
+        rows = [{"trainer": r["trainer"], "reward": r["reward"], "n": r["n"],
+                 "comfortable": round(r["summary"]["comfort_rate"] * r["n"]), "finished": round(r["summary"]["success_rate"] * r["n"]),
+                 "max_lat_acc_g": r["summary"]["max_lat_acc_g"], "max_lat_acc_proxy_g": r["summary"]["max_lat_acc_proxy_g"],
+                 "comfort_p_learned_better": r.get("comfort_p_learned_better")} for r in c["conditions"]]
+        return {"profile": name, "run": str(path), "frames": conf.env.frames, "frame_encoding": conf.env.frame_encoding,
+                "baseline_noise": noise, "seeds": list(conf.controls.seeds), "stop_patience": c["stop_patience"],
+                "conditions": rows}
+
+    return [entry(cfg.profile, controls, cfg, "."), entry(them["profile"], them["controls"], other_cfg, other)]
 
 
 def course_entry(cfg: PipelineConfig) -> dict[str, Any]:
