@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 from ..io import atomic_write_text, write_json
 from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _measure_row, _median, _pct, _share, _table, _wd, render_html, render_md
-from .sections import controls_blocks, profiles_blocks, peers_blocks, reward_check_blocks, sweep_blocks, torcs_blocks, transfer_blocks
+from .sections import controls_blocks, profiles_blocks, robustness_blocks, peers_blocks, reward_check_blocks, sweep_blocks, torcs_blocks, transfer_blocks
 
 __all__ = ["PAPER", "MEASURE_LABELS", "machines_line", "load_schema", "validate_results", "paper_comparison", "build_blocks", "peers_blocks",
            "write_report"]
@@ -139,6 +139,8 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
         b.extend(profiles_blocks(results["profiles"]))
     if results.get("controls"):
         b.extend(controls_blocks(results["controls"], course, figures))
+    if results.get("robustness"):
+        b.extend(robustness_blocks(results["robustness"]))
     b.append(("h2", "The paper's numbers beside ours"))
     b.append(_table(["quantity", "paper", "ours", "note"],
                     [[r["quantity"], r["paper"], r["ours"], r.get("note", "")] for r in results["paper_comparison"]]))

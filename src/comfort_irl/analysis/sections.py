@@ -44,6 +44,25 @@ def profiles_blocks(profiles: list[Mapping[str, Any]]) -> list[Block]:
     return b
 
 
+def robustness_blocks(rb: Mapping[str, Any]) -> list[Block]:
+    """The 2 x 2 grid (actor bound x stop rule) of the learned reward and its control, plain trainer."""
+    b: list[Block] = [("h2", "Robust or tuned? The plain trainer's bound and stop rule")]
+    b.append(("p", f"The learned reward and `{rb['control']}` under the plain trainer, seeds {rb['seeds'][0]}–{rb['seeds'][-1]} "
+                   f"({len(rb['seeds'])}), at each actor bound (fraction of the steering lock) with the oracle-free "
+                   "first-finish stop and with the whole step budget (the best finished evaluation by the training "
+                   "reward's return). Fisher p: one-sided, the learned reward comfortable more often than the control."))
+    rows = []
+    for r in rb["rows"]:
+        sm = r["summary"]
+        rows.append([f"±{r['bound']:g}", r["stop"], r["reward"], f"{r['finished']}/{r['n']}", f"{r['comfortable']}/{r['n']}",
+                     _ci(sm.get("max_lat_acc_g")), _ci(sm.get("max_lat_acc_proxy_g"), 4),
+                     "–" if r.get("comfort_p_learned_better") is None else f"{r['comfort_p_learned_better']:.3g}",
+                     f"{sm['selected_env_steps']['median']:,.0f}"])
+    b.append(_table(["bound", "stop", "reward", "finished", "comfortable", "max |a_y| physical [g]", "max |a_y| proxy [g]",
+                     "Fisher p", "env steps to the reported policy"], rows))
+    return b
+
+
 def controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
     """The first section: what the controls say about whether the learned reward carries the result."""
     b: list[Block] = [("h2", "Is it the learned reward? What the controls show")]

@@ -106,6 +106,16 @@ def _seed_list(text: str) -> list[int]:
     return seeds
 
 
+def _bound_list(text: str) -> list[float]:
+    try:
+        bounds = [float(t) for t in text.split(",")]
+    except ValueError:
+        bounds = []
+    if not bounds or any(not 0 < b <= 1 for b in bounds) or len(set(bounds)) != len(bounds):
+        raise argparse.ArgumentTypeError(f"expected distinct comma-separated fractions in (0, 1], e.g. 0.1,0.25, got {text!r}")
+    return bounds
+
+
 def _profile(text: str) -> str:
     from importlib import resources
 
@@ -205,6 +215,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the DDPG of every cell: plain (the paper's) or constrained (CAPS, mirror); default: shaped.trainer")
     p.add_argument("--seeds", type=_seed_list, default=None, help="comma-separated seeds (default: the shaped stage's)")
     p.add_argument("--workers", type=_nonnegative_int, default=None, help="parallel processes (default: shaped.workers)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_executor_args(p, _nonnegative_int)
+
+    p = sub.add_parser("robustness", help="the learned reward and a control under the plain trainer on a 2 x 2 grid: "
+                                          "actor bound x stop rule (first finish, whole budget)")
+    p.add_argument("--run", type=_run_dir, required=True, help="run directory with a trained reward model")
+    p.add_argument("--bounds", type=_bound_list, default=None,
+                   help="comma-separated actor bounds [fraction of the steering lock] (default: shaped.plain_action_scale,0.25)")
+    p.add_argument("--control", choices=["kai", "tutorial", "survival"], default="kai", help="the control (default kai)")
+    p.add_argument("--workers", type=_nonnegative_int, default=None, help="parallel processes (default: controls.workers)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_executor_args(p, _nonnegative_int)
 
@@ -357,7 +377,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command in ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse"):
         return _stage(args, args.command)
-    if args.command in ("sweep", "transfer"):
+    if args.command in ("sweep", "transfer", "robustness"):
         _run_numerics(Path(args.run))  # their jobs train: in the run's numerics, as every stage
     if args.command == "sweep":
         return run_sweep_command(args, _error)
@@ -365,6 +385,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         from .transfer import run_transfer_command
 
         return run_transfer_command(args)
+    if args.command == "robustness":
+        from .robustness import run_robustness_command
+
+        return run_robustness_command(args)
     if args.command == "repair":
         from .repair import run_repair_command
 

@@ -239,6 +239,8 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     transfer_path = run / "transfer" / "summary.json"
     transfer = read_json(transfer_path) if transfer_path.exists() else None
 
+    robustness_path = run / "robustness" / "summary.json"
+    robustness = read_json(robustness_path) if robustness_path.exists() else None
     sweep_path = run / "sweep" / "summary.json"
     sweep = _sweep_entry(read_json(sweep_path)) if sweep_path.exists() else None
 
@@ -265,6 +267,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         **({"controls": _controls_entry(controls)} if controls else {}),
         **({"profiles": profiles_entry(run, cfg, controls)} if controls and cfg.analysis.compare_run else {}),
         **({"transfer": transfer} if transfer else {}),
+        **({"robustness": robustness} if robustness else {}),
         **({"sweep": sweep} if sweep else {}),
         "timings": timings,
         "machines": machines,
@@ -383,7 +386,7 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
 # comfort-irl sweep's summaries, benchmarks/peers.py's results and comfort-irl torcs compare's
 # comparison. Their digests are part of the analyse key, so `comfort-irl analyse` re-renders the
 # report after any of them has run.
-REPORT_INPUTS = {"transfer": "transfer/summary.json", "peers_results": PEERS_RESULTS,
+REPORT_INPUTS = {"transfer": "transfer/summary.json", "robustness": "robustness/summary.json", "peers_results": PEERS_RESULTS,
                  "sweep": "sweep/summary.json", "torcs_compare": TORCS_COMPARE}
 
 
