@@ -18,14 +18,17 @@ from comfort_irl.rollout import ObsNormalizer
 from comfort_irl.sim.observation import IDX_ANGLE, IDX_TRACK_POS, OBS_DIM
 
 
-def lane_keeper_policy(speed_kmh: float = 80.0, pos_gain: float = 0.5, half_width_m: float = 6.0) -> Policy:
-    norm = ObsNormalizer.torcs()
+def lane_keeper_policy(speed_kmh: float = 80.0, pos_gain: float = 0.5, half_width_m: float = 6.0, frames: int = 1,
+                       frame_encoding: str = "stack") -> Policy:
+    """The lane keeper as an actor; on a K-frame state (``EnvConfig.frames``) it reads the present frame."""
+    norm = ObsNormalizer.torcs(frames=frames, encoding=frame_encoding)
     lock = math.radians(21.0)
     v = speed_kmh / 3.6
-    w = torch.zeros(OBS_DIM)
-    w[IDX_ANGLE] = norm.scale[IDX_ANGLE] / lock
-    w[IDX_TRACK_POS] = -pos_gain * half_width_m * norm.scale[IDX_TRACK_POS] / (v * lock)
-    actor = Actor(OBS_DIM, 1, (2,), "relu")
+    w = torch.zeros(frames * OBS_DIM)
+    now = (frames - 1) * OBS_DIM  # the present frame is the last block
+    w[now + IDX_ANGLE] = norm.scale[now + IDX_ANGLE] / lock
+    w[now + IDX_TRACK_POS] = -pos_gain * half_width_m * norm.scale[now + IDX_TRACK_POS] / (v * lock)
+    actor = Actor(frames * OBS_DIM, 1, (2,), "relu")
     with torch.no_grad():
         actor.net[0].weight.copy_(torch.stack([w, -w]))
         actor.net[0].bias.zero_()
@@ -34,13 +37,13 @@ def lane_keeper_policy(speed_kmh: float = 80.0, pos_gain: float = 0.5, half_widt
     return Policy(actor, norm, {"seed": 0, "reward": "hand-made lane keeper (tests)"})
 
 
-def write_handmade_experts(run: Path, n: int = 2) -> list[Path]:
+def write_handmade_experts(run: Path, n: int = 2, frames: int = 1, frame_encoding: str = "stack") -> list[Path]:
     """``RUN/experts/expert_XX`` files and a summary, as the expert search would leave them."""
     from comfort_irl.io import write_json
 
     stems = []
     for i in range(n):
         stem = run / "experts" / f"expert_{i:02d}"
-        lane_keeper_policy(pos_gain=0.5 + 0.1 * i).save(stem, extra_meta={"expert_index": i, "seed": i})
+        lane_keeper_policy(pos_gain=0.5 + 0.1 * i, frames=frames, frame_encoding=frame_encoding).save(stem, extra_meta={"expert_index": i, "seed": i})
         stems.append(stem)
     return stems
