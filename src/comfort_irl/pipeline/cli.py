@@ -205,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_sweep_parser(sub, _run_dir, _nonnegative_int)
 
-    p = sub.add_parser("transfer", help="the learned reward on other courses: the shaped stage's DDPG per course, "
+    p = sub.add_parser("transfer", help="the learned reward on other courses: one trainer's DDPG per course, "
                                         "beside a hand-reward control (no new IRL)")
     p.add_argument("--run", type=_run_dir, required=True, help="run directory with a trained reward model")
     p.add_argument("--tracks", type=_track_list, required=True, help="comma-separated track names or track TOML files")

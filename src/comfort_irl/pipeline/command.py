@@ -57,7 +57,8 @@ def debug_wanted(args: argparse.Namespace | None) -> bool:
 
 # the commands that write into a run directory, and the option naming it
 _WRITES_RUN = {"reproduce": "out", "train-experts": "run", "generate": "run", "irl": "run", "train-shaped": "run",
-               "controls": "run", "analyse": "run", "sweep": "run", "transfer": "run", "repair": "run"}
+               "controls": "run", "analyse": "run", "sweep": "run", "transfer": "run", "robustness": "run",
+               "repair": "run"}
 
 
 def run_dir_of(args: argparse.Namespace) -> Path | None:

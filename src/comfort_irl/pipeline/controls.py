@@ -6,7 +6,7 @@ Every condition of ``rewards.REWARDS`` (the learned reward, the hand-written ``k
 trainers with the same seeds, settings and oracle-free stop as the shaped stage
 (``shaped.train_and_select``), each reward normalised the same way (``rewards``):
 
-* ``constrained``: the shaped stage's DDPG (CAPS smoothness terms, the mirror actor, ±0.05 bound);
+* ``constrained``: ``shaped.ddpg`` as given (CAPS smoothness terms, the mirror actor, ±0.05 bound);
 * ``plain``: DDPG as in the paper, no smoothness terms, no mirror, and an actor bound
   (``shaped.plain_action_scale``) that lets the car exceed the comfort threshold.
 

@@ -1,6 +1,6 @@
 """One writer per run directory: an OS lock on ``RUN/.lock`` held for a whole command.
 
-Every command that writes into a run (reproduce, the stage commands, sweep, transfer, torcs
+Every command that writes into a run (reproduce, the stage commands, sweep, transfer, robustness, torcs
 compare, repair) takes the lock once, in ``cli.main``, before it reads or writes anything there;
 a second command on the same run gets ``RunLocked``, whose one line names the holder. The lock
 is ``fcntl.flock`` on the file, so the kernel releases it when the holder's last descriptor

@@ -1,6 +1,7 @@
 """Does a reward learned on one course carry to others? (``comfort-irl transfer``)
 
-For each listed course, the shaped stage's trainer is run with the reward model learned on the
+For each listed course, one trainer (``--trainer``: plain, the paper's DDPG, or constrained;
+default the shaped stage's, ``shaped.trainer``) is run with the reward model learned on the
 run's own course (no new IRL), under the same DDPG settings, seeds and oracle-free stop as the
 shaped stage and the controls (``shaped.train_and_select``), and judged by the same comfort
 test; beside it the same for one hand-reward control (``kai`` by default, normalised as in the
