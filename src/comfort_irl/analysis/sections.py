@@ -135,7 +135,7 @@ def reward_check_blocks(rc: Mapping[str, Any], figures: Mapping[str, str]) -> li
 def transfer_blocks(t: Mapping[str, Any]) -> list[Block]:
     """``comfort-irl transfer``: the reward learned on one course, trained on others."""
     b: list[Block] = [("h2", f"Transfer: the reward learned on `{t['trained_on']}` on other courses")]
-    b.append(("p", f"Per course, the shaped stage's DDPG with the reward model learned on `{t['trained_on']}` (no new IRL) "
+    b.append(("p", f"Per course, the {t.get('trainer', 'constrained')} trainer's DDPG with the reward model learned on `{t['trained_on']}` (no new IRL) "
                    f"and the `{t['control']}` control, {len(t['seeds'])} seeds each, same settings, oracle-free stop and "
                    f"comfort test ({t['comfort_threshold_g']} g, {t['measure']}). Medians with 95 % bootstrap intervals; "
                    f"the floor ratio is max physical |a_y| over the course's centripetal floor v²/R_min at "
