@@ -45,7 +45,7 @@ test-ray: ray-env
 
 ## Real TORCS 1.3.7 (Debian's torcs, apt): builds our robot, exports zcourse, drives it (tests/torcs);
 ## adds deb-src lines of its own when root; says SKIPPED and succeeds where apt, torcs or its source
-## package cannot be had (under CI=true that fails, unless COMFORT_IRL_CI_CANNOT names torcs).
+## package cannot be had (under CI that fails).
 test-torcs: $(STAMP)
 	BIN=$(BIN) .ci/torcs.sh
 

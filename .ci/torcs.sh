@@ -4,7 +4,7 @@
 # them drives the lane keeper to the end of the course in TORCS). Where the apt sources have no
 # deb-src lines and it runs as root, it adds them in a sources file of its own (derived from the
 # machine's deb entries). Where apt, the torcs package or its source package cannot be had, it
-# says why: SKIPPED and exit 0, or under CI=true a failure (.ci/skip.sh, COMFORT_IRL_CI_CANNOT).
+# says why: SKIPPED and exit 0, or under CI a failure (.ci/skip.sh).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 . .ci/skip.sh

@@ -119,8 +119,9 @@ CHILD = textwrap.dedent("""
 
 
 def _no_tmpfs(reason: str) -> None:
-    """Without root (or unshare) the real test cannot run: a failure under CI=true, else a skip."""
-    if os.environ.get("CI") == "true":
+    """Without root (or unshare) the real test cannot run: a failure on CI (any CI value but empty,
+    0 or false, as .ci/skip.sh reads it), else a skip."""
+    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false"):
         pytest.fail(f"CI=true: the full-disk tmpfs test cannot run here: {reason}")
     pytest.skip(reason)
 
