@@ -47,3 +47,21 @@ def write_handmade_experts(run: Path, n: int = 2, frames: int = 1, frame_encodin
         lane_keeper_policy(pos_gain=0.5 + 0.1 * i, frames=frames, frame_encoding=frame_encoding).save(stem, extra_meta={"expert_index": i, "seed": i})
         stems.append(stem)
     return stems
+
+
+def with_handmade_experts(stages: list, frames: int = 1, frame_encoding: str = "stack") -> list:
+    """``pipeline_stages(cfg)`` with its first stage (the expert search) replaced by two hand-made
+    experts and the summary the search would write (for the run's K-frame state)."""
+    from comfort_irl.io import write_json
+
+    def experts(run: Path):
+        stems = write_handmade_experts(run, 2, frames=frames, frame_encoding=frame_encoding)
+        accepted = [{"index": i, "seed": i, "path": str(s), "max_abs_lat_acc_g": 0.106, "max_abs_lat_acc_proxy_g": 0.016,
+                     "distance_m": 600.4, "time_s": 27.2} for i, s in enumerate(stems)]
+        write_json(run / "experts" / "summary.json", {"k_target": 2, "count": 2, "attempts": 2, "accepted": accepted,
+                                                      "cap_hit": False})
+        return [f"experts/expert_{i:02d}.safetensors" for i in range(2)] + ["experts/summary.json"], {"count": 2}
+
+    first = stages[0]
+    return [type(first)(first.name, first.config, experts, ()), *stages[1:]]
+

@@ -11,13 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from comfort_irl.io import write_json
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
 from comfort_irl.pipeline.stages import pipeline_stages
 from comfort_irl.pipeline.manifest import run_stages
 
 sys.path.insert(0, str(Path(__file__).parent))
-from handmade import write_handmade_experts  # noqa: E402
+from handmade import with_handmade_experts  # noqa: E402
 
 OVERRIDES = [
     "env.frames=2", "env.frame_encoding=delta",
@@ -29,21 +28,12 @@ OVERRIDES = [
 ]
 
 
-def _experts(run: Path):
-    write_handmade_experts(run, 2, frames=2, frame_encoding="delta")
-    accepted = [{"index": i, "seed": i, "path": str(run / "experts" / f"expert_{i:02d}"), "max_abs_lat_acc_g": 0.1,
-                 "max_abs_lat_acc_proxy_g": 0.01, "distance_m": 600.0, "time_s": 27.0} for i in range(2)]
-    write_json(run / "experts" / "summary.json", {"k_target": 2, "count": 2, "attempts": 2, "accepted": accepted, "cap_hit": False})
-    return [f"experts/expert_{i:02d}.safetensors" for i in range(2)] + ["experts/summary.json"], {"count": 2}
-
-
 @pytest.fixture(scope="module")
 def frames_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("frames_run")
     cfg = load_pipeline_config("quick", overrides=OVERRIDES)
     save_run_config(run, cfg)
-    stages = pipeline_stages(cfg, progress=False)
-    stages[0] = type(stages[0])(stages[0].name, stages[0].config, _experts, ())
+    stages = with_handmade_experts(pipeline_stages(cfg, progress=False), frames=2, frame_encoding="delta")
     run_stages(run, stages, log=lambda s: None)
     return run, cfg
 

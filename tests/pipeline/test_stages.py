@@ -9,9 +9,8 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from handmade import write_handmade_experts  # noqa: E402
+from handmade import with_handmade_experts  # noqa: E402
 
-from comfort_irl.io import write_json
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
 from comfort_irl.pipeline.manifest import Manifest, run_stages
 from comfort_irl.pipeline.stages import STAGE_NAMES, centripetal_floor_g, pipeline_stages
@@ -33,14 +32,6 @@ OVERRIDES = [
 ]
 
 
-def _fake_expert_stage(run: Path):
-    stems = write_handmade_experts(run, 2)
-    accepted = [{"index": i, "seed": i, "path": str(s), "max_abs_lat_acc_g": 0.106, "max_abs_lat_acc_proxy_g": 0.016,
-                 "distance_m": 600.4, "time_s": 27.2} for i, s in enumerate(stems)]
-    write_json(run / "experts" / "summary.json", {"k_target": 2, "count": 2, "attempts": 2, "accepted": accepted, "cap_hit": False})
-    return [f"experts/expert_{i:02d}.safetensors" for i in range(2)] + ["experts/summary.json"], {"count": 2}
-
-
 HLINES: list[float] = []  # every horizontal line a figure of the fixture's run drew
 
 
@@ -51,8 +42,7 @@ def finished_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("run")
     cfg = load_pipeline_config("quick", overrides=OVERRIDES)
     save_run_config(run, cfg)
-    stages = pipeline_stages(cfg, progress=False)
-    stages[0] = type(stages[0])(stages[0].name, stages[0].config, _fake_expert_stage, ())
+    stages = with_handmade_experts(pipeline_stages(cfg, progress=False))
     axhline = Axes.axhline
 
     def recording_axhline(self, y=0, *args, **kwargs):

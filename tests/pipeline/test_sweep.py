@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_stages import OVERRIDES, _fake_expert_stage  # noqa: E402
+from handmade import with_handmade_experts  # noqa: E402
+from test_stages import OVERRIDES  # noqa: E402
 
 from comfort_irl.config import ConfigError
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
@@ -89,9 +90,8 @@ def swept(tmp_path_factory):
     run = tmp_path_factory.mktemp("sweep") / "run"
     cfg = load_pipeline_config("quick", overrides=OVERRIDES)
     save_run_config(run, cfg)
-    stages = pipeline_stages(cfg, progress=False)
     # the hand-made expert stage lists the weights only, as older manifests do: a point copies the sidecars too
-    stages[0] = type(stages[0])(stages[0].name, stages[0].config, _fake_expert_stage, ())
+    stages = with_handmade_experts(pipeline_stages(cfg, progress=False))
     run_stages(run, stages, log=lambda s: None)
     lines = []
     res = run_sweep(run, load_grid(_grid(run.parent)), progress=False, log=lines.append)

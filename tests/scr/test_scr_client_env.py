@@ -21,6 +21,7 @@ from comfort_irl.sim.observation import OBS_DIM
 
 sys.path.insert(0, str(Path(__file__).parents[1]))
 from float_bounds import U64, gamma  # noqa: E402
+from frame_states import drive, expected_state  # noqa: E402
 
 CFG = EnvConfig(start_offset_noise_m=0.5, start_yaw_noise_rad=0.01)
 SEED = 7
@@ -334,13 +335,6 @@ def test_envconfig_simulator_dispatches_to_scr():
 
 # --- EnvConfig.frames: the client's K-frame state is the last K printed states ----------------------
 
-def expected_frames_state(seen, k, encoding):
-    """The K-frame state after the frames ``seen`` (oldest first, padded with frame 0), by hand."""
-    window = [seen[max(0, len(seen) - k + j)] for j in range(k)]
-    if encoding == "delta":
-        window = [window[j + 1] - window[j] for j in range(k - 1)] + [window[-1]]
-    return np.concatenate(window).astype(np.float32)
-
 @pytest.fixture
 def server2():
     srv = start_server(EnvConfig(), num_cars=2)
@@ -348,33 +342,22 @@ def server2():
     srv.close()
 
 
-def _drive(env, steps, seed):
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    for t in range(steps):
-        obs, _, te, tr, _ = env.step(np.array([0.04 * np.sin(t / 7.0) + float(lane_keeping_steer(obs))], np.float32))
-        out.append(obs)
-        if te or tr:
-            break
-    return np.array(out)
-
-
 @pytest.mark.parametrize("encoding", ["stack", "delta"])
 def test_scr_client_state_is_the_last_k_frames(server2, encoding):
     uri = f"scr://127.0.0.1:{server2.ports[0]}"
     one = make_scr_env(uri, EnvConfig())
     try:
-        frames = _drive(one, 40, seed=4)
+        frames = drive(one, 40, seed=4)
     finally:
         one.close()
     many = make_scr_env(uri, EnvConfig(frames=3, frame_encoding=encoding))
     try:
-        states = _drive(many, 40, seed=4)
+        states = drive(many, 40, seed=4)
     finally:
         many.close()
     assert many.observation_space.shape == (93,)
     for t in range(len(frames)):  # the same server, seed and actions: the same printed states
-        np.testing.assert_array_equal(states[t], expected_frames_state(list(frames[: t + 1]), 3, encoding))
+        np.testing.assert_array_equal(states[t], expected_state(list(frames[: t + 1]), 3, encoding))
 
 
 def test_scr_vector_env_state(server2):

@@ -4,33 +4,20 @@ a recorded episode, and the mirror, the normaliser and the spaces follow the fra
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from comfort_irl.rollout.normalization import ObsNormalizer
-from comfort_irl.sim import EnvConfig, lane_keeping_steer, make_env, make_vector_env
+from comfort_irl.sim import EnvConfig, make_env, make_vector_env
 from comfort_irl.sim.frames import (FrameHistory, current_frame, frame_count, frame_mirror_map, frame_sensor_names,
                                     stack_episode)
 from comfort_irl.sim.observation import OBS_DIM, SENSOR_NAMES, mirror_map
 
-
-def expected_state(frames_seen: list[np.ndarray], k: int, encoding: str) -> np.ndarray:
-    """The K-frame state after the frames seen so far, built by hand (independent of sim.frames)."""
-    window = [frames_seen[max(0, len(frames_seen) - k + j)] for j in range(k)]  # pads with frame 0
-    if encoding == "delta":
-        window = [window[j + 1] - window[j] for j in range(k - 1)] + [window[-1]]
-    return np.concatenate(window).astype(np.float32)
-
-
-def drive(env, steps, seed=3):
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    for t in range(steps):
-        obs, _, te, tr, _ = env.step(np.array([0.04 * np.sin(t / 7.0) + float(lane_keeping_steer(obs))], np.float32))
-        out.append(obs)
-        if te or tr:
-            break
-    return np.array(out)
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from frame_states import drive, expected_state  # noqa: E402
 
 
 @pytest.mark.parametrize("encoding", ["stack", "delta"])

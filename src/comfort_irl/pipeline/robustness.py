@@ -40,10 +40,10 @@ def robustness_jobs(run: Path, shaped: ShapedConfig, controls: ControlsConfig, e
     for bound in bounds:
         ddpg = to_dict(trainer_config("plain", shaped.ddpg, float(bound)))
         for stop, patience in STOPS.items():
+            stop_tag = "first" if patience == 0 else "budget"
             for reward in ("learned", control):
                 digest, scale = model_digest(run, reward), scales[reward]["scale"]
                 for s in controls.seeds:
-                    stop_tag = "first" if patience == 0 else "budget"
                     jobs.append({"stage": "robustness", "run": str(run), "out": str(run / ROBUSTNESS_DIR),
                                  # no dot in a tag: it names checkpoint files (bound 0.25 -> b025)
                                  "tag": f"{reward}_plain_b{round(bound * 100):03d}_{stop_tag}_seed{s:03d}",

@@ -193,6 +193,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     from ..analysis.reward_check import run_reward_check
     from ..data.loader import load_irl_arrays
     from ..irl import RewardModel
+    from ..sim.frames import current_frame
 
     run = Path(run_dir)
     model = RewardModel.load(run / "irl" / "reward_model")
@@ -210,7 +211,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
 
     grads = state_cost_gradients(model, arrays.s, frame_encoding=cfg.env.frame_encoding)
     # Fig. 8 shows the present frame's 31 sensors (the older frames' rows are in the table)
-    fig8 = plot_gradient_histograms(grads["gradients"][:, -31:], run / "figures" / "fig8_gradients.png")
+    fig8 = plot_gradient_histograms(current_frame(grads["gradients"]), run / "figures" / "fig8_gradients.png")
     comp = {r["sensor"]: r for r in grads["paper_comparison"]["sensors"]}
     sensors = []
     for r in grads["table"]:

@@ -17,7 +17,8 @@ import numba
 import numpy as np
 
 from .jit import CACHE
-from .observation import IDX_ANGLE, IDX_SPEED_X, IDX_TRACK_POS, OBS_DIM
+from .frames import current_frame
+from .observation import IDX_ANGLE, IDX_SPEED_X, IDX_TRACK_POS
 
 __all__ = ["ControllerParams", "speed_gear_control", "speed_gear_scalar", "lane_keeping_steer", "LaneKeepingParams"]
 
@@ -112,7 +113,7 @@ def lane_keeping_steer(obs, params: LaneKeepingParams = LaneKeepingParams()) -> 
     SCR signs: angle > 0 means the road points to the car's left (steer left, +); trackPos > 0
     means the car is left of the axis (steer right, -).
     """
-    o = np.asarray(obs, dtype=np.float64)[..., -OBS_DIM:]
+    o = current_frame(np.asarray(obs, dtype=np.float64))
     angle = o[..., IDX_ANGLE]
     err_m = o[..., IDX_TRACK_POS] * params.half_width_m
     v = np.maximum(o[..., IDX_SPEED_X] / 3.6, 5.0)

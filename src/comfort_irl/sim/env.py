@@ -97,11 +97,6 @@ class EnvConfig:
         check_frames(self.frames, self.frame_encoding)
 
     @property
-    def obs_dim(self) -> int:
-        """Values in one observation: K frames of the 31 sensors."""
-        return self.frames * OBS_DIM
-
-    @property
     def start_speed(self) -> float:
         return self.target_speed_kmh if self.start_speed_kmh is None else self.start_speed_kmh
 

@@ -110,10 +110,6 @@ class FrameHistory:
         self.frames, self.encoding, self.dim = int(frames), encoding, int(dim)
         self._window = np.zeros((int(num_cars), self.frames, self.dim), dtype=np.float32)
 
-    @property
-    def obs_dim(self) -> int:
-        return self.frames * self.dim
-
     def reset(self, idx: np.ndarray, first: np.ndarray) -> np.ndarray:
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
         first = np.asarray(first, dtype=np.float32).reshape(len(idx), self.dim)
