@@ -153,7 +153,7 @@ def reward_scales_for(s: Setup, stems: dict[str, Path]) -> dict[str, dict[str, f
     """Each peer reward's factor under the controls' normalisation, on the run's dataset transitions."""
     from comfort_irl.pipeline.rewards import build_reward, dataset_transitions, reward_scales
 
-    ref = dataset_transitions(s.run)
+    ref = dataset_transitions(s.run, s.env.frames, s.env.frame_encoding)
     zero = np.zeros(len(ref["s"]), dtype=bool)
     values = {"learned": build_reward("learned", s.run, s.shaped.ddpg.gamma).fn(ref["s"], ref["s_next"], zero, zero)}
     for tag, stem in stems.items():

@@ -11,7 +11,8 @@ Runs in the peers' pinned environment (``make peers-env``). Two thin pieces, bot
   range and input scaling. Reward, episode ends and infos are the env's.
 * ``expert_trajectories``: the run's expert Minari dataset read straight from its HDF5 file with
   h5py (minari 0.5.4, which wrote it, needs numpy >= 2; gymnasium 0.29's stack here has
-  numpy 1.26), as ``imitation.data.types.Trajectory`` in the wrapper's units.
+  numpy 1.26), its 31-sensor frames built into K-frame states by ``sim.frames.stack_episode``
+  (the function the env uses), as ``imitation.data.types.Trajectory`` in the wrapper's units.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from comfort_irl.config import from_dict
 from comfort_irl.data.minari_io import find_datasets
 from comfort_irl.rollout.normalization import ObsNormalizer
 from comfort_irl.sim.env import ENV_ID, EnvConfig
+from comfort_irl.sim.frames import stack_episode
 
 DEFAULT_ACTION_SCALE = 0.1
 
@@ -40,7 +42,7 @@ class PeerView(gym.Wrapper):
         super().__init__(env)
         if not 0 < action_scale <= 1:
             raise ValueError(f"PeerView: action_scale must be in (0, 1], got {action_scale}")
-        self.normalizer = ObsNormalizer.torcs()
+        self.normalizer = state_normalizer(env.unwrapped.cfg)
         self.action_scale = float(action_scale)
         n = self.normalizer.dim
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), dtype=np.float32)
@@ -54,6 +56,11 @@ class PeerView(gym.Wrapper):
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(1), -1.0, 1.0) * self.action_scale
         obs, reward, terminated, truncated, info = self.env.step(a)
         return self.normalizer(obs), reward, terminated, truncated, info
+
+
+def state_normalizer(cfg: EnvConfig) -> ObsNormalizer:
+    """The fixed TORCS scales for the env's K-frame state (what the project's DDPG reads)."""
+    return ObsNormalizer.torcs(frames=cfg.frames, encoding=cfg.frame_encoding)
 
 
 def run_env_config(run: str | Path) -> EnvConfig:
@@ -77,16 +84,18 @@ def expert_trajectories(run: str | Path, action_scale: float = DEFAULT_ACTION_SC
     if cls not in found:
         raise FileNotFoundError(f"{Path(run) / 'datasets'}: no {cls} dataset (run `comfort-irl generate --run {run}`)")
     path = found[cls][1] / "data" / "main_data.hdf5"
-    norm = ObsNormalizer.torcs()
+    cfg = run_env_config(run)
+    norm, sensors = state_normalizer(cfg), ObsNormalizer.torcs().dim
     out = []
     with h5py.File(path, "r") as f:
         for name in sorted(f, key=lambda k: int(k.split("_")[-1])):
             ep = f[name]
             obs = np.asarray(ep["observations"], dtype=np.float32)
             acts = np.asarray(ep["actions"], dtype=np.float32)
-            if obs.ndim != 2 or obs.shape[1] != norm.dim or acts.shape != (obs.shape[0] - 1, 1):
+            if obs.ndim != 2 or obs.shape[1] != sensors or acts.shape != (obs.shape[0] - 1, 1):
                 raise ValueError(f"{path}:{name}: observations {obs.shape} / actions {acts.shape}; "
-                                 f"expected (T+1, {norm.dim}) / (T, 1)")
+                                 f"expected (T+1, {sensors}) / (T, 1)")
+            obs = stack_episode(obs, cfg.frames, cfg.frame_encoding)
             scaled = acts / action_scale
             if np.any(np.abs(scaled) > 1.0 + 1e-6):
                 raise ValueError(f"{path}:{name}: steering up to {np.abs(acts).max():.3f} exceeds the peers' "

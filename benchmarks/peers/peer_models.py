@@ -7,8 +7,9 @@ This module needs only numpy, torch and safetensors, so both environments import
 ``benchmarks/peers/test_peers.py`` checks that the forward passes below give what the peers'
 own modules give on the same inputs.
 
-Every network reads the 31 RAW sensors and applies the fixed ``ObsNormalizer.torcs()`` map the
-peers' envs were wrapped with (its offset and scale are stored in the JSON).
+Every network reads the run's RAW state (K frames of the 31 sensors) and applies the fixed
+``ObsNormalizer.torcs(frames=K)`` map the peers' envs were wrapped with (its offset and scale
+are stored in the JSON, so their length says K).
 
 * policy (``kind: "policy"``): SB3 ``ActorCriticPolicy``'s deterministic action: the policy
   MLP (``activation``), ``action_net``, then SB3's clip to [-1, 1]; times ``action_scale`` gives

@@ -85,16 +85,32 @@ def test_peer_view_scales_actions_and_normalises(tmp_path):
     assert np.allclose(o_view, norm(o_raw)) and o_raw[25] != 0.0
 
 
-def _tiny_run(tmp_path: Path) -> Path:
+def test_peer_view_of_a_two_frame_state():
+    """On a K-frame run the view's observation is the env's K-frame state through the K-frame map."""
+    cfg = EnvConfig(frames=2, frame_encoding="delta")
+    raw = gym.make(peer_env.ENV_ID, cfg=cfg)
+    view = peer_env.make_env(cfg, action_scale=0.1)
+    norm = peer_env.ObsNormalizer.torcs(frames=2, encoding="delta")
+    o_raw, _ = raw.reset(seed=1)
+    o_view, _ = view.reset(seed=1)
+    assert view.observation_space.shape == (62,) and o_view.shape == (62,)
+    for _ in range(10):
+        o_raw = raw.step(np.array([0.05], dtype=np.float32))[0]
+        o_view = view.step(np.array([0.5], dtype=np.float32))[0]
+    assert np.allclose(o_view, norm(o_raw)) and np.any(o_raw[:31] != 0.0)
+
+
+def _tiny_run(tmp_path: Path, env: dict | None = None) -> Path:
     """A run directory with a two-episode expert dataset written by this project's Minari writer
-    layout (episode_N groups), steering a slow sine of amplitude 0.02."""
+    layout (episode_N groups) of 31-sensor frames, steering a slow sine of amplitude 0.02; its
+    config's ``env`` section is ``env`` (the frames setting the peers must read)."""
     import h5py
     import json
 
     run = tmp_path / "run"
     d = run / "datasets" / "comfort-irl" / "zcourse" / "expert-v0" / "data"
     d.mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps({"env": {"max_episode_steps": 300}}))
+    (run / "config.json").write_text(json.dumps({"env": {"max_episode_steps": 300, **(env or {})}}))
     env = gym.make(peer_env.ENV_ID, max_episode_steps=300)
     with h5py.File(d / "main_data.hdf5", "w") as f:
         for e in range(2):
@@ -125,6 +141,20 @@ def test_expert_trajectories_read_from_hdf5(tmp_path):
     assert np.allclose(trajs[0].obs, peer_env.ObsNormalizer.torcs()(raw_o))
     with pytest.raises(ValueError, match="exceeds the peers' action bound"):
         peer_env.expert_trajectories(run, action_scale=0.001)
+
+
+def test_expert_trajectories_of_a_two_frame_run(tmp_path):
+    """The same 31-sensor dataset read for a 2-frame delta run: row t is (frame t − frame t−1,
+    frame t), frame 0 repeated before the start, through the 2-frame map."""
+    run = _tiny_run(tmp_path, {"frames": 2, "frame_encoding": "delta"})
+    trajs = peer_env.expert_trajectories(run, action_scale=0.1)
+    import h5py
+
+    with h5py.File(run / "datasets/comfort-irl/zcourse/expert-v0/data/main_data.hdf5") as f:
+        raw_o = f["episode_0/observations"][:].astype(np.float32)
+    by_hand = np.concatenate([raw_o - np.concatenate([raw_o[:1], raw_o[:-1]]), raw_o], axis=1)
+    assert trajs[0].obs.shape == (121, 62) and np.all(by_hand[0, :31] == 0)
+    assert np.allclose(trajs[0].obs, peer_env.ObsNormalizer.torcs(frames=2, encoding="delta")(by_hand))
 
 
 @pytest.mark.parametrize("method", peer_train.METHODS)
@@ -168,7 +198,7 @@ def test_exported_networks_match_the_peers_modules(tmp_path):
     raw_next = raw + rng.normal(0, 0.1, raw.shape) * peer_env.ObsNormalizer.torcs().scale
     done = rng.random(64) < 0.3
     x, xn = peer_env.ObsNormalizer.torcs()(raw), peer_env.ObsNormalizer.torcs()(raw_next)
-    peer_train.export_policy(ppo.policy, tmp_path / "pol", {"action_scale": 0.1})
+    peer_train.export_policy(ppo.policy, tmp_path / "pol", {"action_scale": 0.1}, EnvConfig())
     want = ppo.predict(x, deterministic=True)[0]
     # tol: empirical, not derived (this runs only in the peers' pinned environment): the same
     # float32 tanh MLP through SB3's modules (addmm; the float64 normaliser rounded to float32) and
@@ -186,7 +216,7 @@ def test_exported_networks_match_the_peers_modules(tmp_path):
             for p in net.parameters():
                 p.add_(0.3 * torch.randn_like(p))
         net.eval()
-        peer_train.export_reward(net, tmp_path / method, method, {"action_scale": 0.1})
+        peer_train.export_reward(net, tmp_path / method, method, {"action_scale": 0.1}, EnvConfig())
         with torch.no_grad():
             out = net(torch.as_tensor(x), torch.zeros(64, 1), torch.as_tensor(xn), torch.as_tensor(done, dtype=torch.float32))
             if method == "gail":

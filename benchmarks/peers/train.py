@@ -63,7 +63,7 @@ def sequential_layers(seq: torch.nn.Module, prefix: str) -> list[dict]:
     return layers
 
 
-def export_policy(policy, stem: Path, meta: dict) -> None:
+def export_policy(policy, stem: Path, meta: dict, cfg) -> None:
     """SB3 ActorCriticPolicy → policy MLP + action_net (deterministic mean action)."""
     net = policy.mlp_extractor.policy_net
     layers = sequential_layers(net, "mlp_extractor.policy_net.")
@@ -72,12 +72,12 @@ def export_policy(policy, stem: Path, meta: dict) -> None:
     layers.append({"linear": "action_net", "act": None})
     sd = policy.state_dict()
     keep = {k: v for k, v in sd.items() if k.startswith(("mlp_extractor.policy_net.", "action_net."))}
-    norm = peer_env.ObsNormalizer.torcs()
+    norm = peer_env.state_normalizer(cfg)
     peer_models.save(stem, keep, {"kind": "policy", "layers": layers, "obs_offset": norm.offset.tolist(),
                                   "obs_scale": norm.scale.tolist(), **meta})
 
 
-def export_reward(net, stem: Path, method: str, meta: dict) -> None:
+def export_reward(net, stem: Path, method: str, meta: dict, cfg) -> None:
     """imitation BasicRewardNet / BasicShapedRewardNet → layers (+ potential), inputs, output map."""
     base = getattr(net, "base", net)
     inputs = [k for k, used in (("state", base.use_state), ("action", base.use_action),
@@ -94,7 +94,7 @@ def export_reward(net, stem: Path, method: str, meta: dict) -> None:
     if base is not net:  # BasicShapedRewardNet: g(s) + γ (1 - done) h(s') - h(s)
         rec["potential_layers"] = layers(net.potential._potential_net)
         rec["discount"] = float(net.discount_factor)
-    norm = peer_env.ObsNormalizer.torcs()
+    norm = peer_env.state_normalizer(cfg)
     peer_models.save(stem, sd, {**rec, "obs_offset": norm.offset.tolist(), "obs_scale": norm.scale.tolist(), **meta})
 
 
@@ -169,9 +169,10 @@ def train(method: str, run: str | Path, seed: int, out: str | Path, env_steps: i
         venv.close()
     wall = time.perf_counter() - t0
     meta = {"method": method, "seed": seed, "action_scale": action_scale, "name": tag}
-    export_policy(policy, out / f"{tag}_policy", meta)
+    cfg = peer_env.run_env_config(run)
+    export_policy(policy, out / f"{tag}_policy", meta, cfg)
     if method != "bc":
-        export_reward(trainer._reward_net if method == "gail" else trainer.reward_train, out / f"{tag}_reward", method, meta)
+        export_reward(trainer._reward_net if method == "gail" else trainer.reward_train, out / f"{tag}_reward", method, meta, cfg)
     import imitation
     import stable_baselines3
 
