@@ -99,8 +99,8 @@ def main() -> None:
     args = ap.parse_args()
 
     from comfort_irl.pipeline.config import load_run_config
-    from comfort_irl.pipeline.executor import cpu_count, make_executor
-    from comfort_irl.pipeline.manifest import run_stages
+    from comfort_irl.jobs.executor import cpu_count, make_executor
+    from comfort_irl.jobs.manifest import run_stages
     from comfort_irl.pipeline.stages import pipeline_stages
 
     run = Path(args.run).resolve()

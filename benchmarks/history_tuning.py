@@ -33,7 +33,7 @@ CANDIDATES: dict[str, list[str]] = {
 def run_candidate(name: str, sets: list[str], out: Path, seeds: list[int]) -> dict:
     run = out / name
     seed_list = "[" + ",".join(str(s) for s in seeds) + "]"
-    args = [sys.executable, "-m", "comfort_irl.pipeline.cli", "reproduce", "--profile", "history", "--out", str(run),
+    args = [sys.executable, "-m", "comfort_irl.cli", "reproduce", "--profile", "history", "--out", str(run),
             "--no-progress", "--set", f"shaped.seeds={seed_list}", "--set", f"controls.seeds={seed_list}",
             "--set", "controls.rewards=[\"learned\"]", "--set", "controls.trainers=[\"plain\"]"]
     for s in sets:

@@ -35,7 +35,7 @@ STAGES = ("train-experts", "generate", "irl", "train-shaped")
 
 def _child(run: str, profile: str) -> None:
     from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
-    from comfort_irl.pipeline.manifest import run_stages
+    from comfort_irl.jobs.manifest import run_stages
     from comfort_irl.pipeline.stages import pipeline_stages
 
     cfg = load_pipeline_config(profile)

@@ -79,7 +79,7 @@ def _reproduce(out: Path, mode: str, profile: str, overrides: list[str]) -> dict
     """``comfort-irl reproduce`` in a subprocess in ``mode``: wall and CPU seconds."""
     if out.exists():
         shutil.rmtree(out)
-    cmd = [sys.executable, "-m", "comfort_irl.pipeline.cli", "reproduce", "--profile", profile, "--out", str(out),
+    cmd = [sys.executable, "-m", "comfort_irl.cli", "reproduce", "--profile", profile, "--out", str(out),
            "--no-progress", *[a for o in overrides for a in ("--set", o)]]
     env = {**os.environ, "COMFORT_IRL_NUMERICS": mode}
     t0, c0 = time.perf_counter(), _children_cpu()

@@ -1,6 +1,6 @@
 """Built-in simulator against real TORCS 1.3.7: the same expert policies, the same noise seeds.
 
-A thin caller of ``comfort_irl.pipeline.torcs_compare`` (the drive of ``comfort-irl torcs
+A thin caller of ``comfort_irl.experiments.torcs_compare`` (the drive of ``comfort-irl torcs
 compare``, which writes RUN/torcs/compare.json for the report): here the output goes to OUT and
 the diagnostic ``--policy-z-shift`` is available (the policies read TORCS's z − shift; the
 trajectories keep TORCS's z), which the command, feeding the report, does not offer. Prints one
@@ -33,7 +33,7 @@ def main() -> None:
 
     from comfort_irl.io import write_json
     from comfort_irl.pipeline.config import load_run_config
-    from comfort_irl.pipeline.torcs_compare import drive_experts, expert_stems, plot_overlay, summarize_drive
+    from comfort_irl.experiments.torcs_compare import drive_experts, expert_stems, plot_overlay, summarize_drive
     from comfort_irl.sim.track import load_track
     from comfort_irl.torcs.install import TorcsError, build_robot, load_install
 

@@ -30,7 +30,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from comfort_irl.pipeline.config import load_run_config
-    from comfort_irl.pipeline.transfer import TRANSFER_DIR, run_transfer
+    from comfort_irl.experiments.transfer import TRANSFER_DIR, run_transfer
     from comfort_irl.sim.track import load_track
 
     run = Path(args.run)

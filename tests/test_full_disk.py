@@ -54,7 +54,7 @@ def test_enospc_keeps_the_old_file_and_names_it(tmp_path, monkeypatch):
 
 
 def test_a_command_on_a_full_disk_ends_with_one_line_naming_the_file(tmp_path, monkeypatch, capsys):
-    from comfort_irl.pipeline.cli import main
+    from comfort_irl.cli import main
     from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
 
     run = tmp_path / "run"
@@ -108,7 +108,7 @@ CHILD = textwrap.dedent("""
             fh.write(b"f" * 1_000_000)
     except OSError:
         pass
-    cli = subprocess.run([sys.executable, "-m", "comfort_irl.pipeline.cli", "analyse", "--run", str(run), "--no-progress"],
+    cli = subprocess.run([sys.executable, "-m", "comfort_irl.cli", "analyse", "--run", str(run), "--no-progress"],
                          capture_output=True, text=True, timeout=300)
     out["faults"] += cli.returncode == 2
     out["cli"] = {"rc": cli.returncode, "stderr": cli.stderr, "stdout": cli.stdout}

@@ -8,7 +8,14 @@
     rollout   course rollout, Trajectory, comfort test, normaliser, env choice (sim or scr)
     agents, data, irl   the learners; no imports between them except data -> agents (it loads Policy)
     analysis  tables, figures, the report
-    pipeline  the stages and the CLI
+    jobs      job running: the typed train-and-judge cell and its runner, executors (local, Ray),
+              the run's file layout, the stage manifest, the run lock
+    pipeline  the paper's stages (experts, datasets, IRL, shaped, controls, analyse) and their config
+    experiments  studies over a finished run: transfer, sweep, robustness, TORCS compare
+    cli       the command line: one module per command (group), one table
+
+Within a package, modules import each other without cycles (``module_cycles``), top-level and
+inside functions alike: a function-level import is a real dependency, only a later one.
 
 Imports under ``if __name__ == "__main__":`` are a script's entry point, never run on import,
 and are not counted (``python -m comfort_irl.scr.server`` reaches the CLI that way).
@@ -36,7 +43,10 @@ ALLOWED: dict[str, set[str]] = {
     "irl": {"rollout", "sim"},
     "data": {"rollout", "sim", "agents"},  # data/generate.py loads the experts' Policy; agents never import data
     "analysis": {"agents", "data", "irl", "rollout", "sim"},
-    "pipeline": {"analysis", "agents", "data", "irl", "rollout", "sim", "scr", "torcs"},
+    "jobs": {"agents", "rollout", "sim"},  # a cell's types (DDPGConfig, EnvConfig) and its measures
+    "pipeline": {"jobs", "analysis", "agents", "data", "irl", "rollout", "sim", "scr", "torcs"},
+    "experiments": {"pipeline", "jobs", "analysis", "agents", "data", "irl", "rollout", "sim", "scr", "torcs"},
+    "cli": {"experiments", "pipeline", "jobs", "analysis", "agents", "data", "irl", "rollout", "sim", "scr", "torcs"},
 }
 
 
@@ -106,6 +116,70 @@ def violations(files: list[Path] | None = None) -> list[str]:
     return bad
 
 
+def _module_of(target: tuple[str, ...]) -> tuple[str, ...]:
+    """``target`` as a module file's path: ("pipeline", "shaped", "judge") -> ("pipeline", "shaped")
+    when ``from .shaped import judge`` named a function; a package stays itself."""
+    for n in range(len(target), 0, -1):
+        head = target[:n]
+        if (SRC.joinpath(*head).with_suffix(".py")).is_file() or (SRC.joinpath(*head) / "__init__.py").is_file():
+            return head
+    return target
+
+
+def import_graph(files: list[Path] | None = None) -> dict[tuple[str, ...], set[tuple[str, ...]]]:
+    """module -> the modules of its own package it imports (anywhere in the file)."""
+    graph: dict[tuple[str, ...], set[tuple[str, ...]]] = {}
+    for path in files or sorted(SRC.rglob("*.py")):
+        parts = tuple(path.relative_to(SRC).with_suffix("").parts)
+        is_package = parts[-1] == "__init__"
+        module = parts[:-1] if is_package else parts
+        tree = ast.parse(path.read_text(), filename=str(path))
+        pkg = module if is_package else module[:-1]
+        deps = {_module_of(t) for _, t in imported_modules(tree, module, is_package)}
+        graph[module] = {d for d in deps if d != module and d[:-1] == pkg and len(d) == len(module)}
+    return graph
+
+
+def module_cycles(graph: dict[tuple[str, ...], set[tuple[str, ...]]]) -> list[list[str]]:
+    """Every import cycle among modules of one package, each once, as dotted names in order."""
+    cycles, seen = [], set()
+    state: dict[tuple[str, ...], int] = {}  # 1: on the path, 2: done
+
+    def visit(node, path):
+        state[node] = 1
+        for dep in sorted(graph.get(node, ())):
+            if state.get(dep) == 1:
+                cyc = path[path.index(dep):] + [dep]
+                key = frozenset(cyc)
+                if key not in seen:
+                    seen.add(key)
+                    cycles.append([".".join(m) for m in cyc])
+            elif dep not in state:
+                visit(dep, path + [dep])
+        state[node] = 2
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+    return cycles
+
+
+def test_no_import_cycle_between_modules_of_a_package():
+    assert module_cycles(import_graph()) == []
+
+
+def test_a_planted_cycle_is_caught():
+    """The cycle check bites: a -> b -> c -> a among three modules of one package is reported
+    once, and the same edges across two packages (a layer question, not a cycle) are not."""
+    g = {("p", "a"): {("p", "b")}, ("p", "b"): {("p", "c")}, ("p", "c"): {("p", "a")}, ("p", "d"): {("p", "a")}}
+    assert module_cycles(g) == [["p.a", "p.b", "p.c", "p.a"]]
+    assert module_cycles({("p", "a"): {("p", "b")}, ("p", "b"): set()}) == []
+    tree = ast.parse("from .report import PAPER\n")
+    graph = {("analysis", "torcs_section"): {_module_of(t) for _, t in imported_modules(tree, ("analysis", "torcs_section"), False)},
+             ("analysis", "report"): {("analysis", "torcs_section")}}
+    assert module_cycles(graph) == [["analysis.report", "analysis.torcs_section", "analysis.report"]]
+
+
 def test_every_module_imports_only_its_layer_or_below():
     units = {unit_of(tuple(p.relative_to(SRC).with_suffix("").parts)) for p in SRC.rglob("*.py")}
     assert units <= set(ALLOWED), f"modules in no layer: {sorted(units - set(ALLOWED))}; add them to ALLOWED"
@@ -115,7 +189,7 @@ def test_every_module_imports_only_its_layer_or_below():
 @pytest.mark.parametrize("code, culprit", [
     ("from ..scr.client_env import SCRClientEnv\n", "sim imports comfort_irl.scr.client_env"),
     ("def f():\n    from comfort_irl.analysis import stats\n", "sim imports comfort_irl.analysis"),
-    ("import comfort_irl.pipeline.cli\n", "sim imports comfort_irl.pipeline.cli"),
+    ("import comfort_irl.cli\n", "sim imports comfort_irl.cli"),
     ("from ... import rollout\n", None),  # beyond the package: refused outright
 ])
 def test_an_upward_import_is_caught(tmp_path, code, culprit):
@@ -136,5 +210,5 @@ def test_an_upward_import_is_caught(tmp_path, code, culprit):
 
 
 def test_main_guard_imports_are_entry_points_only():
-    code = 'if __name__ == "__main__":\n    from comfort_irl.pipeline.cli import main\n'
+    code = 'if __name__ == "__main__":\n    from comfort_irl.cli import main\n'
     assert imported_modules(ast.parse(code), ("scr", "server"), False) == []

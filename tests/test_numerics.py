@@ -12,7 +12,7 @@ import pytest
 
 from comfort_irl import numerics
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
-from comfort_irl.pipeline.manifest import stage_key
+from comfort_irl.jobs.manifest import stage_key
 from comfort_irl.pipeline.stages import pipeline_stages
 
 PROBE = """
@@ -79,7 +79,7 @@ def test_every_stage_key_covers_the_mode():
 def test_a_run_in_the_other_mode_restarts_the_command_in_it(tmp_path):
     """The command re-executes itself with the run's mode (it then gets as far as the stage check);
     called in-process, where it cannot, it refuses with one line naming the variable."""
-    from comfort_irl.pipeline.cli import main
+    from comfort_irl.cli import main
 
     run = tmp_path / "run"
     run.mkdir()
@@ -95,7 +95,7 @@ def test_a_run_in_the_other_mode_restarts_the_command_in_it(tmp_path):
 def test_in_process_a_run_in_the_other_mode_is_refused(tmp_path, capsys, command):
     """Every command that trains or judges in a run's directory (the stages, sweep, transfer)
     runs in the run's numerics; in-process, where it cannot restart, it refuses with one line."""
-    from comfort_irl.pipeline.cli import main
+    from comfort_irl.cli import main
 
     run = tmp_path / "run"
     run.mkdir()

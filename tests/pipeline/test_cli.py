@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from comfort_irl.config import ConfigError
-from comfort_irl.pipeline.cli import main
+from comfort_irl.cli import main
 from comfort_irl.pipeline.config import PipelineConfig, load_pipeline_config, load_run_config, save_run_config
 from comfort_irl.sim.track import load_track
 
@@ -155,7 +155,7 @@ def test_every_subcommand_has_a_bad_value_test():
 def test_serve_with_a_bad_port_from_the_shell(tmp_path):
     """What a user types: one line on stderr, exit status 2, no traceback, nothing bound."""
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2] / "src"))
-    res = subprocess.run([sys.executable, "-m", "comfort_irl.pipeline.cli", "serve", "--port", "99999"],
+    res = subprocess.run([sys.executable, "-m", "comfort_irl.cli", "serve", "--port", "99999"],
                          capture_output=True, text=True, timeout=120, env=env)
     assert res.returncode == 2
     assert res.stderr.splitlines() == ["comfort-irl: error: argument --port: expected a UDP port, an integer in 0..65535 "

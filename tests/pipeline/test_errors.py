@@ -4,9 +4,9 @@ COMFORT_IRL_DEBUG=1 adds the traceback (issue 23, item 6)."""
 import pytest
 
 from comfort_irl.pipeline import stages as stages_mod
-from comfort_irl.pipeline.cli import build_parser, main
-from comfort_irl.pipeline.command import DEBUG_ENV
-from comfort_irl.pipeline.executor import LocalExecutor
+from comfort_irl.cli import build_parser, main
+from comfort_irl.cli.command import DEBUG_ENV
+from comfort_irl.jobs.executor import LocalExecutor
 from comfort_irl.scr.connection import SCRConnectionError
 
 

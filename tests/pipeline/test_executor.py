@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from comfort_irl.pipeline.executor import RAY_HINT, ExecutorUnavailable, JobFailed, LocalExecutor, make_executor
+from comfort_irl.jobs.executor import RAY_HINT, ExecutorUnavailable, JobFailed, LocalExecutor, make_executor
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -54,7 +54,7 @@ def test_ray_option_without_ray_says_how_to_get_it(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     with pytest.raises(ExecutorUnavailable, match=r"pip install 'comfort-irl\[ray\]'"):
         make_executor("ray")
-    from comfort_irl.pipeline.cli import main
+    from comfort_irl.cli import main
 
     assert main(["reproduce", "--profile", "quick", "--out", "unused", "--executor", "ray"]) == 2
     err = capsys.readouterr().err.splitlines()
@@ -62,7 +62,7 @@ def test_ray_option_without_ray_says_how_to_get_it(monkeypatch, capsys):
 
 
 def test_executor_options_are_checked():
-    from comfort_irl.pipeline.cli import build_parser
+    from comfort_irl.cli import build_parser
 
     args = build_parser().parse_args(["train-experts", "--out", "x", "--executor", "ray", "--ray-address", "auto"])
     assert (args.executor, args.ray_address, args.ray_max_retries) == ("ray", "auto", 3)
@@ -86,7 +86,7 @@ def test_a_worker_that_dies_is_reported_not_lost():
 
 _ORPHAN_SCRIPT = '''
 import os, sys, time
-from comfort_irl.pipeline.executor import LocalExecutor
+from comfort_irl.jobs.executor import LocalExecutor
 
 def job(path):
     with open(path, "a") as f:

@@ -13,7 +13,7 @@ import pytest
 
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
 from comfort_irl.pipeline.stages import pipeline_stages
-from comfort_irl.pipeline.manifest import run_stages
+from comfort_irl.jobs.manifest import run_stages
 
 sys.path.insert(0, str(Path(__file__).parent))
 from handmade import with_handmade_experts  # noqa: E402

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from comfort_irl.io import ArtifactError
-from comfort_irl.pipeline.manifest import Manifest, Stage, run_stages
+from comfort_irl.jobs.manifest import Manifest, Stage, run_stages
 
 
 def _counting_stage(name, config, calls, depends=()):
@@ -93,7 +93,7 @@ SCRIPT = textwrap.dedent(
     """
     import sys, time
     from pathlib import Path
-    from comfort_irl.pipeline.manifest import Stage, run_stages
+    from comfort_irl.jobs.manifest import Stage, run_stages
 
     run_dir = Path(sys.argv[1])
 
@@ -132,7 +132,7 @@ def test_killed_run_resumes_without_redoing_finished_stages(tmp_path):
 
 
 def test_single_stage_requires_its_inputs(tmp_path):
-    from comfort_irl.pipeline.manifest import StageNotComplete
+    from comfort_irl.jobs.manifest import StageNotComplete
 
     calls = []
     with pytest.raises(StageNotComplete, match="stage 'a' must be complete first"):
@@ -252,7 +252,7 @@ def test_directory_outputs_are_recorded_file_by_file(tmp_path):
 
 def test_single_stage_command_after_an_input_was_truncated_names_the_file(tmp_path):
     """`comfort-irl irl --run RUN` after truncating the dataset: an error, not a skip."""
-    from comfort_irl.pipeline.manifest import StageNotComplete
+    from comfort_irl.jobs.manifest import StageNotComplete
 
     calls = []
     run_stages(tmp_path, _dataset_stage(calls), log=lambda s: None)

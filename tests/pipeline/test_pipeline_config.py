@@ -61,12 +61,12 @@ def test_an_env_override_on_an_existing_run_is_not_an_experts_env_clash(tmp_path
     """--run RUN --set env.KEY=... changes the task for every stage (the old experts.env copy is derived)."""
     import argparse
 
-    from comfort_irl.pipeline.cli import _resolve
+    from comfort_irl.cli.options import resolve
     from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
 
     save_run_config(tmp_path, load_pipeline_config("quick"))
     args = argparse.Namespace(profile=None, config_file=None, overrides=["env.target_speed_kmh=70"], simulator=None)
-    cfg = _resolve(args, tmp_path)
+    cfg = resolve(args, tmp_path)
     assert cfg.env.target_speed_kmh == 70.0 and cfg.experts.env == cfg.env
 
 

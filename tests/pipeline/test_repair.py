@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 from comfort_irl.pipeline import stages as stages_mod
-from comfort_irl.pipeline.cli import main
+from comfort_irl.cli import main
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
-from comfort_irl.pipeline.manifest import Stage, run_stages
+from comfort_irl.jobs.manifest import Stage, run_stages
 from comfort_irl.pipeline.stages import STAGE_NAMES, pipeline_stages
 
 

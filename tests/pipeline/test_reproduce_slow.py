@@ -12,11 +12,11 @@ from pathlib import Path
 import pytest
 
 from comfort_irl.analysis.report import validate_results
-from comfort_irl.pipeline.manifest import Manifest
+from comfort_irl.jobs.manifest import Manifest
 
 pytestmark = pytest.mark.slow
 
-CLI = [sys.executable, "-m", "comfort_irl.pipeline.cli"]
+CLI = [sys.executable, "-m", "comfort_irl.cli"]
 
 
 def _entry(run: Path, name: str):

@@ -12,17 +12,16 @@ from pathlib import Path
 
 import pytest
 
-from comfort_irl.pipeline.cli import build_parser, main
-from comfort_irl.pipeline.command import run_dir_of
+from comfort_irl.cli import build_parser, command_of, main
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
-from comfort_irl.pipeline.runlock import LOCK_ENV, LOCK_NAME, run_lock
+from comfort_irl.jobs.runlock import LOCK_ENV, LOCK_NAME, run_lock
 
 SRC = Path(__file__).resolve().parents[2] / "src"
 
 # a process that takes RUN's lock as a command would, says so, and holds it until killed
 HOLDER = textwrap.dedent("""
     import sys, time
-    from comfort_irl.pipeline.runlock import run_lock
+    from comfort_irl.jobs.runlock import run_lock
     with run_lock(sys.argv[1], "comfort-irl analyse --run " + sys.argv[1]):
         print("held", flush=True)
         time.sleep(600)
@@ -67,7 +66,7 @@ def test_a_second_command_is_refused_naming_the_holder_and_a_killed_holder_block
         line = _one_error_line(capsys)
         assert f"in use by PID {holder.pid} (`comfort-irl analyse --run {run}`, started " in line, line
         # the same from the shell: exit status 2, that one line, nothing on stdout
-        res = subprocess.run([sys.executable, "-m", "comfort_irl.pipeline.cli", "repair", "--run", str(run)],
+        res = subprocess.run([sys.executable, "-m", "comfort_irl.cli", "repair", "--run", str(run)],
                              capture_output=True, text=True, timeout=120, env=_env())
         assert res.returncode == 2 and res.stdout == ""
         assert len(res.stderr.splitlines()) == 1 and f"in use by PID {holder.pid}" in res.stderr, res.stderr
@@ -85,7 +84,7 @@ def test_a_second_command_is_refused_naming_the_holder_and_a_killed_holder_block
 def test_two_train_experts_at_once_the_second_exits_at_once(tmp_path, capsys):
     """The issue's reproduction: `train-experts --profile quick --out R` twice at once."""
     out = tmp_path / "R"
-    first = subprocess.Popen([sys.executable, "-m", "comfort_irl.pipeline.cli", "train-experts", "--profile", "quick",
+    first = subprocess.Popen([sys.executable, "-m", "comfort_irl.cli", "train-experts", "--profile", "quick",
                               "--out", str(out), "--no-progress"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                              env=_env(), start_new_session=True)
     try:
@@ -136,7 +135,7 @@ NOT_A_RUN = {"drive", "serve", "tracks", "config", "torcs build", "torcs export-
 
 
 def test_each_subcommand_is_either_locked_or_writes_no_run(tmp_path):
-    """A new subcommand must be placed: run_dir_of names the run it writes, or it is in NOT_A_RUN."""
+    """A new subcommand must be placed: its ``writes_run`` names the run it writes, or it is in NOT_A_RUN."""
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     names = []
@@ -149,13 +148,13 @@ def test_each_subcommand_is_either_locked_or_writes_no_run(tmp_path):
         argv = name.split()
         ns = type("Args", (), {"command": argv[0], "torcs_command": argv[1] if len(argv) > 1 else None,
                                "run": "R", "out": "R"})()
-        assert (run_dir_of(ns) is None) == (name in NOT_A_RUN), name
+        assert (command_of(ns.command).writes_run(ns) is None) == (name in NOT_A_RUN), name
 
 
 def test_the_lock_passes_through_for_the_holders_process_tree_only(run):
     probe = textwrap.dedent("""
         import sys
-        from comfort_irl.pipeline.runlock import RunLocked, run_lock
+        from comfort_irl.jobs.runlock import RunLocked, run_lock
         try:
             with run_lock(sys.argv[1], "probe"):
                 print("wrote under the lock")

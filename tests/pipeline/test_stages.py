@@ -12,7 +12,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from handmade import with_handmade_experts  # noqa: E402
 
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
-from comfort_irl.pipeline.manifest import Manifest, run_stages
+from comfort_irl.jobs.manifest import Manifest, run_stages
 from comfort_irl.pipeline.stages import STAGE_NAMES, centripetal_floor_g, pipeline_stages
 
 OVERRIDES = [
@@ -72,7 +72,7 @@ def test_sensor_coverage_against_a_hand_made_reference(finished_run):
     one straight ahead reads 200 m), none below; against experts that read 0–300 m, none outside."""
     import numpy as np
 
-    from comfort_irl.pipeline.transfer import sensor_coverage
+    from comfort_irl.experiments.transfer import sensor_coverage
     from comfort_irl.sim.env import EnvConfig
 
     run, *_ = finished_run
@@ -215,7 +215,7 @@ def test_irl_command_after_truncating_the_expert_dataset(finished_run, tmp_path,
     reported irl complete. Now it says which file changed and what to run."""
     import shutil
 
-    from comfort_irl.pipeline.cli import main
+    from comfort_irl.cli import main
 
     src, _, _, _ = finished_run
     run = tmp_path / "run"
@@ -262,7 +262,7 @@ def test_transfer_on_a_second_course_reuses_the_own_course_cells(finished_run, t
     report gains the section and results.json the numbers."""
     import shutil
 
-    from comfort_irl.pipeline.cli import main
+    from comfort_irl.cli import main
 
     src, cfg, _, _ = finished_run
     run = tmp_path / "run"
@@ -303,7 +303,7 @@ def test_torcs_compare_refreshes_the_report(finished_run, tmp_path, capsys):
 
     from test_torcs_compare import _trun
 
-    from comfort_irl.pipeline.cli import main
+    from comfort_irl.cli import main
 
     src = finished_run[0]
     run = tmp_path / "run"
@@ -320,7 +320,7 @@ def test_robustness_grid_reuses_the_controls_corner(finished_run, tmp_path, caps
     cells, copied bit for bit; the other three corners are trained; the report shows the grid."""
     import shutil
 
-    from comfort_irl.pipeline.cli import main
+    from comfort_irl.cli import main
 
     src, cfg, _, _ = finished_run
     run = tmp_path / "run"

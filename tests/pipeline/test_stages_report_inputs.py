@@ -6,7 +6,7 @@ stage's key moves."""
 import pytest
 
 from comfort_irl.pipeline.config import load_pipeline_config
-from comfort_irl.pipeline.manifest import stage_key
+from comfort_irl.jobs.manifest import stage_key
 from comfort_irl.pipeline.stages import REPORT_INPUTS, pipeline_stages
 
 

@@ -15,9 +15,9 @@ from test_stages import OVERRIDES  # noqa: E402
 
 from comfort_irl.config import ConfigError
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
-from comfort_irl.pipeline.manifest import Manifest, run_stages
+from comfort_irl.jobs.manifest import Manifest, run_stages
 from comfort_irl.pipeline.stages import pipeline_stages
-from comfort_irl.pipeline.sweep import grid_points, load_grid, point_config, run_sweep
+from comfort_irl.experiments.sweep import grid_points, load_grid, point_config, run_sweep
 
 GRID = """
 name = "noise"

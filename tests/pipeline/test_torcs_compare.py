@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from handmade import write_handmade_experts  # noqa: E402
 
 from comfort_irl.io import write_json
-from comfort_irl.pipeline.cli import main
+from comfort_irl.cli import main
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from comfort_irl.pipeline import torcs_sim
-from comfort_irl.pipeline.cli import main
+from comfort_irl.cli import main
 from comfort_irl.pipeline.config import load_pipeline_config
 
 

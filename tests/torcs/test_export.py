@@ -102,7 +102,7 @@ def test_a_missing_build_names_the_command(tmp_path):
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):
-    from comfort_irl.pipeline.cli import main
+    from comfort_irl.cli import main
 
     assert main(["torcs", "serve", "--cars", "11", "--dir", str(tmp_path)]) == 2
     assert "--cars: expected 1..10" in capsys.readouterr().err

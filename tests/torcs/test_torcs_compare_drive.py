@@ -17,9 +17,9 @@ sys.path.insert(0, str(Path(__file__).parents[1] / "pipeline"))
 from handmade import write_handmade_experts  # noqa: E402
 
 from comfort_irl.agents.policy import Policy
-from comfort_irl.pipeline.cli import main
+from comfort_irl.cli import main
 from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
-from comfort_irl.pipeline.torcs_compare import NOISE, trajectory_metrics
+from comfort_irl.experiments.torcs_compare import NOISE, trajectory_metrics
 from comfort_irl.rollout import rollout_course
 
 pytestmark = pytest.mark.torcs

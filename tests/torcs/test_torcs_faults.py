@@ -20,7 +20,7 @@ import time
 
 import pytest
 
-from comfort_irl.pipeline.cli import main
+from comfort_irl.cli import main
 
 pytestmark = pytest.mark.torcs
 FAULTS = 2

@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from comfort_irl.pipeline.cli import main
+from comfort_irl.cli import main
 
 pytestmark = pytest.mark.torcs
 

@@ -15,32 +15,10 @@ from typing import Any, Mapping
 from ..io import atomic_write_text, write_json
 from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _measure_row, _median, _pct, _share, _table, _wd, render_html, render_md
 from .sections import controls_blocks, profiles_blocks, robustness_blocks, peers_blocks, reward_check_blocks, sweep_blocks, torcs_blocks, transfer_blocks
+from .paper import PAPER
 
 __all__ = ["PAPER", "MEASURE_LABELS", "machines_line", "load_schema", "validate_results", "paper_comparison", "build_blocks", "peers_blocks",
            "write_report"]
-
-PAPER: dict[str, Any] = {
-    "experts_k": 10,
-    "expert_training_episodes": 7000,
-    "comfort_threshold_g": 0.3,
-    "expert_noise": 0.01,
-    "baseline_noise": 0.2,
-    "transitions": 275012,
-    "table2": [[80131, 444], [52474, 141963]],  # rows predicted expert/baseline, columns true expert/baseline
-    "table3": {
-        "accuracy": 0.8076,
-        "recall": 0.6043,
-        "precision": 0.9945,
-        "specificity": 0.7301,
-        "f_score": 0.7518,
-        "false_baseline_rate": 0.2700,
-        "false_expert_rate": 0.0055,
-    },
-    "shaped_max_lat_acc_g": 0.01,  # Fig. 7, read by the authors' code as the proxy Δ speedY/Δt
-    "gradient_positive": ["speedZ", "track10"],
-    "gradient_negative": ["track9", *[f"track{i}" for i in range(11, 20)]],
-}
-
 
 def load_schema() -> dict[str, Any]:
     return json.loads(resources.files("comfort_irl.analysis").joinpath("results_schema.json").read_text())

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+from .paper import PAPER
 from .render import Block, _ci, _pct, _table
 
 __all__ = ["torcs_compare_blocks", "torcs_verdict"]
@@ -52,7 +53,6 @@ def _drive_blocks(d: Mapping[str, Any]) -> list[Block]:
 
 
 def _table3_rows(results: Mapping[str, Any], t: Mapping[str, Any]) -> list[list[Any]]:
-    from .report import PAPER
 
     rows = [["paper (Table III)"] + [_pct(PAPER["table3"].get(k)) for k in INDEX_LABELS]]
     clf = results.get("classifier", {})
@@ -66,7 +66,6 @@ def _table3_rows(results: Mapping[str, Any], t: Mapping[str, Any]) -> list[list[
 
 
 def _paper_transitions() -> dict[str, int]:
-    from .report import PAPER
 
     m = PAPER["table2"]  # rows predicted, columns true expert / baseline
     return {"expert": m[0][0] + m[1][0], "baseline": m[0][1] + m[1][1]}
@@ -106,7 +105,6 @@ def _torcs_run_blocks(results: Mapping[str, Any], t: Mapping[str, Any]) -> list[
     sh_b, sh_t = results.get("shaped", {}), t["shaped"]
     sb, st = sh_b.get("summary", {}), sh_t.get("summary", {})
     nb, nt = _shaped_n(sh_b), _shaped_n(sh_t)
-    from .report import PAPER
 
     b.append(("p", "**DDPG on the learned shaped reward only** (medians over seeds, 95 % bootstrap intervals)"))
     b.append(_table(["", "paper", "built-in", "TORCS"],
@@ -141,8 +139,7 @@ def torcs_verdict(compare: Mapping[str, Any], results: Mapping[str, Any]) -> lis
         out.append("The drive: " + "; ".join(parts) + ".")
     t = compare.get("torcs_run")
     if t:
-        from .report import PAPER
-
+    
         ours = ((results.get("classifier") or {}).get("train") or {}).get("indices_paper_convention") or {}
         theirs = (t["table3"].get("train") or {}).get("indices_paper_convention") or {}
         for k in ("accuracy", "f_score"):

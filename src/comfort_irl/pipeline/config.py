@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any, Literal, Mapping, Sequence
 
 from .. import numerics
-from ..agents.ddpg import DDPGConfig
 from ..config import ConfigError, apply_overrides, field, from_dict, load_toml, parse_overrides, to_dict
 from ..data.generate import GenerateConfig
 from ..io import ArtifactError, read_json, write_json

@@ -25,7 +25,6 @@ import dataclasses
 from pathlib import Path
 from typing import Any, Callable
 
-from ..agents.ddpg import DDPGConfig
 from ..config import field, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig

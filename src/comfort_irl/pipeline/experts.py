@@ -41,7 +41,7 @@ from ..config import ConfigError, config_hash, field, from_dict, to_dict
 from .. import numerics
 from ..io import ArtifactError, read_json, write_json
 from ..sim.env import EnvConfig
-from .executor import LocalExecutor
+from ..jobs.executor import LocalExecutor
 
 __all__ = [
     "ExpertSearchConfig",

@@ -1,4 +1,4 @@
-"""``comfort-irl repair --run RUN``: go on from a damaged manifest.json or config.json, keeping
+"""Repair a run (``comfort-irl repair --run RUN``): go on from a damaged manifest.json or config.json, keeping
 the finished stages.
 
 - ``manifest.json`` damaged (corrupt JSON, not a manifest, a field of the wrong type): restored
@@ -16,31 +16,17 @@ back is named there, so a repair that would lose work is never silent.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 from pathlib import Path
 from typing import Any
 
 from ..config import ConfigError, to_dict
 from ..io import ArtifactError, atomic_write_bytes
-from .manifest import MANIFEST_NAME, backup_path, load_manifest_data, stage_states
+from ..jobs.manifest import MANIFEST_NAME, backup_path, load_manifest_data, stage_states
 
-__all__ = ["add_repair_parser", "run_repair", "run_repair_command", "config_from_manifest"]
+__all__ = ["run_repair", "config_from_manifest"]
 
 CONFIG_NAME = "config.json"
-
-
-def add_repair_parser(sub: Any) -> None:
-    p = sub.add_parser("repair", help="restore a damaged manifest.json or config.json of a run from its backup, "
-                                      "keeping the finished stages")
-    p.add_argument("--run", type=_existing_dir, required=True, help="run directory")
-
-
-def _existing_dir(text: str) -> str:
-    if not Path(text).is_dir():
-        raise argparse.ArgumentTypeError(f"expected a run directory, got {text!r}, which is not a directory")
-    return text
 
 
 def _what(exc: Exception, path: Path) -> str:
@@ -145,7 +131,3 @@ def run_repair(run_dir: str | Path) -> dict[str, Any]:
                         for name, why in states.items()}
     return report
 
-
-def run_repair_command(args: argparse.Namespace) -> int:
-    print(json.dumps(run_repair(args.run), indent=2))
-    return 0

@@ -323,7 +323,7 @@ def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], Non
     resume after a kill); a cell found under one of the ``reuse`` folders (as ``reuse_tag`` or as
     its own tag) with the same key is copied instead of trained. The cells run on ``executor`` (an ``executor.Executor``; None: a
     local pool of ``workers`` processes). Returns {tag: metrics}."""
-    from .executor import LocalExecutor
+    from ..jobs.executor import LocalExecutor
 
     done: dict[str, dict[str, Any]] = {}
     todo = []

@@ -29,14 +29,13 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 
 from ..analysis.sections import PEERS_RESULTS, TORCS_COMPARE
 from ..config import config_hash, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..sim.track import centripetal_floor_g, load_track  # re-exported: the one implementation is sim.track's
 from .config import PipelineConfig, load_run_config
-from .manifest import Manifest, Stage, run_stages
+from ..jobs.manifest import Manifest, Stage, run_stages
 
 __all__ = [
     "run_experts",

@@ -432,6 +432,6 @@ if __name__ == "__main__":
     # a script, never on import: importing the server does not pull in the pipeline above it.
     import sys
 
-    from comfort_irl.pipeline.cli import main as cli_main
+    from comfort_irl.cli import main as cli_main
 
     raise SystemExit(cli_main(["serve", *sys.argv[1:]]))

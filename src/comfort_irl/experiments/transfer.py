@@ -31,12 +31,12 @@ from ..io import ArtifactError, write_json
 from ..sim.env import EnvConfig
 from ..sim.observation import OBS_DIM, SENSOR_INDEX
 from ..sim.track import load_track
-from .controls import CONTROLS_DIR
-from .rewards import REWARDS, scales_for_run
-from .shaped import (REWARD_MODEL_STEM, SHAPED_DIR, TRAINERS, ShapedConfig, cell_key, cell_workers, model_digest, run_cells,
+from ..pipeline.controls import CONTROLS_DIR
+from ..pipeline.rewards import REWARDS, scales_for_run
+from ..pipeline.shaped import (REWARD_MODEL_STEM, SHAPED_DIR, TRAINERS, ShapedConfig, cell_key, cell_workers, model_digest, run_cells,
                      summarize_cells, trainer_config)
 
-__all__ = ["TRANSFER_DIR", "run_transfer", "run_transfer_command", "sensor_coverage", "expert_reference", "course_env"]
+__all__ = ["TRANSFER_DIR", "run_transfer", "sensor_coverage", "expert_reference", "course_env"]
 
 TRANSFER_DIR = "transfer"
 
@@ -206,30 +206,3 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
     write_json(run / TRANSFER_DIR / f"summary_{trainer}.json", result)  # each trainer's table kept
     write_json(run / TRANSFER_DIR / "summary.json", result)  # the latest, which the report shows
     return result
-
-
-def run_transfer_command(args: Any) -> int:
-    """``comfort-irl transfer --run RUN --tracks A,B``: train and judge per course; then refresh
-    the report (the analyse stage reads the transfer summary, so its key changes) when the
-    analyse stage had run."""
-    import json
-
-    from .config import load_run_config
-    from .stages import refresh_report
-    from .sweep_cli import executor_from_args
-
-    run = Path(args.run)
-    cfg = load_run_config(run)
-    executor = executor_from_args(args)
-    try:
-        res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
-                           seeds=args.seeds, workers=args.workers, progress=not args.no_progress, executor=executor,
-                           trainer=args.trainer or cfg.shaped.trainer)
-    finally:
-        if executor is not None:
-            executor.close()
-    refresh_report(run, cfg)
-    rows = [{"track": c["track"], **{f"{r['reward']}_{k}": r["summary"][k] for r in c["conditions"]
-                                     for k in ("success_rate", "comfort_rate")}} for c in res["courses"]]
-    print(json.dumps({"transfer": rows, "summary": str(run / "transfer" / "summary.json")}, indent=2))
-    return 0

@@ -20,9 +20,9 @@ from typing import Any, Callable, Sequence
 from ..config import to_dict
 from ..io import write_json
 from ..sim.env import EnvConfig
-from .controls import CONTROLS_DIR, ControlsConfig
-from .rewards import scales_for_run
-from .shaped import SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells, summarize_cells, trainer_config
+from ..pipeline.controls import CONTROLS_DIR, ControlsConfig
+from ..pipeline.rewards import scales_for_run
+from ..pipeline.shaped import SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells, summarize_cells, trainer_config
 
 __all__ = ["ROBUSTNESS_DIR", "STOPS", "robustness_jobs", "run_robustness"]
 
@@ -90,27 +90,3 @@ def run_robustness(run_dir: str | Path, shaped: ShapedConfig, controls: Controls
               "reward_scale": {r: scales[r]["scale"] for r in ("learned", control)}}
     write_json(run / ROBUSTNESS_DIR / "summary.json", result)
     return result
-
-
-def run_robustness_command(args: Any) -> int:
-    """``comfort-irl robustness --run RUN``: the grid, then the report refreshed (when analysed)."""
-    import json
-
-    from .config import load_run_config
-    from .stages import refresh_report
-    from .sweep_cli import executor_from_args
-
-    run = Path(args.run)
-    cfg = load_run_config(run)
-    executor = executor_from_args(args)
-    try:
-        res = run_robustness(run, cfg.shaped, cfg.controls, cfg.env, bounds=args.bounds, control=args.control,
-                             workers=args.workers, progress=not args.no_progress, executor=executor)
-    finally:
-        if executor is not None:
-            executor.close()
-    refresh_report(run, cfg)
-    print(json.dumps({"robustness": [{k: r[k] for k in ("bound", "stop", "reward", "n", "comfortable", "finished")}
-                                     for r in res["rows"]], "summary": str(run / ROBUSTNESS_DIR / "summary.json")}, indent=2))
-    return 0
-

@@ -48,8 +48,8 @@ from typing import Any, Callable
 
 from ..config import ConfigError, apply_overrides, load_toml, to_dict
 from ..io import atomic_write_text, read_json, write_json
-from .config import PipelineConfig, load_run_config, pipeline_config_from_data, save_run_config
-from .manifest import MANIFEST_NAME, Manifest, StageNotComplete, run_stages
+from ..pipeline.config import PipelineConfig, load_run_config, pipeline_config_from_data, save_run_config
+from ..jobs.manifest import MANIFEST_NAME, Manifest, StageNotComplete, run_stages
 
 __all__ = ["Grid", "load_grid", "grid_points", "point_config", "run_sweep", "SWEEP_DIR", "sweep_digest"]
 
@@ -194,9 +194,9 @@ def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executo
     numbered ``only`` (a part of a grid; the rest can follow later, nothing is run twice);
     returns the summary plus the paths written. Cells equal to RUN's own (same key: e.g. a point
     at RUN's settings) are copied from RUN, not trained."""
-    from .controls import controls_jobs
-    from .shaped import run_cells, shaped_jobs
-    from .stages import STAGE_NAMES, pipeline_stages
+    from ..pipeline.controls import controls_jobs
+    from ..pipeline.shaped import run_cells, shaped_jobs
+    from ..pipeline.stages import STAGE_NAMES, pipeline_stages
 
     run = Path(run_dir)
     base = load_run_config(run)
@@ -225,8 +225,8 @@ def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executo
         jobs += shaped + [j for j in ctrl if (str(pdir), j["key"]) not in keys]  # a cell equal to a shaped one is copied later
     for j in jobs:
         j["stage"] = f"sweep {Path(j['run']).name}"
-    from .controls import CONTROLS_DIR
-    from .shaped import SHAPED_DIR, cell_workers
+    from ..pipeline.controls import CONTROLS_DIR
+    from ..pipeline.shaped import SHAPED_DIR, cell_workers
 
     first = cfgs[points[0]["id"]]
     builtin = all(c.env.simulator == "builtin" for c in cfgs.values())  # scr://: one cell at a time, here
@@ -250,7 +250,7 @@ def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executo
 
 def _refresh_report(run: Path, cfg: PipelineConfig, progress: bool, log: Callable[[str], None]) -> None:
     """RUN's analyse stage again (its key covers the sweep summary), when RUN is complete."""
-    from .stages import pipeline_stages
+    from ..pipeline.stages import pipeline_stages
 
     try:
         run_stages(run, pipeline_stages(cfg, progress=progress, run_dir=run), targets=["analyse"],

@@ -1,6 +1,6 @@
 """How every ``comfort-irl`` command runs: under its run directory's lock, its errors one line.
 
-``guarded`` takes the lock of the run the command writes (``runlock``), runs the command and
+``guarded`` takes the lock of the run the command writes (``jobs.runlock``), runs the command and
 turns whatever it raises into the one line ``comfort-irl: error: ...`` with exit status 2:
 
 - the errors of the layers below whose message already names the file, field or value
@@ -24,7 +24,7 @@ from contextlib import nullcontext
 from pathlib import Path
 from typing import Callable, Sequence
 
-__all__ = ["PROG", "one_line", "error", "add_debug_option", "debug_wanted", "run_dir_of", "guarded", "DEBUG_ENV"]
+__all__ = ["PROG", "one_line", "error", "add_debug_option", "debug_wanted", "guarded", "DEBUG_ENV"]
 
 PROG = "comfort-irl"
 DEBUG_ENV = "COMFORT_IRL_DEBUG"
@@ -55,35 +55,21 @@ def debug_wanted(args: argparse.Namespace | None) -> bool:
     return bool(getattr(args, "debug", False)) or os.environ.get(DEBUG_ENV, "") not in ("", "0")
 
 
-# the commands that write into a run directory, and the option naming it
-_WRITES_RUN = {"reproduce": "out", "train-experts": "run", "generate": "run", "irl": "run", "train-shaped": "run",
-               "controls": "run", "analyse": "run", "sweep": "run", "transfer": "run", "robustness": "run",
-               "repair": "run"}
-
-
-def run_dir_of(args: argparse.Namespace) -> Path | None:
-    """The run directory ``args``' command writes, or None (drive, serve, tracks, config, torcs build...)."""
-    if args.command == "torcs":
-        return Path(args.run) if getattr(args, "torcs_command", None) == "compare" else None
-    option = _WRITES_RUN.get(args.command)
-    return Path(getattr(args, option)) if option else None
-
-
 def _last_line(text: str) -> str:
     lines = [ln.strip() for ln in str(text).splitlines() if ln.strip()]
     return lines[-1] if lines else ""
 
 
-def guarded(args: argparse.Namespace, argv: Sequence[str], body: Callable[[], int]) -> int:
-    """``body()`` under the lock of ``args``' run directory, every error as one line (exit 2)."""
-    from .executor import JobFailed
-    from .manifest import StageNotComplete
-    from .runlock import RunLocked, run_lock
+def guarded(args: argparse.Namespace, argv: Sequence[str], body: Callable[[], int], run_dir: Path | None = None) -> int:
+    """``body()`` under the lock of ``run_dir`` (the run the command writes; None: no lock), every
+    error as one line (exit 2)."""
+    from ..jobs.executor import JobFailed
+    from ..jobs.manifest import StageNotComplete
+    from ..jobs.runlock import RunLocked, run_lock
 
     debug = debug_wanted(args)
-    run = run_dir_of(args)
     try:
-        with run_lock(run, shlex.join([PROG, *argv])) if run is not None else nullcontext():
+        with run_lock(run_dir, shlex.join([PROG, *argv])) if run_dir is not None else nullcontext():
             return body()
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; completed stages are kept, run the same command again to resume", file=sys.stderr)

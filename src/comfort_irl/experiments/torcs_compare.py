@@ -237,7 +237,7 @@ def run_compare(run_dir: str | Path, *, torcs_run: str | Path | None = None, loc
     the TORCS run's numbers (``torcs_run``; else the existing ones are kept), write
     RUN/torcs/compare.json and, after a drive, RUN/figures/torcs_vs_builtin.png. Returns compare.json's content."""
     from ..sim.track import load_track
-    from .config import load_run_config
+    from ..pipeline.config import load_run_config
 
     run = Path(run_dir)
     if not drive and torcs_run is None:
@@ -271,22 +271,3 @@ def run_compare(run_dir: str | Path, *, torcs_run: str | Path | None = None, loc
               "drive": drive_part, "torcs_run": entry}
     write_json(out_path, result)
     return result
-
-
-def run_compare_command(args) -> int:
-    """``comfort-irl torcs compare``: write compare.json (and the figure), then refresh the
-    report when the analyse stage had run (compare.json is one of its inputs, so its key changed)."""
-    import json
-
-    from .config import load_run_config
-    from .stages import refresh_report
-
-    run = Path(args.run)
-    res = run_compare(run, torcs_run=args.torcs_run, local_dir=args.dir, torcs_src=args.torcs_src, experts=args.experts,
-                      port=args.port, seed=args.seed, drive=not args.no_drive, log=print)
-    refreshed = refresh_report(run, load_run_config(run))
-    tr = res["torcs_run"]
-    print(json.dumps({"compare": str(run / COMPARE_JSON), "drive": (res["drive"] or {}).get("summary"),
-                      "torcs_run": tr and {"path": tr["path"], "table3_train": tr["table3"]["train"].get("indices_paper_convention")},
-                      "report_refreshed": refreshed}, indent=2))
-    return 0

@@ -1,9 +1,5 @@
 """``comfort-irl tracks``: the course library with its centripetal floors, and ``tracks generate``,
-a seeded random course (``sim.course_gen``) written as a track TOML file.
-
-The parser and the handler live here to keep ``cli.py`` to the stage commands; ``cli`` adds
-them with its own option types and its one-line error.
-"""
+a seeded random course (``sim.course_gen``) written as a track TOML file."""
 
 from __future__ import annotations
 
@@ -11,9 +7,9 @@ import argparse
 import json
 import math
 from pathlib import Path
-from typing import Callable
 
-__all__ = ["add_tracks_parser", "run_tracks"]
+from .command import error
+from .options import Command, nonnegative_int, positive_float, track
 
 # tracks generate: option, CourseBounds field, help
 _BOUND_OPTIONS = (
@@ -44,11 +40,7 @@ def _bound_default(name: str) -> float:
     return getattr(CourseBounds(), name)
 
 
-def add_tracks_parser(sub, *, positive_float: Callable, nonnegative_int: Callable, track: Callable) -> None:
-    """Add ``tracks`` (and ``tracks generate``) to the subcommands ``sub``; the option types are
-    the command line's own, so the errors read alike."""
-    p = sub.add_parser("tracks", help="list the shipped courses (length, width, tightest radius, centripetal floor), "
-                                      "or generate a random one")
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=positive_float, default=None,
                    help="speed of the floor v²/R_min [km/h] (default: env.target_speed_kmh's default, 80)")
     p.add_argument("--track", dest="tracks", action="append", type=track, default=None,
@@ -64,7 +56,7 @@ def add_tracks_parser(sub, *, positive_float: Callable, nonnegative_int: Callabl
                        help=f"{text} (default {_bound_default(field_name):g})")
 
 
-def run_tracks(args: argparse.Namespace, error: Callable[[str], int]) -> int:
+def _run(args: argparse.Namespace) -> int:
     """``comfort-irl tracks``: the course table, or ``tracks generate``: one seeded course."""
     from ..io import atomic_write_text
     from ..sim.env import EnvConfig
@@ -104,3 +96,7 @@ def run_tracks(args: argparse.Namespace, error: Callable[[str], int]) -> int:
         rmin = "-" if r["min_radius_m"] is None else f"{r['min_radius_m']:g}"
         print(f"{r['name']:<18} {r['length_m']:>9.1f} {r['width_m']:>8g} {rmin:>8} {r['floor_g']:>8.3f} {r['steps']:>6}")
     return 0
+
+
+COMMANDS = (Command("tracks", "list the shipped courses (length, width, tightest radius, centripetal floor), or generate "
+                              "a random one", _arguments, _run),)

@@ -1,0 +1,46 @@
+"""``comfort-irl robustness --run RUN``: the learned reward and a control under the plain trainer on
+the 2 x 2 grid actor bound x stop rule (``experiments.robustness``); then the report is refreshed
+when the analyse stage had run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from .options import Command, add_executor_args, bound_list, executor_from_args, nonnegative_int, run_dir, run_numerics, writes
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--run", type=run_dir, required=True, help="run directory with a trained reward model")
+    p.add_argument("--bounds", type=bound_list, default=None,
+                   help="comma-separated actor bounds [fraction of the steering lock] (default: shaped.plain_action_scale,0.25)")
+    p.add_argument("--control", choices=["kai", "tutorial", "survival"], default="kai", help="the control (default kai)")
+    p.add_argument("--workers", type=nonnegative_int, default=None, help="parallel processes (default: controls.workers)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_executor_args(p)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..experiments.robustness import ROBUSTNESS_DIR, run_robustness
+    from ..pipeline.config import load_run_config
+    from ..pipeline.stages import refresh_report
+
+    run = Path(args.run)
+    run_numerics(run)  # its jobs train: in the run's numerics, as every stage
+    cfg = load_run_config(run)
+    executor = executor_from_args(args)
+    try:
+        res = run_robustness(run, cfg.shaped, cfg.controls, cfg.env, bounds=args.bounds, control=args.control,
+                             workers=args.workers, progress=not args.no_progress, executor=executor)
+    finally:
+        if executor is not None:
+            executor.close()
+    refresh_report(run, cfg)
+    print(json.dumps({"robustness": [{k: r[k] for k in ("bound", "stop", "reward", "n", "comfortable", "finished")}
+                                     for r in res["rows"]], "summary": str(run / ROBUSTNESS_DIR / "summary.json")}, indent=2))
+    return 0
+
+
+COMMANDS = (Command("robustness", "the learned reward and a control under the plain trainer on a 2 x 2 grid: actor bound x "
+                                  "stop rule (first finish, whole budget)", _arguments, _run, writes("run")),)
