@@ -44,11 +44,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=0)
     args = ap.parse_args()
 
-    from comfort_irl.config import to_dict
     from comfort_irl.pipeline.config import load_run_config
-    from comfort_irl.pipeline.shaped import trainer_config
     from comfort_irl.pipeline.rewards import scales_for_run
-    from comfort_irl.pipeline.shaped import cell_key, model_digest, run_cells
+    from comfort_irl.pipeline.shaped import cell_job, run_cells, trainer_config
 
     run = Path(args.run)
     cfg = load_run_config(run)
@@ -60,26 +58,21 @@ def main() -> None:
     out = Path(args.out) if args.out else run / "bench_cells" / args.tag
     out.mkdir(parents=True, exist_ok=True)
     scales = scales_for_run(run, tuple(rewards), args.normalisation, cfg.shaped.ddpg.gamma, cfg.env.control_dt)
-    env = to_dict(cfg.env)
     jobs = []
     for trainer in trainers:
-        ddpg = to_dict(dataclasses.replace(trainer_config(trainer, cfg.shaped.ddpg, plain_scale), **extra))
+        ddpg = dataclasses.replace(trainer_config(trainer, cfg.shaped.ddpg, plain_scale), **extra)
         for reward in rewards:
-            digest, scale = model_digest(run, reward), scales[reward]["scale"]
             for s in seeds:
-                key = cell_key(reward, scale, ddpg, env, s, args.patience, cfg.shaped.comfort_threshold_g,
-                               cfg.shaped.measure, digest)
-                jobs.append({"stage": "grid", "run": str(run), "out": str(out), "tag": f"{reward}_{trainer}_{key[:8]}_seed{s:03d}",
-                             "reward": reward, "trainer": trainer, "scale": scale, "ddpg": ddpg, "env": env,
-                             "seed": s, "patience": args.patience, "threshold_g": cfg.shaped.comfort_threshold_g,
-                             "measure": cfg.shaped.measure, "progress": False, "key": key})
+                job = cell_job(run, cfg.shaped, cfg.env, reward=reward, trainer=trainer, seed=s, scale=scales[reward]["scale"],
+                               out=out, tag="pending", stage="grid", ddpg=ddpg, patience=args.patience)
+                jobs.append(dataclasses.replace(job, tag=f"{reward}_{trainer}_{job.key[:8]}_seed{s:03d}"))
     t0 = time.perf_counter()
     done = run_cells(jobs, args.workers, log=lambda line: print(line, file=sys.stderr, flush=True))
     result = {"run": str(run), "patience": args.patience, "overrides": extra, "plain_action_scale": plain_scale,
               "normalisation": args.normalisation, "wall_s": round(time.perf_counter() - t0, 1), "conditions": []}
     for trainer in trainers:
         for reward in rewards:
-            ms = [done[j["tag"]] for j in jobs if j["trainer"] == trainer and j["reward"] == reward]
+            ms = [done[j.tag] for j in jobs if j.trainer == trainer and j.reward == reward]
             result["conditions"].append({
                 "trainer": trainer, "reward": reward, "scale": scales[reward]["scale"],
                 "finished": sum(m["success"] for m in ms), "comfortable": sum(m["comfortable"] for m in ms), "n": len(ms),

@@ -39,8 +39,7 @@ import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
-import multiprocessing as mp
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -51,8 +50,9 @@ sys.path.insert(0, str(HERE / "peers"))
 import peer_models  # noqa: E402
 
 from comfort_irl.analysis.stats import summarize  # noqa: E402
-from comfort_irl.config import config_hash, from_dict, to_dict  # noqa: E402
+from comfort_irl.config import from_dict  # noqa: E402
 from comfort_irl.io import atomic_write_text, read_json, write_json  # noqa: E402
+from comfort_irl.jobs.cells import TrainJob  # noqa: E402
 from comfort_irl.pipeline.controls import ControlsConfig  # noqa: E402
 from comfort_irl.pipeline.shaped import trainer_config  # noqa: E402
 from comfort_irl.pipeline.shaped import ShapedConfig, judge  # noqa: E402
@@ -161,66 +161,55 @@ def reward_scales_for(s: Setup, stems: dict[str, Path]) -> dict[str, dict[str, f
     return reward_scales(values, s.controls.normalisation)
 
 
-def ddpg_cell(job: dict[str, Any]) -> dict[str, Any]:
+def ddpg_cell(job: TrainJob) -> dict[str, Any]:
     """One (peer reward, trainer, seed): train, select with no comfort measure, judge, write."""
     import torch
 
-    from comfort_irl.agents.ddpg import DDPGConfig
+    from comfort_irl.layout import RunLayout
     from comfort_irl.pipeline.rewards import TrainingReward
     from comfort_irl.pipeline.shaped import train_and_select
 
-    ddpg = from_dict(DDPGConfig, job["ddpg"], source="ddpg")
-    env = from_dict(EnvConfig, job["env"], source="env")
     torch.set_num_threads(1)
-    out, tag, seed = Path(job["out"]), job["tag"], int(job["seed"])
-    model = peer_models.PeerModel(job["reward_stem"])
-    reward = TrainingReward(job["name"], "kai", model.reward, job["scale"])
-    policy, rec = train_and_select(env, ddpg, reward, seed=seed, patience=job["patience"], checkpoint=out / f"checkpoint_{tag}")
-    metrics, traj = judge(policy, env, seed, job["threshold_g"], job["measure"], {"id": tag, "seed": seed})
-    metrics.update(reward=job["name"], trainer=job["trainer"], reward_scale=job["scale"], **rec)
-    policy.save(out / f"policy_{tag}", extra_meta={"reward": job["name"], "evaluation": metrics})
-    write_json(out / f"{tag}.json", {"cell_key": job["key"], "metrics": metrics})
+    out, tag, seed = Path(job.out), job.tag, job.seed
+    model = peer_models.PeerModel(job.reward_model)
+    reward = TrainingReward(job.reward, "kai", model.reward, job.scale)
+    policy, rec = train_and_select(job.env, job.ddpg, reward, seed=seed, patience=job.patience,
+                                   checkpoint=RunLayout.checkpoint(out, tag))
+    metrics, traj = judge(policy, job.env, seed, job.threshold_g, job.measure, {"id": tag, "seed": seed})
+    metrics.update(reward=job.reward, trainer=job.trainer, reward_scale=job.scale, **rec)
+    policy.save(RunLayout.policy(out, tag), extra_meta={"reward": job.reward, "evaluation": metrics})
+    write_json(job.record, {"cell_key": job.key, "metrics": metrics})
     return metrics
 
 
 def run_ddpg_on_peer_rewards(s: Setup, records: dict[str, dict], log) -> tuple[dict[str, list[dict]], dict]:
+    """Each peer reward under this project's DDPG: the one cell runner (``jobs.cells.run_jobs``)
+    on typed cells whose reward is the peer's model file (its digest in the key)."""
+    from comfort_irl.jobs.cells import run_jobs
+
     stems = {tag: s.out / "models" / f"{tag}_reward" for tag, rec in records.items()
              if rec.get("method") in REWARD_PEERS and "failed" not in rec}
     scales = reward_scales_for(s, stems) if stems else {}
     out = s.out / "ddpg"
     out.mkdir(parents=True, exist_ok=True)
-    jobs, results = [], {}
+    jobs, peer_of = [], {}
     for trainer in s.trainers:
-        ddpg = to_dict(trainer_config(trainer, s.shaped.ddpg, s.shaped.plain_action_scale))
+        ddpg = trainer_config(trainer, s.shaped.ddpg, s.shaped.plain_action_scale)
         for tag, stem in sorted(stems.items()):
             m, seed = records[tag]["method"], int(records[tag]["seed"])
-            key = config_hash({"reward": _digest(stem), "scale": scales[tag]["scale"], "ddpg": ddpg, "env": to_dict(s.env),
-                               "seed": seed, "patience": s.shaped.stop_patience, "threshold_g": s.shaped.comfort_threshold_g,
-                               "measure": s.shaped.measure})
-            job = {"out": str(out), "tag": f"{m}_{trainer}_seed{seed:03d}", "name": f"{m}", "trainer": trainer, "seed": seed,
-                   "reward_stem": str(stem), "scale": scales[tag]["scale"], "ddpg": ddpg, "env": to_dict(s.env),
-                   "patience": s.shaped.stop_patience, "threshold_g": s.shaped.comfort_threshold_g,
-                   "measure": s.shaped.measure, "key": key, "peer": records[tag]}
-            path = out / f"{job['tag']}.json"
-            if path.exists() and read_json(path).get("cell_key") == key:
-                results[job["tag"]] = (job, read_json(path)["metrics"])
-            else:
-                jobs.append(job)
-    if jobs:
-        with ProcessPoolExecutor(max(1, min(s.workers, len(jobs))), mp_context=mp.get_context("spawn")) as pool:
-            futs = {pool.submit(ddpg_cell, j): j for j in jobs}
-            for f in as_completed(futs):
-                j = futs[f]
-                results[j["tag"]] = (j, f.result())
-                mm = results[j["tag"]][1]
-                log(f"[peers-ddpg] {j['tag']}: finished={mm['success']} max|a_y|={mm['max_lat_acc_g']:.3f} g "
-                    f"after {mm['selected_env_steps']} env steps, {mm['train_wall_s']:.0f} s")
+            job = TrainJob(reward=m, scale=scales[tag]["scale"], ddpg=ddpg, env=s.env, seed=seed, patience=s.shaped.stop_patience,
+                           threshold_g=s.shaped.comfort_threshold_g, measure=s.shaped.measure, model_digest=_digest(stem),
+                           out=str(out), tag=f"{m}_{trainer}_seed{seed:03d}", run=str(s.run), trainer=trainer,
+                           stage="peers-ddpg", reward_model=str(stem))
+            jobs.append(job)
+            peer_of[job.tag] = records[tag]
+    done = run_jobs(jobs, ddpg_cell, s.workers, log=log)
     cells: dict[str, list[dict]] = {}
-    for tag, (job, mm) in sorted(results.items()):
-        peer = job["peer"]
+    for job in sorted(jobs, key=lambda j: j.tag):
+        peer, mm = peer_of[job.tag], done[job.tag]
         mm = {**mm, "env_steps_to_policy": mm["selected_env_steps"], "reward_env_steps": peer["env_steps"],
               "wall_to_policy_s": peer["wall_s"] + mm["selected_wall_s"], "reward_wall_s": peer["reward_wall_s"]}
-        cells.setdefault(f"{job['name']}+ddpg/{job['trainer']}", []).append(mm)
+        cells.setdefault(f"{job.reward}+ddpg/{job.trainer}", []).append(mm)
     return cells, {k: v for k, v in scales.items()}
 
 

@@ -220,6 +220,15 @@ def test_median_difference_interval_known_answer():
     assert d["diff"] == 3.0 and 1.0 <= d["ci95"][0] < 3.0 < d["ci95"][1] <= 5.0
 
 
+def _job(folder, tag, **fields):
+    from comfort_irl.jobs.cells import TrainJob
+    from comfort_irl.sim.env import EnvConfig
+
+    base = dict(reward="kai", scale=1.0, ddpg=DDPGConfig(), env=EnvConfig(), seed=1, patience=0, threshold_g=0.3,
+                measure="physical", model_digest=None, out=str(folder), tag=tag, stage="t")
+    return TrainJob(**{**base, **fields})
+
+
 def test_cells_resume_after_a_kill(tmp_path, monkeypatch):
     """A killed controls run keeps its finished cells: the rerun trains only the missing ones."""
     from comfort_irl.io import write_json
@@ -227,24 +236,23 @@ def test_cells_resume_after_a_kill(tmp_path, monkeypatch):
     ran = []
 
     def fake(job):
-        if job["tag"] == "c2" and not ran.count("killed"):
+        if job.tag == "c2" and not ran.count("killed"):
             ran.append("killed")
             raise KeyboardInterrupt  # the kill, after c1 was written
-        ran.append(job["tag"])
-        m = {"seed": job["seed"], "success": True, "max_lat_acc_g": 0.1, "max_lat_acc_proxy_g": 0.01,
+        ran.append(job.tag)
+        m = {"seed": job.seed, "success": True, "max_lat_acc_g": 0.1, "max_lat_acc_proxy_g": 0.01,
              "selected_env_steps": 10, "train_wall_s": 1.0}
-        write_json(Path(job["out"]) / f"{job['tag']}.json", {"cell_key": job["key"], "metrics": m})
+        write_json(job.record, {"cell_key": job.key, "metrics": m})
         return m
 
-    monkeypatch.setattr(S, "_run_cell", fake)
-    jobs = [{"stage": "t", "out": str(tmp_path), "tag": f"c{i}", "reuse_tag": f"c{i}", "seed": i, "key": f"k{i}"}
-            for i in (1, 2, 3)]
+    monkeypatch.setattr(S, "train_cell", fake)
+    jobs = [_job(tmp_path, f"c{i}", seed=i) for i in (1, 2, 3)]
     with pytest.raises(KeyboardInterrupt):
         S.run_cells(jobs, workers=1, log=lambda s: None)
     assert ran == ["c1", "killed"]
     done = S.run_cells(jobs, workers=1, log=lambda s: None)
     assert ran == ["c1", "killed", "c2", "c3"] and sorted(done) == ["c1", "c2", "c3"]
-    jobs[0] = dict(jobs[0], key="changed")  # a changed setting retrains that cell only
+    jobs[0] = dataclasses.replace(jobs[0], patience=3)  # a changed setting retrains that cell only
     S.run_cells(jobs, workers=1, log=lambda s: None)
     assert ran[-1] == "c1" and len(ran) == 5
 
@@ -318,14 +326,14 @@ def test_a_cell_written_before_the_measures_gets_them_from_its_trajectory(tmp_pa
     def never(job):
         raise AssertionError("a finished cell was retrained")
 
-    monkeypatch.setattr(S, "_run_cell", never)
+    monkeypatch.setattr(S, "train_cell", never)
     lat = [0.0, 0.05, 0.12, 0.12, 0.05, 0.0, 0.0, 0.0]
     traj = {"dist_raced": list(range(8)), "lat_acc_g": lat, "lat_acc_proxy_g": [0.0] * 8, "steer": [0.0, 0.01] * 4}
     m = {"seed": 1, "success": True, "max_lat_acc_g": 0.12, "max_lat_acc_proxy_g": 0.0, "selected_env_steps": 10,
          "train_wall_s": 1.0}
-    write_json(tmp_path / "c1.json", {"cell_key": "k1", "metrics": m, "trajectory": traj})
-    job = {"stage": "t", "out": str(tmp_path), "tag": "c1", "seed": 1, "key": "k1", "env": {"control_dt": 0.02},
-           "threshold_g": 0.3}
+    job = _job(tmp_path, "c1")
+    assert job.env.control_dt == 0.02 and job.threshold_g == 0.3
+    write_json(tmp_path / "c1.json", {"cell_key": job.key, "metrics": m, "trajectory": traj})
     done = S.run_cells([job], workers=1, log=lambda s: None)
     want = measures_from_arrays(lat, [0.0] * 8, [0.0, 0.01] * 4, 0.02, 0.3)
     assert done["c1"]["measures"] == want

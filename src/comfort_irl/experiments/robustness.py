@@ -14,45 +14,41 @@ the one-sided Fisher p that the learned reward is comfortable more often than th
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from ..config import to_dict
 from ..io import write_json
 from ..sim.env import EnvConfig
-from ..pipeline.controls import CONTROLS_DIR, ControlsConfig
+from ..jobs.cells import TrainJob, cell_workers
+from ..layout import CONTROLS_DIR, ROBUSTNESS_DIR, SHAPED_DIR
+from ..pipeline.controls import ControlsConfig, controls_tag
 from ..pipeline.rewards import scales_for_run
-from ..pipeline.shaped import SHAPED_DIR, ShapedConfig, cell_key, cell_workers, model_digest, run_cells, summarize_cells, trainer_config
+from ..pipeline.shaped import ShapedConfig, cell_job, run_cells, summarize_cells
 
 __all__ = ["ROBUSTNESS_DIR", "STOPS", "robustness_jobs", "run_robustness"]
 
-ROBUSTNESS_DIR = "robustness"
 STOPS = {"first finish": 0, "whole budget": -1}  # name -> shaped.stop_patience
 
 
 def robustness_jobs(run: Path, shaped: ShapedConfig, controls: ControlsConfig, env_config: EnvConfig,
-                    bounds: Sequence[float], control: str, progress: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """The grid's cells as ``run_cells`` jobs (tags name bound, stop, reward and seed) and the scales."""
+                    bounds: Sequence[float], control: str, progress: bool) -> tuple[list[TrainJob], dict[str, Any]]:
+    """The grid's cells (tags name bound, stop, reward and seed; labels bound and stop) and the scales."""
     scales = scales_for_run(run, ("learned", control), controls.normalisation, shaped.ddpg.gamma, env_config.control_dt,
                             env_config.frames, env_config.frame_encoding)
-    env = to_dict(env_config)
     jobs = []
     for bound in bounds:
-        ddpg = to_dict(trainer_config("plain", shaped.ddpg, float(bound)))
         for stop, patience in STOPS.items():
+            cell = dataclasses.replace(shaped, plain_action_scale=float(bound), stop_patience=patience)
             stop_tag = "first" if patience == 0 else "budget"
             for reward in ("learned", control):
-                digest, scale = model_digest(run, reward), scales[reward]["scale"]
                 for s in controls.seeds:
-                    jobs.append({"stage": "robustness", "run": str(run), "out": str(run / ROBUSTNESS_DIR),
-                                 # no dot in a tag: it names checkpoint files (bound 0.25 -> b025)
-                                 "tag": f"{reward}_plain_b{round(bound * 100):03d}_{stop_tag}_seed{s:03d}",
-                                 "reuse_tag": f"{reward}_plain_seed{s:03d}", "reward": reward, "trainer": "plain",
-                                 "bound": float(bound), "stop": stop, "scale": scale, "ddpg": ddpg, "env": env, "seed": s,
-                                 "patience": patience, "threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure,
-                                 "progress": progress,
-                                 "key": cell_key(reward, scale, ddpg, env, s, patience, shaped.comfort_threshold_g,
-                                                 shaped.measure, digest)})
+                    # no dot in a tag: it names checkpoint files (bound 0.25 -> b025)
+                    jobs.append(cell_job(run, cell, env_config, reward=reward, trainer="plain", seed=s,
+                                         scale=scales[reward]["scale"], out=run / ROBUSTNESS_DIR,
+                                         tag=f"{reward}_plain_b{round(bound * 100):03d}_{stop_tag}_seed{s:03d}",
+                                         stage="robustness", reuse_tag=controls_tag(reward, "plain", s), progress=progress,
+                                         labels=(("bound", float(bound)), ("stop", stop))))
     return jobs, scales
 
 
@@ -74,7 +70,7 @@ def run_robustness(run_dir: str | Path, shaped: ShapedConfig, controls: Controls
     rows = []
     for bound in bounds:
         for stop in STOPS:
-            cells = {r: [done[j["tag"]] for j in jobs if j["bound"] == bound and j["stop"] == stop and j["reward"] == r]
+            cells = {r: [done[j.tag] for j in jobs if j.label("bound") == bound and j.label("stop") == stop and j.reward == r]
                      for r in ("learned", control)}
             learned = cells["learned"]
             for reward, ms in cells.items():

@@ -49,11 +49,12 @@ from typing import Any, Callable
 from ..config import ConfigError, apply_overrides, load_toml, to_dict
 from ..io import atomic_write_text, read_json, write_json
 from ..pipeline.config import PipelineConfig, load_run_config, pipeline_config_from_data, save_run_config
+from ..jobs.cells import cell_workers
 from ..jobs.manifest import MANIFEST_NAME, Manifest, StageNotComplete, run_stages
+from ..layout import CONTROLS_DIR, SHAPED_DIR, SWEEP_DIR
 
 __all__ = ["Grid", "load_grid", "grid_points", "point_config", "run_sweep", "SWEEP_DIR", "sweep_digest"]
 
-SWEEP_DIR = "sweep"
 SUMMARY_FORMAT = "comfort_irl.sweep/1"
 COPIED_STAGES = ("train-experts", "generate", "irl")  # a point starts from RUN's, the manifest re-runs what differs
 
@@ -220,13 +221,10 @@ def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executo
     for p in points:  # every point's cells in one batch, so a cluster runs them side by side
         pdir, cfg = out / "points" / p["id"], cfgs[p["id"]]
         shaped = shaped_jobs(pdir, cfg.shaped, cfg.env, progress=False)
-        keys.update((str(pdir), j["key"]) for j in shaped)
+        keys.update((str(pdir), j.key) for j in shaped)
         ctrl, _ = controls_jobs(pdir, cfg.controls, cfg.shaped, cfg.env, cfg.irl, progress=False)
-        jobs += shaped + [j for j in ctrl if (str(pdir), j["key"]) not in keys]  # a cell equal to a shaped one is copied later
-    for j in jobs:
-        j["stage"] = f"sweep {Path(j['run']).name}"
-    from ..pipeline.controls import CONTROLS_DIR
-    from ..pipeline.shaped import SHAPED_DIR, cell_workers
+        jobs += shaped + [j for j in ctrl if (str(pdir), j.key) not in keys]  # a cell equal to a shaped one is copied later
+    jobs = [dataclasses.replace(j, stage=f"sweep {Path(j.run).name}") for j in jobs]
 
     first = cfgs[points[0]["id"]]
     builtin = all(c.env.simulator == "builtin" for c in cfgs.values())  # scr://: one cell at a time, here

@@ -26,20 +26,17 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..config import to_dict
-from ..io import ArtifactError, write_json
+from ..io import write_json
 from ..sim.env import EnvConfig
 from ..sim.observation import OBS_DIM, SENSOR_INDEX
 from ..sim.track import load_track
-from ..pipeline.controls import CONTROLS_DIR
+from ..jobs.cells import TrainJob, cell_workers
+from ..layout import CONTROLS_DIR, SHAPED_DIR, TRANSFER_DIR, RunLayout
+from ..pipeline.controls import controls_tag
 from ..pipeline.rewards import REWARDS, scales_for_run
-from ..pipeline.shaped import (REWARD_MODEL_STEM, SHAPED_DIR, TRAINERS, ShapedConfig, cell_key, cell_workers, model_digest, run_cells,
-                     summarize_cells, trainer_config)
+from ..pipeline.shaped import TRAINERS, ShapedConfig, cell_job, run_cells, summarize_cells
 
 __all__ = ["TRANSFER_DIR", "run_transfer", "sensor_coverage", "expert_reference", "course_env"]
-
-TRANSFER_DIR = "transfer"
-
 
 def course_env(env_config: EnvConfig, source: str) -> EnvConfig:
     """The run's task on another course: the same settings, with the time limit scaled by the
@@ -79,7 +76,7 @@ def sensor_coverage(run: Path, env_config: EnvConfig, model=None, reference: dic
     from ..irl import RewardModel
     from ..rollout import rollout_course
 
-    model = model or RewardModel.load(run / REWARD_MODEL_STEM)
+    model = model or RewardModel.load(RunLayout(run).reward_model)
     from ..sim.frames import stack_episode
 
     ref = reference or expert_reference(run, env_config)
@@ -114,13 +111,11 @@ def sensor_coverage(run: Path, env_config: EnvConfig, model=None, reference: dic
 
 
 def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, seeds: Sequence[int],
-          control: str, scale: float, progress: bool, trainer: str) -> tuple[list[dict[str, Any]], dict[str, dict[str, Any]]]:
-    ddpg = to_dict(trainer_config(trainer, shaped.ddpg, shaped.plain_action_scale))
+          control: str, scale: float, progress: bool, trainer: str) -> tuple[list[TrainJob], dict[str, dict[str, Any]]]:
     # the constrained trainer's tags keep their older form ({course}_{reward}_seedNNN)
     part = "" if trainer == "constrained" else f"_{trainer}"
     courses: dict[str, dict[str, Any]] = {}
     jobs = []
-    own_env = to_dict(env_config)
     out = run / TRANSFER_DIR  # one folder; tags carry the course (run_cells keys its results by tag)
     for source in tracks:
         track = load_track(source)
@@ -128,25 +123,18 @@ def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: Shape
             raise ValueError(f"transfer: two tracks named {track.name!r} ({courses[track.name]['source']!r} and {source!r}); "
                              f"give each course its own name")
         env_c = course_env(env_config, source)
-        env = to_dict(env_c)
         courses[track.name] = {"source": source, "env": env_c, "length_m": float(track.length_m),
                                "max_episode_steps": env_c.max_episode_steps,
                                "centripetal_floor_g": track.centripetal_floor_g(env_config.target_speed_kmh)}
-        same = env == own_env  # the run's own course: the shaped stage's and the controls' cells
+        same = env_c == env_config  # the run's own course: the shaped stage's and the controls' cells
         for reward, sc in (("learned", 1.0), (control, scale)):
-            digest = model_digest(run, reward)
             for s in seeds:
                 # on the run's own course a cell may be the shaped stage's or the controls' (equal keys only)
                 reuse_tag = (f"seed{s:03d}" if reward == "learned" and trainer == shaped.trainer
-                             else f"{reward}_{trainer}_seed{s:03d}") if same else None
-                jobs.append({"stage": "transfer", "run": str(run), "out": str(out),
-                             "tag": f"{track.name}_{reward}{part}_seed{s:03d}",
-                             **({"reuse_tag": reuse_tag} if reuse_tag else {}), "course": track.name,
-                             "reward": reward, "trainer": trainer, "scale": sc, "ddpg": ddpg, "env": env, "seed": s,
-                             "patience": shaped.stop_patience, "threshold_g": shaped.comfort_threshold_g,
-                             "measure": shaped.measure, "progress": progress,
-                             "key": cell_key(reward, sc, ddpg, env, s, shaped.stop_patience, shaped.comfort_threshold_g,
-                                             shaped.measure, digest)})
+                             else controls_tag(reward, trainer, s)) if same else None
+                jobs.append(cell_job(run, shaped, env_c, reward=reward, trainer=trainer, seed=s, scale=sc, out=out,
+                                     tag=f"{track.name}_{reward}{part}_seed{s:03d}", stage="transfer", reuse_tag=reuse_tag,
+                                     progress=progress, labels=(("course", track.name),)))
     return jobs, courses
 
 
@@ -171,8 +159,7 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
     """Train, select (no oracle) and judge the learned reward and ``control`` on every course of
     ``tracks``; write ``RUN/transfer/summary.json`` and return it."""
     run = Path(run_dir)
-    if not (run / REWARD_MODEL_STEM).with_suffix(".json").exists():
-        raise ArtifactError(f"{run / REWARD_MODEL_STEM}.json: no reward model; run `comfort-irl irl --run {run}` first")
+    RunLayout(run).require_reward_model()
     if control not in REWARDS or control in ("learned", "permuted"):
         raise ValueError(f"transfer: control {control!r}: expected a hand reward, one of "
                          f"{[r for r in REWARDS if r not in ('learned', 'permuted')]}")
@@ -190,11 +177,11 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
                      executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
     from ..irl import RewardModel
 
-    model, ref = RewardModel.load(run / REWARD_MODEL_STEM), expert_reference(run, env_config)
+    model, ref = RewardModel.load(RunLayout(run).reward_model), expert_reference(run, env_config)
     own = load_track(env_config.track).name
     rows = []
     for name, c in courses.items():
-        cond = [_condition([done[j["tag"]] for j in jobs if j["course"] == name and j["reward"] == r], r,
+        cond = [_condition([done[j.tag] for j in jobs if j.label("course") == name and j.reward == r], r,
                            c["centripetal_floor_g"]) for r in ("learned", control)]
         rows.append({"track": name, "source": c["source"], "length_m": c["length_m"], "max_episode_steps": c["max_episode_steps"],
                      "centripetal_floor_g": c["centripetal_floor_g"], "trained_on": name == own,

@@ -86,6 +86,8 @@ def cpu_count() -> int:
 
 
 def _label(job: Any) -> str:
+    if hasattr(job, "tag") and hasattr(job, "stage"):  # a jobs.cells.TrainJob
+        return f"{job.stage or 'job'} {job.tag}"
     if isinstance(job, dict):
         for key in ("tag", "name", "seed"):
             if key in job:

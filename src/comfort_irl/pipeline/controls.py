@@ -26,14 +26,15 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..config import field, to_dict
-from ..io import ArtifactError, read_json, write_json
+from ..io import read_json, write_json
 from ..sim.env import EnvConfig
-from .rewards import NORMALISATIONS, PERMUTED_MODEL, REWARDS, scales_for_run, train_permuted_model
-from .shaped import SHAPED_DIR, TRAINERS, ShapedConfig, cell_key, cell_workers, model_digest, run_cells, trainer_config
+from ..jobs.cells import TrainJob, cell_workers
+from ..layout import CONTROLS_DIR, PERMUTED_MODEL, SHAPED_DIR, RunLayout
+from .rewards import NORMALISATIONS, REWARDS, scales_for_run, train_permuted_model
+from .shaped import TRAINERS, ShapedConfig, cell_job, model_digest, run_cells, trainer_config
 
-__all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "controls_jobs", "run_controls"]
+__all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "controls_jobs", "controls_tag", "run_controls"]
 
-CONTROLS_DIR = "controls"
 MIN_SEEDS_FOR_VERDICT = 5  # fewer seeds per condition give counts, not a verdict
 
 
@@ -81,12 +82,11 @@ def _ensure_permuted(run: Path, irl_config: Any, seed: int, env_config: EnvConfi
 
 
 def controls_jobs(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedConfig, env_config: EnvConfig,
-                  irl_config: Any, *, progress: bool = True) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """The stage's (reward, trainer, seed) cells as ``run_cells`` jobs, and the reward scales;
-    trains the permutation control's reward model first if it is missing."""
+                  irl_config: Any, *, progress: bool = True) -> tuple[list[TrainJob], dict[str, Any]]:
+    """The stage's (reward, trainer, seed) cells, and the reward scales; trains the permutation
+    control's reward model first if it is missing."""
     run = Path(run_dir)
-    if not (run / "irl" / "reward_model.json").exists():
-        raise ArtifactError(f"{run / 'irl' / 'reward_model.json'}: no reward model; run `comfort-irl irl --run {run}` first")
+    RunLayout(run).require_reward_model()
     out = run / CONTROLS_DIR
     out.mkdir(parents=True, exist_ok=True)
     if "permuted" in controls.rewards:
@@ -94,20 +94,16 @@ def controls_jobs(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedC
     gamma = shaped.ddpg.gamma
     scales = scales_for_run(run, controls.rewards, controls.normalisation, gamma, env_config.control_dt,
                             env_config.frames, env_config.frame_encoding)
-    env = to_dict(env_config)
-    jobs = []
-    for trainer in controls.trainers:
-        ddpg = to_dict(trainer_config(trainer, shaped.ddpg, shaped.plain_action_scale))
-        for reward in controls.rewards:
-            digest, scale = model_digest(run, reward), scales[reward]["scale"]
-            for s in controls.seeds:
-                jobs.append({"stage": "controls", "run": str(run), "out": str(out), "tag": f"{reward}_{trainer}_seed{s:03d}",
-                             "reuse_tag": f"seed{s:03d}", "reward": reward, "trainer": trainer, "scale": scale,
-                             "ddpg": ddpg, "env": env, "seed": s, "patience": shaped.stop_patience,
-                             "threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure, "progress": progress,
-                             "key": cell_key(reward, scale, ddpg, env, s, shaped.stop_patience, shaped.comfort_threshold_g,
-                                             shaped.measure, digest)})
+    jobs = [cell_job(run, shaped, env_config, reward=reward, trainer=trainer, seed=s, scale=scales[reward]["scale"],
+                     out=out, tag=controls_tag(reward, trainer, s), stage="controls", reuse_tag=f"seed{s:03d}",
+                     progress=progress)
+            for trainer in controls.trainers for reward in controls.rewards for s in controls.seeds]
     return jobs, scales
+
+
+def controls_tag(reward: str, trainer: str, seed: int) -> str:
+    """The name of a controls cell's record (transfer and robustness reuse these cells by it)."""
+    return f"{reward}_{trainer}_seed{seed:03d}"
 
 
 def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedConfig, env_config: EnvConfig,
@@ -135,7 +131,7 @@ def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: Sha
 
     rows = []
     for trainer in controls.trainers:
-        cells = {r: [done[j["tag"]] for j in jobs if j["trainer"] == trainer and j["reward"] == r] for r in controls.rewards}
+        cells = {r: [done[j.tag] for j in jobs if j.trainer == trainer and j.reward == r] for r in controls.rewards}
         base = cells["learned"]
         for reward in controls.rewards:
             ms = cells[reward]

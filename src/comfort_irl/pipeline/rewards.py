@@ -32,6 +32,7 @@ import numpy as np
 
 from ..agents.ddpg import DDPGConfig
 from ..io import ArtifactError
+from ..layout import PERMUTED_MODEL, RunLayout
 
 __all__ = [
     "REWARDS",
@@ -43,14 +44,10 @@ __all__ = [
     "permute_episode_labels",
     "train_permuted_model",
     "build_reward",
-    "LEARNED_MODEL",
-    "PERMUTED_MODEL",
 ]
 
 REWARDS = ("learned", "kai", "tutorial", "survival", "permuted")
 NORMALISATIONS = ("learned_rms", "unit_rms", "none")
-LEARNED_MODEL = "irl/reward_model"
-PERMUTED_MODEL = "controls/permuted/reward_model"
 KMH = 3.6
 
 
@@ -226,7 +223,7 @@ def build_reward(name: str, run_dir: str | Path, gamma: float, scale: float = 1.
     if name in ("learned", "permuted"):
         from ..irl import RewardModel
 
-        stem = run / (LEARNED_MODEL if name == "learned" else PERMUTED_MODEL)
+        stem = RunLayout(run).model_of(name)
         if not stem.with_suffix(".json").exists():
             raise ArtifactError(f"{stem}.json: no {name} reward model")
         model = RewardModel.load(stem, expected_obs_dim=frames * OBS_DIM)

@@ -22,24 +22,21 @@ under both trainers.
 from __future__ import annotations
 
 import dataclasses
-import os
-import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import numpy as np
 
 from ..agents.ddpg import DDPGConfig
-from ..config import config_hash, field, from_dict, to_dict
-from .. import numerics
+from ..config import config_hash, field, to_dict
 from ..io import ArtifactError, CurveWriter, read_json, write_json
+from ..jobs.cells import TrainJob, cell_workers, run_jobs
+from ..layout import SHAPED_DIR, RunLayout
 from ..sim.env import EnvConfig
 
-__all__ = ["ShapedConfig", "TRAINERS", "trainer_config", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_workers", "cell_key", "SHAPED_DIR"]
+__all__ = ["ShapedConfig", "TRAINERS", "trainer_config", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_workers", "cell_job", "train_cell", "shaped_jobs", "SHAPED_DIR"]
 
-SHAPED_DIR = "shaped"
-REWARD_MODEL_STEM = "irl/reward_model"
 TRAINERS = ("constrained", "plain")
 
 
@@ -100,11 +97,6 @@ class ShapedConfig:
 
 def _finite_or_none(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
-
-
-def _worker_count(requested: int, jobs: int) -> int:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(jobs, requested or cores))
 
 
 # ----------------------------------------------------------------------------- oracle-free training
@@ -231,143 +223,70 @@ def judge(policy, env_config: EnvConfig, seed: int, threshold_g: float, measure:
     return metrics, traj
 
 
-def cell_key(reward: str, scale: float, ddpg: dict[str, Any], env: dict[str, Any], seed: int, patience: int,
-             threshold_g: float, measure: str, model_digest: str | None) -> str:
-    """What a trained-and-judged policy depends on; equal keys give equal results (the process's
-    numerics mode included: a cell trained on other code paths is not reused)."""
-    return config_hash({"reward": reward, "scale": float(scale), "ddpg": ddpg, "env": env, "seed": int(seed),
-                        "patience": int(patience), "threshold_g": threshold_g, "measure": measure, "model": model_digest,
-                        "numerics": numerics.apply()})
-
-
 def model_digest(run: Path, reward: str) -> str | None:
     """A digest of the reward model file a condition reads (None for the env's and constant rewards)."""
     import hashlib
 
-    from .rewards import LEARNED_MODEL, PERMUTED_MODEL
-
-    stem = {"learned": LEARNED_MODEL, "permuted": PERMUTED_MODEL}.get(reward)
+    stem = RunLayout(run).model_of(reward)
     if stem is None:
         return None
     h = hashlib.sha256()
     for suffix in (".safetensors", ".json"):
-        h.update((run / stem).with_suffix(suffix).read_bytes())
+        h.update(stem.with_suffix(suffix).read_bytes())
     return h.hexdigest()[:16]
 
 
-def _run_cell(job: dict[str, Any]) -> dict[str, Any]:
-    """One (reward, trainer, seed) cell in its own process: train, select, judge, write."""
+def train_cell(job: TrainJob) -> dict[str, Any]:
+    """One cell in its own process: train, select (no oracle), judge, write its record."""
     import torch
 
     from ..rollout.figures import plot_lateral_acceleration
     from .rewards import build_reward
 
-    ddpg = from_dict(DDPGConfig, job["ddpg"], source="ddpg")
-    env_config = from_dict(EnvConfig, job["env"], source="env")
-    torch.set_num_threads(max(1, ddpg.torch_threads))
-    run, out, tag, seed = Path(job["run"]), Path(job["out"]), job["tag"], int(job["seed"])
-    reward = build_reward(job["reward"], run, ddpg.gamma, job["scale"], env_config.frames, env_config.frame_encoding)
+    torch.set_num_threads(max(1, job.ddpg.torch_threads))
+    out, tag, seed = Path(job.out), job.tag, job.seed
+    reward = build_reward(job.reward, Path(job.run), job.ddpg.gamma, job.scale, job.env.frames, job.env.frame_encoding)
     tb = CurveWriter(out / "tb" / tag)  # TensorBoard curves when tensorboard is installed
     try:
-        policy, rec = train_and_select(env_config, ddpg, reward, seed=seed, patience=job["patience"],
-                                       checkpoint=out / f"checkpoint_{tag}", progress=job["progress"], callback=tb.ddpg_event)
+        policy, rec = train_and_select(job.env, job.ddpg, reward, seed=seed, patience=job.patience,
+                                       checkpoint=RunLayout.checkpoint(out, tag), progress=job.progress, callback=tb.ddpg_event)
     finally:
         tb.close()
-    metrics, traj = judge(policy, env_config, seed, job["threshold_g"], job["measure"], {"id": tag, "seed": seed})
-    metrics.update(reward=job["reward"], trainer=job.get("trainer", "constrained"), reward_scale=job["scale"],
+    metrics, traj = judge(policy, job.env, seed, job.threshold_g, job.measure, {"id": tag, "seed": seed})
+    metrics.update(reward=job.reward, trainer=job.trainer, reward_scale=job.scale,
                    train_wall_s=round(rec["train_wall_s"], 2), **{k: v for k, v in rec.items() if k != "train_wall_s"})
-    if job.get("figure_title"):
-        plot_lateral_acceleration([traj], out / f"fig7_{tag}.png", threshold_g=job["threshold_g"], measure="both",
-                                  title=job["figure_title"])
-    policy.save(out / f"policy_{tag}", extra_meta={"reward": job["reward"], "evaluation": metrics})
-    write_json(out / f"{tag}.json", {"cell_key": job["key"], "metrics": metrics, "trajectory": {
+    if job.figure_title:
+        plot_lateral_acceleration([traj], out / f"fig7_{tag}.png", threshold_g=job.threshold_g, measure="both",
+                                  title=job.figure_title)
+    policy.save(RunLayout.policy(out, tag), extra_meta={"reward": job.reward, "evaluation": metrics})
+    write_json(job.record, {"cell_key": job.key, "metrics": metrics, "trajectory": {
         "dist_raced": traj.dist_raced, "lat_acc_g": traj.lat_acc_g, "lat_acc_proxy_g": traj.lat_acc_proxy_g,
         "steer": traj.actions[:, 0]}})
     return metrics
 
 
-def _print(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)  # progress lines; stdout stays for results (JSON)
+def run_cells(jobs: list[TrainJob], workers: int, **kwargs: Any) -> dict[str, dict[str, Any]]:
+    """``jobs.cells.run_jobs`` with this stage's cell function (``train_cell``)."""
+    return run_jobs(jobs, train_cell, workers, **kwargs)
 
 
-def _cell_record(path: Path, key: str) -> dict[str, Any] | None:
-    """A finished cell's record at ``path`` if it was written with ``key``."""
-    if not path.exists():
-        return None
-    rec = read_json(path)
-    return rec if rec.get("cell_key") == key else None
+def cell_job(run: Path, shaped: ShapedConfig, env_config: EnvConfig, *, reward: str, trainer: str, seed: int, scale: float,
+             out: Path, tag: str, stage: str, **extra: Any) -> TrainJob:
+    """The cell every stage and experiment trains: ``reward`` (read from ``run``) under ``trainer``
+    with the shaped stage's stop and the run's comfort test; ``extra`` sets the job's other fields
+    (``patience``, ``ddpg``, ``reuse_tag``, ``labels``...)."""
+    fields = {"ddpg": trainer_config(trainer, shaped.ddpg, shaped.plain_action_scale), "patience": shaped.stop_patience,
+              "model_digest": model_digest(run, reward), **extra}
+    return TrainJob(reward=reward, scale=scale, env=env_config, seed=seed, threshold_g=shaped.comfort_threshold_g,
+                    measure=shaped.measure, out=str(out), tag=tag, run=str(run), trainer=trainer, stage=stage, **fields)
 
 
-def _with_measures(rec: dict[str, Any], job: dict[str, Any]) -> bool:
-    """Add the comfort measures to a cell record written before they existed, from the trajectory
-    it stores (a_y physical and proxy, applied steering); True if the record changed."""
-    from ..rollout import measures_from_arrays
-
-    if "measures" in rec["metrics"] or "trajectory" not in rec:
-        return False
-    tr = rec["trajectory"]
-    rec["metrics"]["measures"] = measures_from_arrays(tr["lat_acc_g"], tr["lat_acc_proxy_g"], tr["steer"],
-                                                      float(job["env"]["control_dt"]), float(job["threshold_g"]))
-    return True
-
-
-def cell_workers(workers: int, env_config: EnvConfig) -> int:
-    """The cells' process count: ``workers``, except 1 on an scr:// simulator (the server's
-    ports hold one training run's cars at a time)."""
-    return 1 if env_config.simulator != "builtin" else workers
-
-
-def run_cells(jobs: list[dict[str, Any]], workers: int, log: Callable[[str], None] = _print,
-              reuse: Iterable[Path] = (), executor: Any = None) -> dict[str, dict[str, Any]]:
-    """Run every job whose ``OUT/TAG.json`` is missing or has another key (a finished cell is kept:
-    resume after a kill); a cell found under one of the ``reuse`` folders (as ``reuse_tag`` or as
-    its own tag) with the same key is copied instead of trained. The cells run on ``executor`` (an ``executor.Executor``; None: a
-    local pool of ``workers`` processes). Returns {tag: metrics}."""
-    from ..jobs.executor import LocalExecutor
-
-    done: dict[str, dict[str, Any]] = {}
-    todo = []
-    for job in jobs:
-        own = _cell_record(Path(job["out"]) / f"{job['tag']}.json", job["key"])
-        names = dict.fromkeys((job.get("reuse_tag", job["tag"]), job["tag"]))  # e.g. a shaped seed, then the cell itself
-        found = own or next((rec for f in reuse for n in names if (rec := _cell_record(Path(f) / f"{n}.json", job["key"]))),
-                            None)
-        if found is None:
-            todo.append(job)
-            continue
-        backfilled = _with_measures(found, job)
-        if own is None or backfilled:
-            write_json(Path(job["out"]) / f"{job['tag']}.json", found)  # a reused cell is copied into this stage's folder
-        done[job["tag"]] = found["metrics"]
-    if todo:
-        ex = executor if executor is not None else LocalExecutor(_worker_count(workers, len(todo)))
-        if ex.slots() > 1:
-            todo = [{**job, "progress": False} for job in todo]
-
-        def finished(job, metrics):
-            done[job["tag"]] = metrics
-            _log_cell(log, job, metrics)
-
-        ex.map(_run_cell, todo, cpus_per_job=max(1, int(todo[0].get("ddpg", {}).get("torch_threads", 1))), on_result=finished)
-    return done
-
-
-def _log_cell(log, job, m) -> None:
-    log(f"[{job['stage']}] {job['tag']}: finished={m['success']} max|a_y|={m['max_lat_acc_g']:.3f} g "
-        f"(proxy {m['max_lat_acc_proxy_g']:.4f} g) after {m['selected_env_steps']} env steps, {m['train_wall_s']:.0f} s")
-
-
-def shaped_jobs(run: Path, config: ShapedConfig, env_config: EnvConfig, progress: bool) -> list[dict[str, Any]]:
+def shaped_jobs(run: Path, config: ShapedConfig, env_config: EnvConfig, progress: bool) -> list[TrainJob]:
     """The stage's cells: the learned reward (normalisation factor 1 by definition) on the stage's trainer."""
-    ddpg, env = to_dict(trainer_config(config.trainer, config.ddpg, config.plain_action_scale)), to_dict(env_config)
-    digest = model_digest(run, "learned")
-    return [{"stage": "train-shaped", "run": str(run), "out": str(run / SHAPED_DIR), "tag": f"seed{s:03d}",
-             "reward": "learned", "trainer": config.trainer, "scale": 1.0, "ddpg": ddpg,
-             "env": env, "seed": s, "patience": config.stop_patience, "threshold_g": config.comfort_threshold_g,
-             "measure": config.measure, "progress": progress,
-             "key": cell_key("learned", 1.0, ddpg, env, s, config.stop_patience, config.comfort_threshold_g,
-                             config.measure, digest),
-             "figure_title": f"Shaped-reward DDPG ({config.trainer} trainer), seed {s} (cf. paper Fig. 7)"} for s in config.seeds]
+    return [cell_job(run, config, env_config, reward="learned", trainer=config.trainer, seed=s, scale=1.0,
+                     out=run / SHAPED_DIR, tag=f"seed{s:03d}", stage="train-shaped", progress=progress,
+                     figure_title=f"Shaped-reward DDPG ({config.trainer} trainer), seed {s} (cf. paper Fig. 7)")
+            for s in config.seeds]
 
 
 def summarize_cells(cells: list[dict[str, Any]]) -> dict[str, Any]:
@@ -397,14 +316,13 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
     """Train, select (no oracle) and judge every seed not already done with this configuration;
     return the per-seed metrics and their summary (median, min, max, 95 % bootstrap CI)."""
     run = Path(run_dir)
-    if not (run / REWARD_MODEL_STEM).with_suffix(".json").exists():
-        raise ArtifactError(f"{run / REWARD_MODEL_STEM}.json: no reward model; run `comfort-irl irl --run {run}` first")
+    RunLayout(run).require_reward_model()
     out = run / SHAPED_DIR
     out.mkdir(parents=True, exist_ok=True)
     jobs = shaped_jobs(run, config, env_config, progress)
     # on scr:// one cell at a time, here (the server's ports hold one training run's cars)
     done = run_cells(jobs, cell_workers(config.workers, env_config), executor=executor if env_config.simulator == "builtin" else None)
-    seeds = [done[j["tag"]] for j in jobs]
+    seeds = [done[j.tag] for j in jobs]
     d = trainer_config(config.trainer, config.ddpg, config.plain_action_scale)
     stop = ("trains the whole step budget" if config.stop_patience < 0 else
             "stops at the first evaluation that finishes the course" if config.stop_patience == 0 else

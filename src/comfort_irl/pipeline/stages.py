@@ -33,6 +33,7 @@ from typing import Any, Callable
 from ..analysis.sections import PEERS_RESULTS, TORCS_COMPARE
 from ..config import config_hash, to_dict
 from ..io import ArtifactError, read_json, write_json
+from ..layout import CONTROLS_DIR, REWARD_MODEL, SHAPED_DIR, TRANSFER_DIR, RunLayout
 from ..sim.track import centripetal_floor_g, load_track  # re-exported: the one implementation is sim.track's
 from .config import PipelineConfig, load_run_config
 from ..jobs.manifest import Manifest, Stage, run_stages
@@ -93,8 +94,9 @@ def run_irl(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[
         arrays.expert_s, arrays.expert_s_next, arrays.baseline_s, arrays.baseline_s_next, cfg.irl,
         progress=progress, expert_groups=arrays.expert_episode, baseline_groups=arrays.baseline_episode,
     )
-    out = Path(run_dir) / "irl"
-    model.save(out / "reward_model")
+    stem = RunLayout(run_dir).reward_model
+    out = stem.parent
+    model.save(stem)
     write_json(out / "history.json", history)
     plot_loss_curves(history, out / "loss_curves.png")
     write_irl_curves(history, out / "tb")
@@ -103,7 +105,7 @@ def run_irl(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[
         "wall_s": history.get("wall_s"),
         "best_epochs": {k: history[k].get("best_epoch") for k in ("density_ratio", "state_cost_value") if k in history},
     }
-    return ["irl/reward_model.safetensors", "irl/reward_model.json", "irl/history.json"], summary
+    return [f"{REWARD_MODEL}.safetensors", f"{REWARD_MODEL}.json", f"{Path(REWARD_MODEL).parent}/history.json"], summary
 
 
 def write_irl_curves(history: dict[str, Any], folder: Path) -> bool:
@@ -137,12 +139,12 @@ def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True
                        executor: Any = None) -> tuple[list[str], dict[str, Any]]:
     """The controls: every reward condition under both trainers, the shaped stage's seeds and stop."""
     from ..analysis.figures import plot_controls_overlay
-    from .controls import run_controls
+    from .controls import controls_tag, run_controls
 
     run = Path(run_dir)
     res = run_controls(run, cfg.controls, cfg.shaped, cfg.env, cfg.irl, progress=progress, executor=executor)
     seed = cfg.controls.seeds[0]  # one seed per condition in the overlay
-    traces = {t: {r: read_json(run / "controls" / f"{r}_{t}_seed{seed:03d}.json")["trajectory"] for r in cfg.controls.rewards}
+    traces = {t: {r: read_json(RunLayout.cell(run / CONTROLS_DIR, controls_tag(r, t, seed)))["trajectory"] for r in cfg.controls.rewards}
               for t in cfg.controls.trainers}
     fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.comfort.threshold_g,
                                 floor_g=centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh), seed=seed)
@@ -195,7 +197,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     from ..sim.frames import current_frame
 
     run = Path(run_dir)
-    model = RewardModel.load(run / "irl" / "reward_model")
+    model = RewardModel.load(RunLayout(run).reward_model)
     arrays = load_irl_arrays(run, cfg.env.frames, cfg.env.frame_encoding)
     clf = evaluate_density_ratio_classifier(model, arrays, None, holdout_fraction=cfg.analysis.holdout_fraction, seed=cfg.analysis.seed)
     paper_idx = classifier_indices(PAPER_TABLE_II)
@@ -233,10 +235,10 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
                     **({"measures": ds["measures"][c]} if ds.get("measures", {}).get(c) else {})}
                 for c in ("expert", "baseline")}
     datasets["premise"] = ds.get("premise")
-    shaped = read_json(run / "shaped" / "summary.json")
-    controls_path = run / "controls" / "summary.json"
+    shaped = read_json(run / SHAPED_DIR / "summary.json")
+    controls_path = run / CONTROLS_DIR / "summary.json"
     controls = read_json(controls_path) if controls_path.exists() else None
-    transfer_path = run / "transfer" / "summary.json"
+    transfer_path = run / TRANSFER_DIR / "summary.json"
     transfer = read_json(transfer_path) if transfer_path.exists() else None
 
     robustness_path = run / "robustness" / "summary.json"

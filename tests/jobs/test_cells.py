@@ -1,0 +1,93 @@
+"""The typed train-and-judge cell: its key follows its fields, and the shaped stage, the controls,
+transfer and the robustness grid build one and the same cell where they mean the same one."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from comfort_irl import numerics
+from comfort_irl.agents.ddpg import DDPGConfig
+from comfort_irl.config import config_hash, to_dict
+from comfort_irl.jobs.cells import TrainJob
+from comfort_irl.pipeline.controls import ControlsConfig, controls_jobs
+from comfort_irl.pipeline.shaped import ShapedConfig, shaped_jobs, trainer_config
+from comfort_irl.sim.env import EnvConfig
+
+
+def _job(**fields):
+    base = dict(reward="learned", scale=1.0, ddpg=DDPGConfig(), env=EnvConfig(), seed=100, patience=0, threshold_g=0.3,
+                measure="physical", model_digest="abc", out="/tmp/x", tag="seed100")
+    return TrainJob(**{**base, **fields})
+
+
+# one changed value per field of the key
+CHANGES = {"reward": "kai", "scale": 2.0, "ddpg": DDPGConfig(gamma=0.5), "env": EnvConfig(frames=2), "seed": 101,
+           "patience": -1, "threshold_g": 0.2, "measure": "proxy", "model_digest": "abd"}
+
+
+def test_the_key_is_every_field_not_marked_otherwise():
+    key_fields = {f.name for f in dataclasses.fields(TrainJob) if f.metadata.get("key", True)}
+    assert key_fields == set(CHANGES), "a new TrainJob field needs a CHANGES entry (or key=False with a reason)"
+    for f in dataclasses.fields(TrainJob):
+        if not f.metadata.get("key", True):
+            assert f.metadata["why"], f"{f.name}: a field out of the key says why"
+
+
+@pytest.mark.parametrize("name", sorted(CHANGES))
+def test_changing_any_key_field_changes_the_key(name):
+    assert _job(**{name: CHANGES[name]}).key != _job().key
+
+
+def test_bookkeeping_fields_leave_the_key_alone():
+    assert _job(out="/elsewhere", tag="t2", stage="controls", reuse_tag="seed100", progress=True, trainer="constrained",
+                labels=(("course", "arc"),)).key == _job().key
+
+
+def test_the_key_is_the_records_of_before():
+    """Cells recorded before TrainJob existed keep their keys (so a run resumes, nothing retrains)."""
+    ddpg, env = DDPGConfig(), EnvConfig()
+    old = config_hash({"reward": "learned", "scale": 1.0, "ddpg": to_dict(ddpg), "env": to_dict(env), "seed": 100,
+                       "patience": 0, "threshold_g": 0.3, "measure": "physical", "model": "abc", "numerics": numerics.apply()})
+    assert _job(ddpg=ddpg, env=env).key == old
+
+
+def test_a_cell_needs_a_folder_and_a_tag():
+    with pytest.raises(ValueError, match="output folder and a tag"):
+        _job(tag="")
+
+
+def _fake_run(tmp_path):
+    run = tmp_path / "run"
+    (run / "irl").mkdir(parents=True)
+    for suffix, data in ((".json", b"{}"), (".safetensors", b"weights")):  # model_digest reads the bytes only
+        (run / "irl" / f"reward_model{suffix}").write_bytes(data)
+    return run
+
+
+def test_shaped_controls_transfer_and_robustness_build_the_same_cell(tmp_path, monkeypatch):
+    """The learned reward, plain trainer, seed 100 on the run's own course: one key from each
+    place that trains it, so each finds the one already trained."""
+    from comfort_irl.experiments import robustness, transfer
+    from comfort_irl.pipeline import controls
+
+    run = _fake_run(tmp_path)
+    scales = {r: {"scale": s, "rms": 1.0} for r, s in (("learned", 1.0), ("kai", 0.5))}
+    for mod in (controls, transfer, robustness):
+        monkeypatch.setattr(mod, "scales_for_run", lambda *a, **k: scales)
+    shaped, env = ShapedConfig(seeds=(100,)), EnvConfig()
+    ctrl_cfg = ControlsConfig(seeds=(100,), rewards=("learned", "kai"), trainers=("plain",))
+    a = shaped_jobs(run, shaped, env, progress=False)[0]
+    b = next(j for j in controls_jobs(run, ctrl_cfg, shaped, env, None)[0] if j.reward == "learned")
+    c = next(j for j in transfer._jobs(run, ["zcourse"], env, shaped, (100,), "kai", 0.5, False, "plain")[0]
+             if j.reward == "learned")
+    d = next(j for j in robustness.robustness_jobs(run, shaped, ctrl_cfg, env, (shaped.plain_action_scale,), "kai", False)[0]
+             if j.reward == "learned" and j.label("stop") == "first finish")
+    assert a.key == b.key == c.key == d.key
+    assert (a.tag, b.tag, c.tag) == ("seed100", "learned_plain_seed100", "zcourse_learned_plain_seed100")
+    assert b.reuse_tag == "seed100" and c.reuse_tag == "seed100" and d.reuse_tag == "learned_plain_seed100"
+    assert a.ddpg == trainer_config("plain", shaped.ddpg, shaped.plain_action_scale)
+    # the control, through the same door: its scale and no model file
+    k = next(j for j in controls_jobs(run, ctrl_cfg, shaped, env, None)[0] if j.reward == "kai")
+    assert k.scale == 0.5 and k.model_digest is None and k.key != b.key
