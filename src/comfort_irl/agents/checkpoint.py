@@ -12,6 +12,7 @@ import torch
 
 from ..config import to_dict
 from ..io import ArtifactError, load_model, save_model
+from .events import Counters
 from .history import TrainingHistory
 from .learner import Learner
 from .noise import ExplorationNoise
@@ -38,7 +39,7 @@ def learning_part(cfg: Any) -> dict[str, Any]:
 
 def save_checkpoint(stem: Path, base_meta, learner: Learner, buffer: ReplayBuffer, gen: torch.Generator,
                     rng: np.random.Generator, noise: ExplorationNoise, history: TrainingHistory,
-                    counters: dict[str, Any]) -> None:
+                    counters: Counters) -> None:
     """Write everything a resumed run needs (networks, optimisers, buffer, RNG states, counters, history)."""
     tensors: dict[str, Any] = dict(learner.tensors())
     tensors["buffer.data"] = buffer.state_arrays()["data"]
@@ -46,7 +47,7 @@ def save_checkpoint(stem: Path, base_meta, learner: Learner, buffer: ReplayBuffe
     tensors["rng.torch_global"] = torch.get_rng_state()  # the spatial smoothness term draws from it
     tensors["noise.state"] = noise.state
     meta = {
-        "format": CHECKPOINT_FORMAT, **base_meta, "counters": dict(counters),
+        "format": CHECKPOINT_FORMAT, **base_meta, "counters": counters.as_dict(),
         "buffer": {"ptr": buffer.ptr, "size": buffer.size, "capacity": buffer.capacity, "width": buffer.width},
         "rng_numpy": rng.bit_generator.state,
         "history": {"episodes": history.episodes, "evals": history.evals},
@@ -56,7 +57,7 @@ def save_checkpoint(stem: Path, base_meta, learner: Learner, buffer: ReplayBuffe
 
 def load_checkpoint(stem: Path, base_meta, learner: Learner, buffer: ReplayBuffer, gen: torch.Generator,
                     rng: np.random.Generator, noise: ExplorationNoise, history: TrainingHistory,
-                    counters: dict[str, Any], now_cfg: dict[str, Any]) -> None:
+                    counters: Counters, now_cfg: dict[str, Any]) -> None:
     """Restore a run from ``stem`` in place; ``now_cfg``: this run's ``learning_part`` of its config."""
     sidecar = stem.with_suffix(".json")
     weights = str(stem.with_suffix(".safetensors"))
@@ -93,11 +94,7 @@ def load_checkpoint(stem: Path, base_meta, learner: Learner, buffer: ReplayBuffe
         if arrays["noise.state"].shape != noise.state.shape:
             raise ValueError(f"noise state shape {arrays['noise.state'].shape}, expected {noise.state.shape}")
         noise.state[:] = arrays["noise.state"]
-        loaded = meta["counters"]
-        for k in ("env_steps", "vector_steps", "updates", "segment", "next_eval"):
-            counters[k] = int(loaded[k])
-        counters["update_credit"] = float(loaded["update_credit"])
-        counters["elapsed_s"] = float(loaded["elapsed_s"])
+        counters.restore(meta["counters"])
         history.episodes = list(meta["history"]["episodes"])
         history.evals = list(meta["history"]["evals"])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:

@@ -40,6 +40,7 @@ from tqdm.auto import tqdm
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
 from ..rollout.normalization import ObsNormalizer
 from .checkpoint import learning_part, load_checkpoint, save_checkpoint
+from .events import Counters
 from .history import EpisodeStats, TrainingHistory
 from .learner import Learner
 from .networks import Actor
@@ -334,8 +335,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0xD06]))
     noise = ExplorationNoise(cfg.noise, n, act_dim, cfg.noise_sigma, cfg.noise_theta)
     history = TrainingHistory()
-    counters = {"env_steps": 0, "vector_steps": 0, "updates": 0, "segment": 0, "update_credit": 0.0,
-                "next_eval": cfg.eval_interval, "elapsed_s": 0.0, "num_envs": n}
+    counters = Counters(next_eval=cfg.eval_interval, num_envs=n)
     ckpt_stem = Path(checkpoint) if checkpoint is not None else None
     if curves is None and ckpt_stem is not None:
         curves = ckpt_stem.with_name(ckpt_stem.name + ".curves.csv")
@@ -346,7 +346,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     if ckpt_stem is not None and ckpt_stem.with_suffix(".json").exists():
         load_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters,
                         learning_part(from_dict(DDPGConfig, base_meta["config"])))
-    elapsed_before = float(counters["elapsed_s"])
+    elapsed_before = counters.elapsed_s
     t0 = time.perf_counter()
 
     def elapsed() -> float:
@@ -358,12 +358,12 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
         actor.load_state_dict(learner.actor.state_dict())
         return Policy(actor, normalizer, {**base_meta})
 
-    obs, _ = venv.reset(seed=_segment_seed(seed, counters["segment"]))
+    obs, _ = venv.reset(seed=_segment_seed(seed, counters.segment))
     obs = np.asarray(obs, dtype=np.float32).reshape(n, obs_dim)
     obs_n = normalizer(obs)
     ep = EpisodeStats(n)
     stop_reason = None
-    bar = tqdm(total=cfg.total_env_steps, initial=min(counters["env_steps"], cfg.total_env_steps), disable=not progress,
+    bar = tqdm(total=cfg.total_env_steps, initial=min(counters.env_steps, cfg.total_env_steps), disable=not progress,
                unit="step", desc=f"ddpg seed {seed}", dynamic_ncols=True, leave=False)
     low, high = act_space.low.reshape(act_dim), act_space.high.reshape(act_dim)
     no_comfort = np.full(n, np.nan)
@@ -371,21 +371,21 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
 
     try:
         while True:
-            if counters["env_steps"] >= cfg.total_env_steps:
+            if counters.env_steps >= cfg.total_env_steps:
                 stop_reason = "total_env_steps"
                 break
             if cfg.time_budget_s > 0 and elapsed() >= cfg.time_budget_s:
                 stop_reason = "time_budget_s"
                 break
             # act: the action in units of action_scale, in [-1, 1] (buffer, critic and noise use it)
-            if cfg.warmup_random and counters["env_steps"] < cfg.warmup_steps:
+            if cfg.warmup_random and counters.env_steps < cfg.warmup_steps:
                 act = rng.uniform(-1.0, 1.0, (n, act_dim))
             else:
                 act = learner.act(obs_n)
                 if not np.all(np.isfinite(act)):  # the networks diverged: stop, say so, never step the env with NaN
                     stop_reason = "diverged"
                     break
-                act = act + noise.sample(rng, cfg.noise_scale(counters["env_steps"]))
+                act = act + noise.sample(rng, cfg.noise_scale(counters.env_steps))
             act = np.clip(act, -1.0, 1.0)
             env_act = (low + (cfg.action_scale * act + 1.0) * 0.5 * (high - low)).astype(np.float32)
             next_obs, r_env, term, trunc, info = venv.step(env_act)
@@ -402,14 +402,14 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
             next_n = normalizer(next_obs)
             true_next_n = normalizer(true_next) if any_ended else next_n
             buffer.add(obs_n, act, r * cfg.reward_scale, true_next_n, term.astype(np.float32))
-            counters["env_steps"] += n
-            counters["vector_steps"] += 1
+            counters.env_steps += n
+            counters.vector_steps += 1
             lat = info_array(info, "lat_acc_g", n, ended) if comfort_info else no_comfort
             proxy = info_array(info, "lat_acc_proxy_g", n, ended) if comfort_info else no_comfort
             ep.step(r, r_env, lat, proxy, info_array(info, "distRaced", n, ended))
             bar.update(n)
             if any_ended:
-                rows = ep.finish(ended, term, success, counters, elapsed())
+                rows = ep.finish(ended, term, success, counters.env_steps, counters.updates, elapsed())
                 history.episodes.extend(rows)
                 noise.reset(ended)
                 last = rows[-1]
@@ -419,20 +419,20 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                     stop_reason = "callback"
             obs, obs_n = next_obs, next_n
 
-            if counters["env_steps"] >= cfg.warmup_steps and buffer.size >= cfg.batch_size:
-                counters["update_credit"] += cfg.updates_per_step
+            if counters.env_steps >= cfg.warmup_steps and buffer.size >= cfg.batch_size:
+                counters.update_credit += cfg.updates_per_step
                 due = 0
-                while counters["update_credit"] >= 1.0:
+                while counters.update_credit >= 1.0:
                     due += 1
-                    counters["update_credit"] -= 1.0
+                    counters.update_credit -= 1.0
                 learner.update_sampled(buffer, sample_gen, cfg.batch_size, due)  # one draw for all of them
-                counters["updates"] += due
+                counters.updates += due
 
-            if evaluator is not None and cfg.eval_interval > 0 and counters["env_steps"] >= counters["next_eval"]:
-                counters["next_eval"] += cfg.eval_interval * max(1, math.ceil(
-                    (counters["env_steps"] - counters["next_eval"] + 1) / cfg.eval_interval))
+            if evaluator is not None and cfg.eval_interval > 0 and counters.env_steps >= counters.next_eval:
+                counters.next_eval += cfg.eval_interval * max(1, math.ceil(
+                    (counters.env_steps - counters.next_eval + 1) / cfg.eval_interval))
                 metrics = dict(evaluator(make_policy()))
-                row = {"env_steps": counters["env_steps"], "updates": counters["updates"], "wall_s": elapsed(), **metrics}
+                row = {"env_steps": counters.env_steps, "updates": counters.updates, "wall_s": elapsed(), **metrics}
                 if buffer.size:  # the losses on the newest replay rows (no random draw: training is unchanged)
                     row.update(learner.losses(buffer.split(buffer.latest_rows(cfg.batch_size))))
                 history.evals.append(row)
@@ -445,19 +445,19 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
             if stop_reason:
                 break
 
-            if counters["vector_steps"] % cfg.checkpoint_interval == 0:
-                counters["segment"] += 1
+            if counters.vector_steps % cfg.checkpoint_interval == 0:
+                counters.segment += 1
                 noise.reset()
                 ep.reset()
-                obs, _ = venv.reset(seed=_segment_seed(seed, counters["segment"]))
+                obs, _ = venv.reset(seed=_segment_seed(seed, counters.segment))
                 obs = np.asarray(obs, dtype=np.float32).reshape(n, obs_dim)
                 obs_n = normalizer(obs)
                 if ckpt_stem is not None:
-                    counters["elapsed_s"] = elapsed()
+                    counters.elapsed_s = elapsed()
                     save_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters)
                     if curves is not None:
                         history.to_csv(curves)
-                if callback is not None and callback({"event": "checkpoint", **counters}):
+                if callback is not None and callback({"event": "checkpoint", **counters.as_dict()}):
                     stop_reason = "callback"
                     break
     finally:
@@ -466,10 +466,10 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
     wall = elapsed()
     run_wall = time.perf_counter() - t0
     history.summary = {
-        "stop_reason": stop_reason, "env_steps": counters["env_steps"], "updates": counters["updates"],
-        "vector_steps": counters["vector_steps"], "wall_s": wall, "setup_s": t0 - t_start,
-        "env_steps_per_s": counters["env_steps"] / wall if wall > 0 else float("nan"),
-        "updates_per_s": counters["updates"] / wall if wall > 0 else float("nan"),
+        "stop_reason": stop_reason, "env_steps": counters.env_steps, "updates": counters.updates,
+        "vector_steps": counters.vector_steps, "wall_s": wall, "setup_s": t0 - t_start,
+        "env_steps_per_s": counters.env_steps / wall if wall > 0 else float("nan"),
+        "updates_per_s": counters.updates / wall if wall > 0 else float("nan"),
         "episodes": len(history.episodes), "evals": len(history.evals), "run_wall_s": run_wall,
     }
     if curves is not None:

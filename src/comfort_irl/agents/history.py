@@ -85,11 +85,12 @@ class EpisodeStats:
         self.max_proxy = np.fmax(self.max_proxy, np.abs(proxy))
         self.dist = np.where(np.isfinite(dist), dist, self.dist)
 
-    def finish(self, ended, term, success, counters, wall) -> list[dict[str, Any]]:
+    def finish(self, ended, term, success, env_steps: int, updates: int, wall: float) -> list[dict[str, Any]]:
+        """The curve rows of the cars whose episode ``ended`` (then zeroed for their next episode)."""
         rows = []
         for i in np.flatnonzero(ended):
             rows.append({
-                "env_steps": counters["env_steps"], "updates": counters["updates"], "wall_s": wall,
+                "env_steps": env_steps, "updates": updates, "wall_s": wall,
                 "car": int(i), "episode_return": float(self.ret[i]), "env_return": float(self.env_ret[i]),
                 "length": int(self.length[i]), "success": bool(success[i]), "terminated": bool(term[i]),
                 "max_abs_lat_acc_g": float(self.max_lat[i]), "max_abs_lat_acc_proxy_g": float(self.max_proxy[i]),
