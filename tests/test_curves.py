@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from comfort_irl.agents.events import TrainingEvent
 from comfort_irl.io import CurveWriter, tensorboard_available
 
 
@@ -19,10 +20,10 @@ def _scalars(folder):
 def test_ddpg_events_read_back(tmp_path):
     assert tensorboard_available()  # the [test] extra installs it
     tb = CurveWriter(tmp_path / "tb")
-    tb.ddpg_event({"event": "episode", "env_steps": 64, "episode_return": -1.5, "length": 40, "success": True,
-                   "max_abs_lat_acc_g": float("nan")})
-    tb.ddpg_event({"event": "eval", "env_steps": 4000, "max_abs_lat_acc_g": 0.25, "critic_loss": 0.125, "passed": False})
-    tb.ddpg_event({"event": "checkpoint", "env_steps": 4000})  # not a curve
+    tb.ddpg_event(TrainingEvent("episode", 64, {"episode_return": -1.5, "length": 40, "success": True,
+                                                "max_abs_lat_acc_g": float("nan")}))
+    tb.ddpg_event(TrainingEvent("eval", 4000, {"max_abs_lat_acc_g": 0.25, "critic_loss": 0.125, "passed": False}))
+    tb.ddpg_event(TrainingEvent("checkpoint", 4000, {}))  # not a curve
     tb.scalar("density_ratio/val_loss", 0.5, 3)
     tb.scalar("note", "text", 1)  # not a number: left out
     tb.close()
@@ -35,7 +36,7 @@ def test_ddpg_events_read_back(tmp_path):
 def test_disabled_writer_writes_nothing(tmp_path):
     tb = CurveWriter(tmp_path / "tb", enabled=False)
     tb.scalar("x", 1.0, 1)
-    tb.ddpg_event({"event": "eval", "env_steps": 1, "critic_loss": 1.0})
+    tb.ddpg_event(TrainingEvent("eval", 1, {"critic_loss": 1.0}))
     tb.close()
     assert not tb.enabled and not (tmp_path / "tb").exists()
 

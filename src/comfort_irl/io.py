@@ -13,9 +13,12 @@ import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import TYPE_CHECKING, Any, Iterator, Mapping
 
 import numpy as np
+
+if TYPE_CHECKING:  # only the annotation: the agents package imports this module
+    from .agents.events import TrainingEvent
 
 __all__ = [
     "ArtifactError",
@@ -199,7 +202,7 @@ _EVAL_SCALARS = ("max_abs_lat_acc_g", "max_abs_lat_acc_proxy_g", "course_return"
 class CurveWriter:
     """Learning curves as TensorBoard event files in ``folder`` when tensorboard is installed, and
     nothing otherwise (the CSV curves are written either way). ``scalar`` writes one value;
-    ``ddpg_event`` takes the event dicts of ``train_ddpg``'s callback (episode returns, lengths
+    ``ddpg_event`` takes the events of ``train_ddpg``'s callback (episode returns, lengths
     and a_y; evaluation a_y, course return, critic and actor losses), stepped by env steps.
     Non-finite and non-numeric values are left out."""
 
@@ -222,16 +225,15 @@ class CurveWriter:
         if np.isfinite(value):
             self._writer.add_scalar(tag, float(value), int(step))
 
-    def ddpg_event(self, event: Mapping[str, Any]) -> None:
-        kind = event.get("event")
+    def ddpg_event(self, event: TrainingEvent) -> None:
+        kind, values = event.kind, event.values
         if self._writer is None or kind not in ("episode", "eval"):
             return
-        step = int(event.get("env_steps", 0))
         for key in _EPISODE_SCALARS if kind == "episode" else _EVAL_SCALARS:
-            self.scalar(f"{kind}/{key}", event.get(key), step)
+            self.scalar(f"{kind}/{key}", values.get(key), event.env_steps)
         for key in ("success", "passed"):
-            if key in event:
-                self.scalar(f"{kind}/{key}", float(bool(event[key])), step)
+            if key in values:
+                self.scalar(f"{kind}/{key}", float(bool(values[key])), event.env_steps)
 
     def close(self) -> None:
         if self._writer is not None:

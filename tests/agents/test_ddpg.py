@@ -67,7 +67,7 @@ def test_stop_on_pass_with_custom_evaluator_and_callback():
         return {"passed": err < 0.15, "error": err}
 
     policy, hist = train_ddpg(PointToTargetVectorEnv(8), cfg, seed=0, progress=False, evaluator=evaluator,
-                              callback=lambda e: events.append(e["event"]))
+                              callback=lambda e: events.append(e.kind))
     assert hist.summary["stop_reason"] == "passed"
     assert hist.evals[-1]["passed"] and all(not e["passed"] for e in hist.evals[:-1])
     assert hist.summary["env_steps"] < 40_000
@@ -124,7 +124,7 @@ def _split_run(tmp_path, cfg, stop_after_checkpoints):
     count = {"n": 0}
 
     def killer(event):
-        if event["event"] == "checkpoint":
+        if event.kind == "checkpoint":
             count["n"] += 1
             if count["n"] == stop_after_checkpoints:
                 raise KeyboardInterrupt  # a kill right after the checkpoint was written

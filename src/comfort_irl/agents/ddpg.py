@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
 from ..rollout.normalization import ObsNormalizer
 from .checkpoint import learning_part, load_checkpoint, save_checkpoint
-from .events import Counters
+from .events import Counters, TrainingEvent
 from .history import EpisodeStats, TrainingHistory
 from .learner import Learner
 from .networks import Actor
@@ -48,7 +48,7 @@ from .noise import ExplorationNoise
 from .policy import Policy
 from .replay import ReplayBuffer
 
-__all__ = ["DDPGConfig", "train_ddpg", "evaluation_env_config"]
+__all__ = ["DDPGConfig", "TrainingEvent", "train_ddpg", "evaluation_env_config"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -257,7 +257,7 @@ def train_ddpg(
     *,
     reward: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
     seed: int = 0,
-    callback: Callable[[dict[str, Any]], bool | None] | None = None,
+    callback: Callable[[TrainingEvent], bool | None] | None = None,
     checkpoint: str | Path | None = None,
     progress: bool = True,
     evaluator: Callable[[Policy], Mapping[str, Any]] | None = None,
@@ -270,8 +270,8 @@ def train_ddpg(
       ``gymnasium.vector.VectorEnv`` (used as is; ``config.num_envs`` is then ignored).
     reward: optional ``reward(obs, next_obs, terminated, success) -> (N,)`` on RAW observation
       batches, replacing the env's reward (the shaped-reward stage passes its reward model).
-    callback: called with event dicts (``event`` = "episode" | "eval" | "checkpoint", counters,
-      metrics); returning True stops training.
+    callback: called with a ``TrainingEvent`` (kind "episode" | "eval" | "checkpoint", env steps,
+      the curve row or counters); returning True stops training.
     checkpoint: a file stem; if STEM.json exists training resumes from it (a corrupt or
       mismatched checkpoint raises ``CheckpointError`` naming the file and field), and it is
       rewritten at every segment boundary.
@@ -415,7 +415,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                 last = rows[-1]
                 bar.set_postfix(ret=f"{last['episode_return']:.1f}", ok=int(last["success"]),
                                 ay=f"{last['max_abs_lat_acc_g']:.2f}g", refresh=False)
-                if callback is not None and any(callback({"event": "episode", **row}) for row in rows):
+                if callback is not None and any(callback(TrainingEvent.of("episode", row)) for row in rows):
                     stop_reason = "callback"
             obs, obs_n = next_obs, next_n
 
@@ -438,7 +438,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                 history.evals.append(row)
                 bar.set_postfix(eval_ok=int(bool(metrics.get("passed"))),
                                 eval_ay=f"{metrics.get('max_abs_lat_acc_g', float('nan')):.2f}g", refresh=False)
-                if callback is not None and callback({"event": "eval", **row}):
+                if callback is not None and callback(TrainingEvent.of("eval", row)):
                     stop_reason = "callback"
                 if cfg.stop_on_pass and metrics.get("passed"):
                     stop_reason = stop_reason or "passed"
@@ -457,7 +457,7 @@ def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, 
                     save_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters)
                     if curves is not None:
                         history.to_csv(curves)
-                if callback is not None and callback({"event": "checkpoint", **counters.as_dict()}):
+                if callback is not None and callback(TrainingEvent.of("checkpoint", counters.as_dict())):
                     stop_reason = "callback"
                     break
     finally:

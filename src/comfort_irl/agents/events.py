@@ -4,6 +4,7 @@ passes to its callback (``TrainingEvent``)."""
 from __future__ import annotations
 
 import dataclasses
+from types import MappingProxyType
 from typing import Any, Literal, Mapping
 
 __all__ = ["Counters", "EventKind", "TrainingEvent"]
@@ -33,3 +34,25 @@ class Counters:
             setattr(self, name, int(saved[name]))
         self.update_credit = float(saved["update_credit"])
         self.elapsed_s = float(saved["elapsed_s"])
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainingEvent:
+    """What ``train_ddpg`` passes to its callback (whose True answer stops training), as SB3's
+    BaseCallback hooks: kind "episode" (a car's episode ended: its curve row), "eval" (an
+    evaluation: its curve row with the evaluator's metrics and the losses) or "checkpoint" (a
+    segment boundary: the counters). ``values``: that row without ``env_steps``, read-only."""
+
+    kind: EventKind
+    env_steps: int
+    values: Mapping[str, Any]
+
+    @classmethod
+    def of(cls, kind: EventKind, row: Mapping[str, Any]) -> "TrainingEvent":
+        """The event of a curve row or counters record; a copy, so a callback cannot change the history."""
+        values = dict(row)
+        return cls(kind, values.pop("env_steps"), MappingProxyType(values))
+
+    def as_row(self) -> dict[str, Any]:
+        """The flat dict callbacks got before the event was typed: ``event`` = kind, ``env_steps``, then the row."""
+        return {"event": self.kind, "env_steps": self.env_steps, **self.values}

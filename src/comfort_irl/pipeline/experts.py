@@ -35,7 +35,7 @@ from typing import Any, Callable, Literal
 
 from tqdm.auto import tqdm
 
-from ..agents.ddpg import DDPGConfig, train_ddpg
+from ..agents.ddpg import DDPGConfig, TrainingEvent, train_ddpg
 from ..agents.policy import Policy
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
 from .. import numerics
@@ -145,14 +145,15 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
     stop = _stop_file(Path(out_dir), seed)
     tb = CurveWriter(adir / "tb")
 
-    def callback(event: dict[str, Any]) -> bool:
+    def callback(event: TrainingEvent) -> bool:
         tb.ddpg_event(event)
-        if event["event"] == "episode" and stop.exists():
+        if event.kind == "episode" and stop.exists():
             return True
-        if progress_queue is not None and event["event"] in ("episode", "eval"):
+        if progress_queue is not None and event.kind in ("episode", "eval"):
             keep = ("event", "env_steps", "episode_return", "success", "max_abs_lat_acc_g", "passed")
+            row = event.as_row()  # the flat dict the progress messages were built from
             try:
-                progress_queue.put_nowait({"seed": seed, **{k: event[k] for k in keep if k in event}})
+                progress_queue.put_nowait({"seed": seed, **{k: row[k] for k in keep if k in row}})
             except Exception:  # a full or closed queue only costs a progress update
                 pass
         return False
