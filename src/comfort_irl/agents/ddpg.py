@@ -13,7 +13,8 @@ from ``seed``; torch runs with a fixed thread count. Two runs with the same seed
 bit-identical weights.
 
 Parts: ``policy.Policy`` (the result, save/load), ``history.TrainingHistory`` (the curves),
-``checkpoint`` (save, check, restore); this module holds the config and the training loop.
+``checkpoint`` (save, check, restore), ``events`` (the run's counters, the callback's events);
+this module holds the config and the training loop (``_Run``: collect, update, evaluate, checkpoint).
 
 Checkpoints and resume: training runs in *segments* of ``checkpoint_interval`` vector steps.
 At every segment boundary the checkpoint is written (atomically: networks, target networks,
@@ -39,8 +40,9 @@ from tqdm.auto import tqdm
 
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
 from ..rollout.normalization import ObsNormalizer
+from ..vector import info_array, true_next_obs
 from .checkpoint import learning_part, load_checkpoint, save_checkpoint
-from .events import Counters, TrainingEvent
+from .events import Counters, EventKind, TrainingEvent
 from .history import EpisodeStats, TrainingHistory
 from .learner import Learner
 from .networks import Actor
@@ -293,16 +295,19 @@ def train_ddpg(
         if not comfort_info and evaluator is None and config.eval_interval > 0:
             raise ValueError("train_ddpg: comfort_info=False needs an evaluator of your own (the default one runs the "
                              "comfort test)")
-        return _train(venv, env_spec, config, reward, int(seed), callback, checkpoint, progress,
-                      evaluator, curves, t_start, comfort_info)
+        run = _Run(venv, env_spec, config, int(seed), reward=reward, evaluator=evaluator, comfort_info=comfort_info,
+                   checkpoint=checkpoint, curves=curves, t_start=t_start)
+        return run.train(callback, progress)
     finally:
         if own_env:
             venv.close()
 
 
-def _torcs_normalizer(env_spec: Any, obs_dim: int) -> ObsNormalizer:
-    """The fixed TORCS scales for the env's K-frame state (``EnvConfig.frames``, its encoding);
-    features past the K frames pass unscaled."""
+def _normalizer(cfg: DDPGConfig, env_spec: Any, obs_dim: int) -> ObsNormalizer:
+    """``cfg.obs_normalization``'s normaliser: the fixed TORCS scales for the env's K-frame state
+    (``EnvConfig.frames``, its encoding; features past the K frames pass unscaled), or identity."""
+    if cfg.obs_normalization != "torcs":
+        return ObsNormalizer.identity(obs_dim)
     frames = int(getattr(env_spec, "frames", 1) or 1)
     base = ObsNormalizer.torcs(frames=frames).dim
     if obs_dim < base:
@@ -311,171 +316,231 @@ def _torcs_normalizer(env_spec: Any, obs_dim: int) -> ObsNormalizer:
     return ObsNormalizer.torcs(extra=obs_dim - base, frames=frames, encoding=getattr(env_spec, "frame_encoding", "stack"))
 
 
-def _train(venv, env_spec, cfg: DDPGConfig, reward, seed, callback, checkpoint, progress, evaluator,
-           curves, t_start, comfort_info=True) -> tuple[Policy, TrainingHistory]:
-    n = int(venv.num_envs)
-    obs_space = venv.single_observation_space
-    act_space = venv.single_action_space
-    obs_dim = int(np.prod(obs_space.shape))
-    act_dim = int(np.prod(act_space.shape))
-    if cfg.obs_normalization == "torcs":
-        normalizer = _torcs_normalizer(env_spec if env_spec is not None else getattr(venv, "cfg", None), obs_dim)
-    else:
-        normalizer = ObsNormalizer.identity(obs_dim)
-    if evaluator is None:
-        evaluator = _default_evaluator(evaluation_env_config(env_spec, n), seed)
-    reward_rec = _reward_record(reward, env_spec)
+class _Run:
+    """One training run, split as SB3 splits ``learn``: ``collect`` one vector step into the replay
+    buffer, ``update`` the networks, ``evaluate`` when due, ``checkpoint`` at a segment boundary.
+    ``train`` loops over the four and says why it stopped."""
 
-    if cfg.mirror_actor:
-        _check_mirror_task(env_spec, act_space)
-    torch.manual_seed(seed)
-    learner = Learner(cfg, obs_dim, act_dim)
-    buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim)
-    sample_gen = torch.Generator().manual_seed(seed + 1)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 0xD06]))
-    noise = ExplorationNoise(cfg.noise, n, act_dim, cfg.noise_sigma, cfg.noise_theta)
-    history = TrainingHistory()
-    counters = Counters(next_eval=cfg.eval_interval, num_envs=n)
-    ckpt_stem = Path(checkpoint) if checkpoint is not None else None
-    if curves is None and ckpt_stem is not None:
-        curves = ckpt_stem.with_name(ckpt_stem.name + ".curves.csv")
-    base_meta = {
-        "config": to_dict(cfg), "config_hash": config_hash(learning_part(cfg)), "seed": seed,
-        "reward": reward_rec, "obs_dim": obs_dim, "act_dim": act_dim, "num_envs": n,
-    }
-    if ckpt_stem is not None and ckpt_stem.with_suffix(".json").exists():
-        load_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters,
-                        learning_part(from_dict(DDPGConfig, base_meta["config"])))
-    elapsed_before = counters.elapsed_s
-    t0 = time.perf_counter()
+    def __init__(self, venv: gym.vector.VectorEnv, env_spec: Any, cfg: DDPGConfig, seed: int, *, reward, evaluator,
+                 comfort_info: bool, checkpoint: str | Path | None, curves: str | Path | None, t_start: float):
+        self.venv, self.cfg, self.seed, self.reward, self.comfort_info = venv, cfg, seed, reward, comfort_info
+        self.n = n = int(venv.num_envs)
+        act_space = venv.single_action_space
+        self.obs_dim = obs_dim = int(np.prod(venv.single_observation_space.shape))
+        self.act_dim = act_dim = int(np.prod(act_space.shape))
+        self.normalizer = _normalizer(cfg, env_spec if env_spec is not None else getattr(venv, "cfg", None), obs_dim)
+        self.evaluator = evaluator if evaluator is not None else _default_evaluator(evaluation_env_config(env_spec, n), seed)
+        reward_rec = _reward_record(reward, env_spec)
+        if cfg.mirror_actor:
+            _check_mirror_task(env_spec, act_space)
+        # the draw order of this seeded state is part of every result: networks first, then the generators
+        torch.manual_seed(seed)
+        self.learner = Learner(cfg, obs_dim, act_dim)
+        self.buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim)
+        self.sample_gen = torch.Generator().manual_seed(seed + 1)
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0xD06]))
+        self.noise = ExplorationNoise(cfg.noise, n, act_dim, cfg.noise_sigma, cfg.noise_theta)
+        self.history = TrainingHistory()
+        self.counters = Counters(next_eval=cfg.eval_interval, num_envs=n)
+        self.ckpt_stem = Path(checkpoint) if checkpoint is not None else None
+        if curves is None and self.ckpt_stem is not None:
+            curves = self.ckpt_stem.with_name(self.ckpt_stem.name + ".curves.csv")
+        self.curves = curves
+        self.base_meta = {
+            "config": to_dict(cfg), "config_hash": config_hash(learning_part(cfg)), "seed": seed,
+            "reward": reward_rec, "obs_dim": obs_dim, "act_dim": act_dim, "num_envs": n,
+        }
+        if self.ckpt_stem is not None and self.ckpt_stem.with_suffix(".json").exists():
+            load_checkpoint(self.ckpt_stem, self.base_meta, *self._saved_state(),
+                            learning_part(from_dict(DDPGConfig, self.base_meta["config"])))
+        self.low, self.high = act_space.low.reshape(act_dim), act_space.high.reshape(act_dim)
+        self.episodes = EpisodeStats(n)
+        self.no_comfort = np.full(n, np.nan)  # comfort_info=False: the curves never hold the comfort measure
+        self.callback: Callable[[TrainingEvent], bool | None] | None = None
+        self.bar: Any = None
+        self.elapsed_before = self.counters.elapsed_s
+        self.t0 = time.perf_counter()
+        self.setup_s = self.t0 - t_start
 
-    def elapsed() -> float:
-        return elapsed_before + (time.perf_counter() - t0)
+    def _saved_state(self) -> tuple:
+        """What a checkpoint holds, in ``save_checkpoint``'s and ``load_checkpoint``'s argument order."""
+        return self.learner, self.buffer, self.sample_gen, self.rng, self.noise, self.history, self.counters
 
-    def make_policy() -> Policy:
-        actor = Actor(obs_dim, act_dim, tuple(cfg.hidden_sizes), cfg.activation, action_scale=cfg.action_scale,
-                      mirror=learner.actor.mirror)
-        actor.load_state_dict(learner.actor.state_dict())
-        return Policy(actor, normalizer, {**base_meta})
+    def elapsed(self) -> float:
+        """Training wall time [s], including the runs this one resumed."""
+        return self.elapsed_before + (time.perf_counter() - self.t0)
 
-    obs, _ = venv.reset(seed=_segment_seed(seed, counters.segment))
-    obs = np.asarray(obs, dtype=np.float32).reshape(n, obs_dim)
-    obs_n = normalizer(obs)
-    ep = EpisodeStats(n)
-    stop_reason = None
-    bar = tqdm(total=cfg.total_env_steps, initial=min(counters.env_steps, cfg.total_env_steps), disable=not progress,
-               unit="step", desc=f"ddpg seed {seed}", dynamic_ncols=True, leave=False)
-    low, high = act_space.low.reshape(act_dim), act_space.high.reshape(act_dim)
-    no_comfort = np.full(n, np.nan)
-    from ..vector import info_array, true_next_obs
+    def policy(self) -> Policy:
+        """The deterministic policy of the actor as it is now (a copy: training goes on)."""
+        cfg = self.cfg
+        actor = Actor(self.obs_dim, self.act_dim, tuple(cfg.hidden_sizes), cfg.activation, action_scale=cfg.action_scale,
+                      mirror=self.learner.actor.mirror)
+        actor.load_state_dict(self.learner.actor.state_dict())
+        return Policy(actor, self.normalizer, {**self.base_meta})
 
-    try:
-        while True:
-            if counters.env_steps >= cfg.total_env_steps:
-                stop_reason = "total_env_steps"
-                break
-            if cfg.time_budget_s > 0 and elapsed() >= cfg.time_budget_s:
-                stop_reason = "time_budget_s"
-                break
-            # act: the action in units of action_scale, in [-1, 1] (buffer, critic and noise use it)
-            if cfg.warmup_random and counters.env_steps < cfg.warmup_steps:
-                act = rng.uniform(-1.0, 1.0, (n, act_dim))
-            else:
-                act = learner.act(obs_n)
-                if not np.all(np.isfinite(act)):  # the networks diverged: stop, say so, never step the env with NaN
-                    stop_reason = "diverged"
+    def _tell(self, kind: EventKind, row: Mapping[str, Any]) -> bool:
+        """Pass an event to the callback; True: it asks to stop."""
+        return self.callback is not None and bool(self.callback(TrainingEvent.of(kind, row)))
+
+    def _reset_env(self) -> None:
+        """Reset all cars with the segment's seed: a resumed run starts its segment as the uninterrupted one did."""
+        obs, _ = self.venv.reset(seed=_segment_seed(self.seed, self.counters.segment))
+        self.obs = np.asarray(obs, dtype=np.float32).reshape(self.n, self.obs_dim)
+        self.obs_n = self.normalizer(self.obs)
+
+    def train(self, callback: Callable[[TrainingEvent], bool | None] | None, progress: bool) -> tuple[Policy, TrainingHistory]:
+        cfg = self.cfg
+        self.callback = callback
+        self._reset_env()
+        self.bar = tqdm(total=cfg.total_env_steps, initial=min(self.counters.env_steps, cfg.total_env_steps),
+                        disable=not progress, unit="step", desc=f"ddpg seed {self.seed}", dynamic_ncols=True, leave=False)
+        try:
+            while True:
+                stop = self._budget_spent()
+                if stop:
                     break
-                act = act + noise.sample(rng, cfg.noise_scale(counters.env_steps))
-            act = np.clip(act, -1.0, 1.0)
-            env_act = (low + (cfg.action_scale * act + 1.0) * 0.5 * (high - low)).astype(np.float32)
-            next_obs, r_env, term, trunc, info = venv.step(env_act)
-            term = np.asarray(term, dtype=bool).reshape(n)
-            trunc = np.asarray(trunc, dtype=bool).reshape(n)
-            ended = term | trunc
-            any_ended = bool(ended.any())
-            next_obs = np.asarray(next_obs, dtype=np.float32).reshape(n, obs_dim)
-            true_next = true_next_obs(info, next_obs, ended)
-            success = info_array(info, "success", n, ended, default=0.0) > 0.5
-            r_env = np.asarray(r_env, dtype=np.float64).reshape(n)
-            r = r_env if reward is None else np.asarray(reward(obs, true_next, term, success), dtype=np.float64).reshape(n)
-            # next_obs normalised is the next step's input; true_next is next_obs unless a car ended
-            next_n = normalizer(next_obs)
-            true_next_n = normalizer(true_next) if any_ended else next_n
-            buffer.add(obs_n, act, r * cfg.reward_scale, true_next_n, term.astype(np.float32))
-            counters.env_steps += n
-            counters.vector_steps += 1
-            lat = info_array(info, "lat_acc_g", n, ended) if comfort_info else no_comfort
-            proxy = info_array(info, "lat_acc_proxy_g", n, ended) if comfort_info else no_comfort
-            ep.step(r, r_env, lat, proxy, info_array(info, "distRaced", n, ended))
-            bar.update(n)
-            if any_ended:
-                rows = ep.finish(ended, term, success, counters.env_steps, counters.updates, elapsed())
-                history.episodes.extend(rows)
-                noise.reset(ended)
-                last = rows[-1]
-                bar.set_postfix(ret=f"{last['episode_return']:.1f}", ok=int(last["success"]),
-                                ay=f"{last['max_abs_lat_acc_g']:.2f}g", refresh=False)
-                if callback is not None and any(callback(TrainingEvent.of("episode", row)) for row in rows):
-                    stop_reason = "callback"
-            obs, obs_n = next_obs, next_n
-
-            if counters.env_steps >= cfg.warmup_steps and buffer.size >= cfg.batch_size:
-                counters.update_credit += cfg.updates_per_step
-                due = 0
-                while counters.update_credit >= 1.0:
-                    due += 1
-                    counters.update_credit -= 1.0
-                learner.update_sampled(buffer, sample_gen, cfg.batch_size, due)  # one draw for all of them
-                counters.updates += due
-
-            if evaluator is not None and cfg.eval_interval > 0 and counters.env_steps >= counters.next_eval:
-                counters.next_eval += cfg.eval_interval * max(1, math.ceil(
-                    (counters.env_steps - counters.next_eval + 1) / cfg.eval_interval))
-                metrics = dict(evaluator(make_policy()))
-                row = {"env_steps": counters.env_steps, "updates": counters.updates, "wall_s": elapsed(), **metrics}
-                if buffer.size:  # the losses on the newest replay rows (no random draw: training is unchanged)
-                    row.update(learner.losses(buffer.split(buffer.latest_rows(cfg.batch_size))))
-                history.evals.append(row)
-                bar.set_postfix(eval_ok=int(bool(metrics.get("passed"))),
-                                eval_ay=f"{metrics.get('max_abs_lat_acc_g', float('nan')):.2f}g", refresh=False)
-                if callback is not None and callback(TrainingEvent.of("eval", row)):
-                    stop_reason = "callback"
-                if cfg.stop_on_pass and metrics.get("passed"):
-                    stop_reason = stop_reason or "passed"
-            if stop_reason:
-                break
-
-            if counters.vector_steps % cfg.checkpoint_interval == 0:
-                counters.segment += 1
-                noise.reset()
-                ep.reset()
-                obs, _ = venv.reset(seed=_segment_seed(seed, counters.segment))
-                obs = np.asarray(obs, dtype=np.float32).reshape(n, obs_dim)
-                obs_n = normalizer(obs)
-                if ckpt_stem is not None:
-                    counters.elapsed_s = elapsed()
-                    save_checkpoint(ckpt_stem, base_meta, learner, buffer, sample_gen, rng, noise, history, counters)
-                    if curves is not None:
-                        history.to_csv(curves)
-                if callback is not None and callback(TrainingEvent.of("checkpoint", counters.as_dict())):
-                    stop_reason = "callback"
+                stop = self.collect()
+                if stop == "diverged":
                     break
-    finally:
-        bar.close()
+                self.update()
+                evaluated = self.evaluate()  # due evaluations run even when an episode's callback asked to stop
+                stop = stop or evaluated
+                if stop:
+                    break
+                if self.counters.vector_steps % cfg.checkpoint_interval == 0:
+                    stop = self.checkpoint()
+                    if stop:
+                        break
+        finally:
+            self.bar.close()
+        return self._finish(stop)
 
-    wall = elapsed()
-    run_wall = time.perf_counter() - t0
-    history.summary = {
-        "stop_reason": stop_reason, "env_steps": counters.env_steps, "updates": counters.updates,
-        "vector_steps": counters.vector_steps, "wall_s": wall, "setup_s": t0 - t_start,
-        "env_steps_per_s": counters.env_steps / wall if wall > 0 else float("nan"),
-        "updates_per_s": counters.updates / wall if wall > 0 else float("nan"),
-        "episodes": len(history.episodes), "evals": len(history.evals), "run_wall_s": run_wall,
-    }
-    if curves is not None:
-        history.to_csv(curves)
-    policy = make_policy()
-    policy.meta["training"] = dict(history.summary)
-    if history.evals:
-        policy.meta["metrics"] = {k: v for k, v in history.evals[-1].items()}
-    return policy, history
+    def _budget_spent(self) -> str | None:
+        if self.counters.env_steps >= self.cfg.total_env_steps:
+            return "total_env_steps"
+        if self.cfg.time_budget_s > 0 and self.elapsed() >= self.cfg.time_budget_s:
+            return "time_budget_s"
+        return None
+
+    def _action(self) -> np.ndarray | None:
+        """The exploring action in units of action_scale, in [-1, 1] (buffer, critic and noise use it);
+        None when the networks diverged (the env is never stepped with NaN)."""
+        cfg, env_steps = self.cfg, self.counters.env_steps
+        if cfg.warmup_random and env_steps < cfg.warmup_steps:
+            act = self.rng.uniform(-1.0, 1.0, (self.n, self.act_dim))
+        else:
+            act = self.learner.act(self.obs_n)
+            if not np.all(np.isfinite(act)):
+                return None
+            act = act + self.noise.sample(self.rng, cfg.noise_scale(env_steps))
+        return np.clip(act, -1.0, 1.0)
+
+    def collect(self) -> str | None:
+        """Step all cars once and store their transitions; None, "diverged" (nothing stepped) or
+        "callback" (an episode's callback asked to stop)."""
+        cfg, n, obs_dim = self.cfg, self.n, self.obs_dim
+        act = self._action()
+        if act is None:
+            return "diverged"
+        env_act = (self.low + (cfg.action_scale * act + 1.0) * 0.5 * (self.high - self.low)).astype(np.float32)
+        next_obs, r_env, term, trunc, info = self.venv.step(env_act)
+        term = np.asarray(term, dtype=bool).reshape(n)
+        ended = term | np.asarray(trunc, dtype=bool).reshape(n)
+        any_ended = bool(ended.any())
+        next_obs = np.asarray(next_obs, dtype=np.float32).reshape(n, obs_dim)
+        true_next = true_next_obs(info, next_obs, ended)
+        success = info_array(info, "success", n, ended, default=0.0) > 0.5
+        r_env = np.asarray(r_env, dtype=np.float64).reshape(n)
+        r = r_env if self.reward is None else np.asarray(self.reward(self.obs, true_next, term, success),
+                                                         dtype=np.float64).reshape(n)
+        # next_obs normalised is the next step's input; true_next is next_obs unless a car ended
+        next_n = self.normalizer(next_obs)
+        true_next_n = self.normalizer(true_next) if any_ended else next_n
+        self.buffer.add(self.obs_n, act, r * cfg.reward_scale, true_next_n, term.astype(np.float32))
+        self.counters.env_steps += n
+        self.counters.vector_steps += 1
+        lat = info_array(info, "lat_acc_g", n, ended) if self.comfort_info else self.no_comfort
+        proxy = info_array(info, "lat_acc_proxy_g", n, ended) if self.comfort_info else self.no_comfort
+        self.episodes.step(r, r_env, lat, proxy, info_array(info, "distRaced", n, ended))
+        self.bar.update(n)
+        stop = self._episodes_ended(ended, term, success) if any_ended else None
+        self.obs, self.obs_n = next_obs, next_n
+        return stop
+
+    def _episodes_ended(self, ended: np.ndarray, term: np.ndarray, success: np.ndarray) -> str | None:
+        """Record the finished episodes and tell the callback, one event per car until one asks to stop."""
+        c = self.counters
+        rows = self.episodes.finish(ended, term, success, c.env_steps, c.updates, self.elapsed())
+        self.history.episodes.extend(rows)
+        self.noise.reset(ended)
+        last = rows[-1]
+        self.bar.set_postfix(ret=f"{last['episode_return']:.1f}", ok=int(last["success"]),
+                             ay=f"{last['max_abs_lat_acc_g']:.2f}g", refresh=False)
+        return "callback" if any(self._tell("episode", row) for row in rows) else None
+
+    def update(self) -> None:
+        """After warm-up, updates_per_step gradient updates per vector step (fractions carry over), from one draw."""
+        cfg, c = self.cfg, self.counters
+        if c.env_steps < cfg.warmup_steps or self.buffer.size < cfg.batch_size:
+            return
+        c.update_credit += cfg.updates_per_step
+        due = 0
+        while c.update_credit >= 1.0:  # counted down one by one: the float credit is saved in checkpoints
+            due += 1
+            c.update_credit -= 1.0
+        self.learner.update_sampled(self.buffer, self.sample_gen, cfg.batch_size, due)
+        c.updates += due
+
+    def evaluate(self) -> str | None:
+        """Evaluate the deterministic policy when due; None, "callback" (its callback asked to stop) or
+        "passed" (it passed and config.stop_on_pass)."""
+        cfg, c = self.cfg, self.counters
+        if self.evaluator is None or cfg.eval_interval <= 0 or c.env_steps < c.next_eval:
+            return None
+        # the next multiple of eval_interval past now (several are skipped when a vector step spans them)
+        c.next_eval += cfg.eval_interval * max(1, math.ceil((c.env_steps - c.next_eval + 1) / cfg.eval_interval))
+        metrics = dict(self.evaluator(self.policy()))
+        row = {"env_steps": c.env_steps, "updates": c.updates, "wall_s": self.elapsed(), **metrics}
+        if self.buffer.size:  # the losses on the newest replay rows (no random draw: training is unchanged)
+            row.update(self.learner.losses(self.buffer.split(self.buffer.latest_rows(cfg.batch_size))))
+        self.history.evals.append(row)
+        self.bar.set_postfix(eval_ok=int(bool(metrics.get("passed"))),
+                             eval_ay=f"{metrics.get('max_abs_lat_acc_g', float('nan')):.2f}g", refresh=False)
+        if self._tell("eval", row):
+            return "callback"
+        return "passed" if cfg.stop_on_pass and metrics.get("passed") else None
+
+    def checkpoint(self) -> str | None:
+        """End a segment: reset noise, episode sums and cars, write checkpoint and curves; "callback" when
+        the callback asks to stop."""
+        c = self.counters
+        c.segment += 1
+        self.noise.reset()
+        self.episodes.reset()
+        self._reset_env()
+        if self.ckpt_stem is not None:
+            c.elapsed_s = self.elapsed()
+            save_checkpoint(self.ckpt_stem, self.base_meta, *self._saved_state())
+            if self.curves is not None:
+                self.history.to_csv(self.curves)
+        return "callback" if self._tell("checkpoint", c.as_dict()) else None
+
+    def _finish(self, stop_reason: str | None) -> tuple[Policy, TrainingHistory]:
+        """The summary, the final curves and the policy, its meta holding both and the last evaluation."""
+        c, history = self.counters, self.history
+        wall = self.elapsed()
+        run_wall = time.perf_counter() - self.t0
+        history.summary = {
+            "stop_reason": stop_reason, "env_steps": c.env_steps, "updates": c.updates,
+            "vector_steps": c.vector_steps, "wall_s": wall, "setup_s": self.setup_s,
+            "env_steps_per_s": c.env_steps / wall if wall > 0 else float("nan"),
+            "updates_per_s": c.updates / wall if wall > 0 else float("nan"),
+            "episodes": len(history.episodes), "evals": len(history.evals), "run_wall_s": run_wall,
+        }
+        if self.curves is not None:
+            history.to_csv(self.curves)
+        policy = self.policy()
+        policy.meta["training"] = dict(history.summary)
+        if history.evals:
+            policy.meta["metrics"] = {k: v for k, v in history.evals[-1].items()}
+        return policy, history
