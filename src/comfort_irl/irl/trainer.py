@@ -256,39 +256,33 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     }
 
 
-def train_logreg_irl(
-    expert_s: np.ndarray,
-    expert_s_next: np.ndarray,
-    baseline_s: np.ndarray,
-    baseline_s_next: np.ndarray,
-    config: IRLConfig | None = None,
-    *,
-    normalizer: ObsNormalizer | None = None,
-    progress: bool = True,
-    expert_groups: np.ndarray | None = None,
-    baseline_groups: np.ndarray | None = None,
-) -> tuple[RewardModel, dict[str, Any]]:
-    """Train F, then q̃ and Ṽ (F fixed), on expert (η = +1) and baseline (η = −1) pairs.
+@dataclasses.dataclass(frozen=True)
+class _Data:
+    """The checked (s, s′) pairs of both classes, their train / held-out split (index arrays) and
+    the normalised tensors x = normalizer(s), x1 = normalizer(s′) the networks see."""
 
-    Args:
-      expert_s, expert_s_next: (N*, D) raw states s and next states s′ of the expert data D*.
-      baseline_s, baseline_s_next: (N̄, D) the same for the baseline data D̄.
-      config: ``IRLConfig`` (default: the paper's architecture and our measured defaults).
-      normalizer: input normalisation; default per ``config.normalizer`` ("fit": standardise
-        on the pooled training states s of both classes with ``ObsNormalizer.fit``; chosen because
-        the algorithm must work on any state vector and SELU expects unit-scale inputs).
-      progress: tqdm bars per stage.
-      expert_groups, baseline_groups: optional (N,) episode ids; the held-out split then takes
-        whole episodes (consecutive 20 ms states are nearly equal, so a random split leaks).
+    expert_s: np.ndarray
+    expert_s_next: np.ndarray
+    baseline_s: np.ndarray
+    baseline_s_next: np.ndarray
+    tr_e: np.ndarray
+    va_e: np.ndarray
+    tr_b: np.ndarray
+    va_b: np.ndarray
+    normalizer: ObsNormalizer
+    xe: torch.Tensor
+    xe1: torch.Tensor
+    xb: torch.Tensor
+    xb1: torch.Tensor
 
-    Returns:
-      (RewardModel, history). history has "density_ratio" and "state_cost_value" stage records
-      (per-epoch train_loss/train_l2/val_loss/epoch_s, best_epoch, epochs_run, stopped_early,
-      wall_s, samples_per_s), "data" (counts, split), "reward_stats" (shaped reward quantiles
-      per class on the training split), "terminal", "wall_s", "config".
-    """
-    cfg = config or IRLConfig()
-    t_start, c_start = time.perf_counter(), time.process_time()
+    @property
+    def dim(self) -> int:
+        return self.expert_s.shape[1]
+
+
+def _prepare_data(expert_s, expert_s_next, baseline_s, baseline_s_next, cfg: IRLConfig,
+                  normalizer: ObsNormalizer | None, expert_groups, baseline_groups) -> _Data:
+    """Check the arrays, split each class (by episode when groups are given) and normalise."""
     expert_s, expert_s_next = _check_pairs("expert", expert_s, expert_s_next, None)
     dim = expert_s.shape[1]
     baseline_s, baseline_s_next = _check_pairs("baseline", baseline_s, baseline_s_next, dim)
@@ -313,88 +307,70 @@ def train_logreg_irl(
     def tens(a: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(normalizer(a))
 
-    xe, xe1, xb, xb1 = tens(expert_s), tens(expert_s_next), tens(baseline_s), tens(baseline_s_next)
-    arch = architecture(dim, cfg.hidden, cfg.dropout_in, cfg.dropout_hidden)
+    return _Data(expert_s, expert_s_next, baseline_s, baseline_s_next, tr_e, va_e, tr_b, va_b, normalizer,
+                 tens(expert_s), tens(expert_s_next), tens(baseline_s), tens(baseline_s_next))
 
-    prev_threads = torch.get_num_threads()
-    if cfg.torch_threads > 0:
-        torch.set_num_threads(cfg.torch_threads)
-    try:
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(cfg.seed)
-            gen = torch.Generator().manual_seed(cfg.seed + 1)
-            nets = build_networks(arch)
-            f_net, q_net, v_net = nets["density_ratio_net"], nets["state_cost_net"], nets["state_value_net"]
-            if cfg.zero_init_output:
-                for net in (q_net, v_net):
-                    nn.init.zeros_(net[-1].weight)
 
-            def f_loss(eb, bb):
-                out = f_net(torch.cat([eb[0], bb[0]]))[:, 0]
-                n = eb[0].shape[0]
-                return density_ratio_loss(out[:n], out[n:])
+def _fit_density_ratio(f_net: nn.Module, d: _Data, cfg: IRLConfig, gen: torch.Generator,
+                       progress: bool) -> tuple[dict[str, Any], torch.Tensor, torch.Tensor]:
+    """Stage 1: F on expert vs baseline states (eq. 21). Returns its history (with the held-out
+    accuracies) and F on all expert and baseline states, which stage 2 holds fixed."""
 
-            f_hist = _train_stage(
-                "LogReg-IRL F(s)", [f_net], f_loss, (xe[tr_e],), (xb[tr_b],), (xe[va_e],), (xb[va_b],), cfg, gen, progress
-            )
-            with torch.no_grad():
-                f_net.eval()
-                Fe, Fb = f_net(xe)[:, 0], f_net(xb)[:, 0]
-                val_acc_e = float((Fe[va_e] > 0).float().mean())
-                val_acc_b = float((Fb[va_b] < 0).float().mean())
-            f_hist.update(val_accuracy_expert=val_acc_e, val_accuracy_baseline=val_acc_b)
+    def f_loss(eb, bb):
+        out = f_net(torch.cat([eb[0], bb[0]]))[:, 0]
+        n = eb[0].shape[0]
+        return density_ratio_loss(out[:n], out[n:])
 
-            gamma = cfg.gamma
+    f_hist = _train_stage("LogReg-IRL F(s)", [f_net], f_loss, (d.xe[d.tr_e],), (d.xb[d.tr_b],), (d.xe[d.va_e],),
+                          (d.xb[d.va_b],), cfg, gen, progress)
+    with torch.no_grad():
+        f_net.eval()
+        Fe, Fb = f_net(d.xe)[:, 0], f_net(d.xb)[:, 0]
+        val_acc_e = float((Fe[d.va_e] > 0).float().mean())
+        val_acc_b = float((Fb[d.va_b] < 0).float().mean())
+    f_hist.update(val_accuracy_expert=val_acc_e, val_accuracy_baseline=val_acc_b)
+    return f_hist, Fe, Fb
 
-            def qv_logits(b):
-                x, x1, F_s = b
-                n = x.shape[0]
-                v = v_net(torch.cat([x, x1]))[:, 0]
-                return transition_logit(F_s, q_net(x)[:, 0], v[:n], v[n:], gamma)
 
-            def qv_loss(eb, bb):
-                n = eb[0].shape[0]
-                cat = tuple(torch.cat([a, b]) for a, b in zip(eb, bb))
-                logit = qv_logits(cat)
-                return transition_loss(logit[:n], logit[n:])
+def _fit_state_cost_value(q_net: nn.Module, v_net: nn.Module, Fe: torch.Tensor, Fb: torch.Tensor, d: _Data,
+                          cfg: IRLConfig, gen: torch.Generator, progress: bool) -> dict[str, Any]:
+    """Stage 2: q̃ and Ṽ on expert vs baseline transitions, the eq. 23 logit on the fixed F in the
+    eq. 21 loss form. Returns its history."""
+    gamma = cfg.gamma
 
-            qv_hist = _train_stage(
-                "LogReg-IRL q(s), V(s)",
-                [q_net, v_net],
-                qv_loss,
-                (xe[tr_e], xe1[tr_e], Fe[tr_e]),
-                (xb[tr_b], xb1[tr_b], Fb[tr_b]),
-                (xe[va_e], xe1[va_e], Fe[va_e]),
-                (xb[va_b], xb1[va_b], Fb[va_b]),
-                cfg,
-                gen,
-                progress,
-            )
-    finally:
-        torch.set_num_threads(prev_threads)
+    def qv_logits(b):
+        x, x1, F_s = b
+        n = x.shape[0]
+        v = v_net(torch.cat([x, x1]))[:, 0]
+        return transition_logit(F_s, q_net(x)[:, 0], v[:n], v[n:], gamma)
 
-    data = {
-        "obs_dim": dim,
-        "n_expert": n_e,
-        "n_baseline": n_b,
-        "n_train_expert": int(tr_e.size),
-        "n_val_expert": int(va_e.size),
-        "n_train_baseline": int(tr_b.size),
-        "n_val_baseline": int(va_b.size),
-        "split": "groups" if expert_groups is not None or baseline_groups is not None else "random",
-        # the held-out groups (episodes), so later analyses can report on data IRL never fit
-        **({"holdout_episodes": {
-            "expert": sorted(int(g) for g in np.unique(np.asarray(expert_groups).reshape(-1)[va_e])),
-            "baseline": sorted(int(g) for g in np.unique(np.asarray(baseline_groups).reshape(-1)[va_b])),
-        }} if expert_groups is not None and baseline_groups is not None else {}),
-        "ln_nbar_over_nstar": float(np.log(n_b / n_e)),
-        "density_ratio_reported": "eq. 21 per-class-mean optimum, F ≈ ln p*(s)/p̄(s); eq. 20's form is F − ln(N̄/N*)",
-        "expert_state_mean": expert_s.mean(0).tolist(),
-        "baseline_state_mean": baseline_s.mean(0).tolist(),
-    }
-    model = RewardModel(f_net, q_net, v_net, gamma=gamma, normalizer=normalizer, architecture=arch)
-    r_e = model.shaped_reward(expert_s[tr_e], expert_s_next[tr_e])
-    r_b = model.shaped_reward(baseline_s[tr_b], baseline_s_next[tr_b])
+    def qv_loss(eb, bb):
+        n = eb[0].shape[0]
+        cat = tuple(torch.cat([a, b]) for a, b in zip(eb, bb))
+        logit = qv_logits(cat)
+        return transition_loss(logit[:n], logit[n:])
+
+    tr_e, va_e, tr_b, va_b = d.tr_e, d.va_e, d.tr_b, d.va_b
+    return _train_stage(
+        "LogReg-IRL q(s), V(s)",
+        [q_net, v_net],
+        qv_loss,
+        (d.xe[tr_e], d.xe1[tr_e], Fe[tr_e]),
+        (d.xb[tr_b], d.xb1[tr_b], Fb[tr_b]),
+        (d.xe[va_e], d.xe1[va_e], Fe[va_e]),
+        (d.xb[va_b], d.xb1[va_b], Fb[va_b]),
+        cfg,
+        gen,
+        progress,
+    )
+
+
+def _fit_terminal_pricing(model: RewardModel, d: _Data, cfg: IRLConfig) -> tuple[dict[str, Any], TerminalPricing]:
+    """The third fit, after the two trained stages: the per-class shaped-reward quantiles on the
+    training split, and the episode-end prices ``transition_reward`` takes from them (failure: a
+    baseline quantile; success: an expert one)."""
+    r_e = model.shaped_reward(d.expert_s[d.tr_e], d.expert_s_next[d.tr_e])
+    r_b = model.shaped_reward(d.baseline_s[d.tr_b], d.baseline_s_next[d.tr_b])
     reward_stats = {"expert": _stats(r_e), "baseline": _stats(r_b)}
     terminal = TerminalPricing(
         mode=cfg.terminal_pricing,
@@ -406,10 +382,107 @@ def train_logreg_irl(
             + " (training split)"
         ),
     )
+    return reward_stats, terminal
+
+
+def _data_record(d: _Data, expert_groups, baseline_groups) -> dict[str, Any]:
+    """history["data"]: counts, how the split was made, the held-out episodes, class means."""
+    n_e, n_b = d.expert_s.shape[0], d.baseline_s.shape[0]
+    return {
+        "obs_dim": d.dim,
+        "n_expert": n_e,
+        "n_baseline": n_b,
+        "n_train_expert": int(d.tr_e.size),
+        "n_val_expert": int(d.va_e.size),
+        "n_train_baseline": int(d.tr_b.size),
+        "n_val_baseline": int(d.va_b.size),
+        "split": "groups" if expert_groups is not None or baseline_groups is not None else "random",
+        # the held-out groups (episodes), so later analyses can report on data IRL never fit
+        **({"holdout_episodes": {
+            "expert": sorted(int(g) for g in np.unique(np.asarray(expert_groups).reshape(-1)[d.va_e])),
+            "baseline": sorted(int(g) for g in np.unique(np.asarray(baseline_groups).reshape(-1)[d.va_b])),
+        }} if expert_groups is not None and baseline_groups is not None else {}),
+        "ln_nbar_over_nstar": float(np.log(n_b / n_e)),
+        "density_ratio_reported": "eq. 21 per-class-mean optimum, F ≈ ln p*(s)/p̄(s); eq. 20's form is F − ln(N̄/N*)",
+        "expert_state_mean": d.expert_s.mean(0).tolist(),
+        "baseline_state_mean": d.baseline_s.mean(0).tolist(),
+    }
+
+
+def _model_meta(history: dict[str, Any]) -> dict[str, Any]:
+    """The reward model's meta: config, training data, each stage's losses, reward quantiles."""
+    return {
+        "config": history["config"],
+        "config_hash": history["config_hash"],
+        "training_data": history["data"],
+        "losses": {
+            stage: {k: history[stage][k] for k in ("best_epoch", "best_val_loss", "epochs_run", "train_loss", "val_loss")}
+            for stage in ("density_ratio", "state_cost_value")
+        },
+        "reward_stats": history["reward_stats"],
+    }
+
+
+def train_logreg_irl(
+    expert_s: np.ndarray,
+    expert_s_next: np.ndarray,
+    baseline_s: np.ndarray,
+    baseline_s_next: np.ndarray,
+    config: IRLConfig | None = None,
+    *,
+    normalizer: ObsNormalizer | None = None,
+    progress: bool = True,
+    expert_groups: np.ndarray | None = None,
+    baseline_groups: np.ndarray | None = None,
+) -> tuple[RewardModel, dict[str, Any]]:
+    """Train F, then q̃ and Ṽ (F fixed), on expert (η = +1) and baseline (η = −1) pairs, then
+    price episode ends from the shaped rewards.
+
+    Args:
+      expert_s, expert_s_next: (N*, D) raw states s and next states s′ of the expert data D*.
+      baseline_s, baseline_s_next: (N̄, D) the same for the baseline data D̄.
+      config: ``IRLConfig`` (default: the paper's architecture and our measured defaults).
+      normalizer: input normalisation; default per ``config.normalizer`` ("fit": standardise
+        on the pooled training states s of both classes with ``ObsNormalizer.fit``; chosen because
+        the algorithm must work on any state vector and SELU expects unit-scale inputs).
+      progress: tqdm bars per stage.
+      expert_groups, baseline_groups: optional (N,) episode ids; the held-out split then takes
+        whole episodes (consecutive 20 ms states are nearly equal, so a random split leaks).
+
+    Returns:
+      (RewardModel, history). history has "density_ratio" and "state_cost_value" stage records
+      (per-epoch train_loss/train_l2/val_loss/epoch_s, best_epoch, epochs_run, stopped_early,
+      wall_s, samples_per_s), "data" (counts, split), "reward_stats" (shaped reward quantiles
+      per class on the training split), "terminal", "wall_s", "config".
+    """
+    cfg = config or IRLConfig()
+    t_start, c_start = time.perf_counter(), time.process_time()
+    d = _prepare_data(expert_s, expert_s_next, baseline_s, baseline_s_next, cfg, normalizer, expert_groups,
+                      baseline_groups)
+    arch = architecture(d.dim, cfg.hidden, cfg.dropout_in, cfg.dropout_hidden)
+    prev_threads = torch.get_num_threads()
+    if cfg.torch_threads > 0:
+        torch.set_num_threads(cfg.torch_threads)
+    try:
+        with torch.random.fork_rng(devices=[]):  # seeded init, dropout and shuffles; the caller's RNG untouched
+            torch.manual_seed(cfg.seed)
+            gen = torch.Generator().manual_seed(cfg.seed + 1)
+            nets = build_networks(arch)
+            f_net, q_net, v_net = nets["density_ratio_net"], nets["state_cost_net"], nets["state_value_net"]
+            if cfg.zero_init_output:
+                for net in (q_net, v_net):
+                    nn.init.zeros_(net[-1].weight)
+            f_hist, Fe, Fb = _fit_density_ratio(f_net, d, cfg, gen, progress)
+            qv_hist = _fit_state_cost_value(q_net, v_net, Fe, Fb, d, cfg, gen, progress)
+    finally:
+        torch.set_num_threads(prev_threads)
+
+    model = RewardModel(f_net, q_net, v_net, gamma=cfg.gamma, normalizer=d.normalizer, architecture=arch)
+    reward_stats, terminal = _fit_terminal_pricing(model, d, cfg)
     history: dict[str, Any] = {
         "config": to_dict(cfg),
         "config_hash": config_hash(cfg),
-        "data": data,
+        "data": _data_record(d, expert_groups, baseline_groups),
         "density_ratio": f_hist,
         "state_cost_value": qv_hist,
         "reward_stats": reward_stats,
@@ -418,16 +491,6 @@ def train_logreg_irl(
     }
     history["wall_s"] = time.perf_counter() - t_start
     history["cpu_s"] = time.process_time() - c_start
-    meta = {
-        "config": history["config"],
-        "config_hash": history["config_hash"],
-        "training_data": data,
-        "losses": {
-            stage: {k: history[stage][k] for k in ("best_epoch", "best_val_loss", "epochs_run", "train_loss", "val_loss")}
-            for stage in ("density_ratio", "state_cost_value")
-        },
-        "reward_stats": reward_stats,
-    }
     model = model.with_terminal(terminal)
-    model.meta = meta
+    model.meta = _model_meta(history)
     return model, history
