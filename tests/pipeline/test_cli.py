@@ -45,7 +45,7 @@ def test_overrides_and_unknown_keys(tmp_path):
     bad.write_text("[irl]\nlearning_rate = 0.1\n")
     with pytest.raises(ConfigError, match=r"bad.toml.*irl: unknown key\(s\) \['learning_rate'\]"):
         load_pipeline_config("paper", config_file=bad)
-    with pytest.raises(ConfigError, match="simulator must be"):
+    with pytest.raises(ConfigError, match=r"simulator .tcp://x.: expected builtin or scr://HOST:PORT"):
         load_pipeline_config("paper", simulator="tcp://x")
 
 

@@ -372,3 +372,26 @@ def test_scr_vector_env_state(server2):
         np.testing.assert_array_equal(obs[:, :OBS_DIM], prev)
     finally:
         venv.close()
+
+
+def test_one_simulator_address_everywhere():
+    """``scr://HOST`` works (port 3001) in every place that reads the setting, and a bad form is
+    refused by the one parser with the form it expected (sim/address.py)."""
+    import dataclasses
+
+    from comfort_irl.agents.ddpg import evaluation_env_config
+    from comfort_irl.sim.address import SimulatorAddress
+
+    cfg = EnvConfig(simulator="scr://torcs.lab")
+    assert cfg.simulator == "scr://torcs.lab:3001" and parse_simulator_uri(cfg.simulator) == ("torcs.lab", 3001)
+    assert evaluation_env_config(cfg, 4).simulator == "scr://torcs.lab:3005"  # the car after the 4 training cars
+    six = dataclasses.replace(cfg, simulator="scr://[::1]:3005")
+    assert evaluation_env_config(six, 1).simulator == "scr://[::1]:3006"
+    assert evaluation_env_config(EnvConfig(), 4) == EnvConfig() and is_scr_uri(cfg.simulator) and not is_scr_uri("builtin")
+    assert str(SimulatorAddress.parse("scr://10.0.0.2:3101")) == "scr://10.0.0.2:3101"
+    for bad, says in (("scr://", "no host"), ("scr://h:99999", "1..65535"), ("tcp://h:1", "expected builtin or scr://"),
+                      ("scr://::1:3001", "IPv6 host in brackets")):
+        with pytest.raises(ValueError, match=says):
+            EnvConfig(simulator=bad)
+    with pytest.raises(ValueError, match="past 65535"):
+        SimulatorAddress.parse("scr://h:65535").shifted(1)

@@ -189,13 +189,14 @@ def evaluation_env_config(env_spec: Any, num_envs: int) -> Any:
     training cars hold ports PORT..PORT+num_envs-1 while an evaluation runs, so it drives the car
     on PORT+num_envs (serve num_envs + 1 cars; a second client on a training car's port would
     take that car over)."""
-    sim = getattr(env_spec, "simulator", "builtin")
-    if not (isinstance(sim, str) and sim.startswith("scr://")):
-        return env_spec
     import dataclasses
 
-    host, _, port = sim[len("scr://"):].rpartition(":")  # EnvConfig checked the form scr://HOST:PORT
-    return dataclasses.replace(env_spec, simulator=f"scr://{host}:{int(port) + num_envs}")
+    from ..sim.address import SimulatorAddress
+
+    sim = getattr(env_spec, "simulator", None)
+    if not isinstance(sim, str) or SimulatorAddress.parse(sim).builtin:
+        return env_spec
+    return dataclasses.replace(env_spec, simulator=str(SimulatorAddress.parse(sim).shifted(num_envs)))
 
 
 def _default_evaluator(env_spec: Any, seed: int) -> Callable[["Policy"], dict[str, Any]] | None:

@@ -131,8 +131,13 @@ def override(text: str) -> str:
 
 
 def simulator(text: str) -> str:
-    if text == "builtin" or (text.startswith("scr://") and text[len("scr://"):].rpartition(":")[2].isdigit()):
-        return text
+    from ..sim.address import SimulatorAddress
+
+    if text == "builtin" or text.startswith("scr://"):
+        try:
+            return str(SimulatorAddress.parse(text))  # the one parser says what is wrong with the address
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
     try:
         if torcs_port(text) is not None:
             return text

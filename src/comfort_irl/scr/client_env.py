@@ -73,6 +73,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
+from ..sim.address import BUILTIN
 from ..sim.controller import ControllerParams, speed_gear_control
 from ..sim.env import EnvConfig, observation_space
 # the built-in env's rewards and episode-end rule itself, so both faces cannot drift apart
@@ -108,7 +109,7 @@ def _step_dt(t0: float, t1: float, nominal: float) -> float:
 
 def is_scr_uri(simulator: str | None) -> bool:
     """Whether a ``--simulator`` value names an SCR server (``scr://...``)."""
-    return isinstance(simulator, str) and simulator.startswith("scr://")
+    return isinstance(simulator, str) and simulator != BUILTIN
 
 
 class SCRClientEnv(gym.Env):

@@ -42,6 +42,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ..sim.address import DEFAULT_SCR_PORT
 from ..sim.observation import OBS_DIM, SCR_DEFAULT_TRACK_ANGLES_DEG, SENSOR_NAMES
 
 __all__ = [
@@ -81,7 +82,7 @@ class SCRProtocolError(ValueError):
 
 UDP_MSGLEN = 1000
 """Receive buffer of ``scr_server`` for client datagrams [bytes]; longer ones are refused here."""
-DEFAULT_PORT = 3001
+DEFAULT_PORT = DEFAULT_SCR_PORT
 """First UDP port of ``scr_server`` (car i listens on DEFAULT_PORT + i)."""
 CLIENT_ID = "SCR"
 """Identifier prefix the server accepts in an init message (``strncmp(line, "SCR", 3)``)."""

@@ -14,6 +14,7 @@ import time
 from typing import Sequence
 
 from . import codec
+from ..sim.address import SimulatorAddress
 from .codec import CarControl, CarState, SCRProtocolError
 
 __all__ = ["SCRConnectionError", "SCRServerSilent", "SCRConnection", "parse_simulator_uri", "free_udp_port"]
@@ -49,31 +50,14 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 
 
 def parse_simulator_uri(uri: str) -> tuple[str, int]:
-    """``"scr://HOST:PORT"`` → (HOST, PORT); ``scr://HOST`` means port 3001.
+    """``"scr://HOST:PORT"`` → (HOST, PORT); ``scr://HOST`` means port 3001 (``sim.address``).
 
-    Raises ValueError with the expected form for anything else.
+    Raises ValueError with the expected form for anything else (``builtin`` included).
     """
-    if not isinstance(uri, str) or not uri.startswith("scr://"):
+    addr = SimulatorAddress.parse(uri)
+    if addr.builtin:
         raise ValueError(f"simulator URI {uri!r}: expected scr://HOST:PORT (e.g. scr://127.0.0.1:3001)")
-    rest = uri[len("scr://"):].rstrip("/")
-    if not rest:
-        raise ValueError(f"simulator URI {uri!r}: no host; expected scr://HOST:PORT")
-    if rest.startswith("["):  # [IPv6]:port
-        host, _, tail = rest[1:].partition("]")
-        port_s = tail[1:] if tail.startswith(":") else ""
-    elif rest.count(":") == 1:
-        host, port_s = rest.split(":")
-    elif ":" in rest:
-        raise ValueError(f"simulator URI {uri!r}: write an IPv6 host in brackets, scr://[::1]:3001")
-    else:
-        host, port_s = rest, ""
-    if not host:
-        raise ValueError(f"simulator URI {uri!r}: no host; expected scr://HOST:PORT")
-    if port_s == "":
-        return host, codec.DEFAULT_PORT
-    if not port_s.isdigit() or not 0 < int(port_s) < 65536:
-        raise ValueError(f"simulator URI {uri!r}: port {port_s!r} is not a number in 1..65535")
-    return host, int(port_s)
+    return addr.host, addr.port
 
 
 class SCRConnection:

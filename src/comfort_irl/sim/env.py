@@ -26,6 +26,7 @@ try:
 except ImportError:  # gymnasium 0.29 (imitation 1.0.1's pin, benchmarks/peers): the single env only
     AutoresetMode = None
 
+from .address import SimulatorAddress
 from ..config import field
 from .controller import ControllerParams, speed_gear_scalar
 from .frames import FrameHistory, check_frames
@@ -82,8 +83,8 @@ class EnvConfig:
                  "x_t - x_{t-1}, the newest frame raw and last)")
 
     def __post_init__(self) -> None:
-        if self.simulator != "builtin" and not self.simulator.startswith("scr://"):
-            raise ValueError(f"simulator must be 'builtin' or 'scr://HOST:PORT', got {self.simulator!r}")
+        # one parsed form (sim/address.py): scr://HOST is written with its port, 3001
+        object.__setattr__(self, "simulator", str(SimulatorAddress.parse(self.simulator)))
         if self.reward not in ("kai", "tutorial"):
             raise ValueError(f"reward must be 'kai' or 'tutorial', got {self.reward!r}")
         if self.target_speed_kmh <= 0:
