@@ -95,14 +95,11 @@ class DDPGConfig:
         0.0, "λ_S of the spatial smoothness term λ_S·mean‖μ(s)−μ(s̃)‖², s̃ = s + N(0, smooth_sigma²) in normalised units (CAPS)")
     smooth_sigma: float = field(0.05, "σ of the spatial-smoothness perturbation s̃, in normalised observation units")
     smooth_sigma_range: float = field(
-        0.0, "σ of the spatial perturbation on the 19 range finders track1..19 alone (normalised units; 0: smooth_sigma). "
-             "A larger σ there makes the actor insensitive to the range finders, whose readings jump (e.g. 41 → 200 m in one "
-             "step where a ray's hit point leaves a wall) and would jump the steering with them")
+        0.0, "σ of the spatial perturbation on the range finders track1..19 alone (normalised units; 0: smooth_sigma): "
+             "a larger σ there keeps the steering from following the finders' jumps (41 → 200 m where a ray leaves a wall)")
     mirror_actor: bool = field(
-        False, "make the actor left-right equivariant, μ(M s) = −μ(s) for the mirror M of the 31 sensors "
-               "(sim.observation.mirror_map; the car and its physics are symmetric): steering from the "
-               "pre-activation ½(f(s) − f(M s)), so a centred, aligned car between symmetric walls steers exactly 0. "
-               "Needs the 31 sensors, symmetric range-finder angles and one steering action")
+        False, "left-right equivariant actor, μ(M s) = −μ(s) for the sensors' mirror M (the car is symmetric): a centred "
+               "car between symmetric walls steers 0; needs symmetric range-finder angles and one steering action")
     obs_normalization: Literal["torcs", "identity"] = field(
         "torcs", "observation normaliser: the shared fixed TORCS scales, or identity (toy tasks)")
     total_env_steps: int = field(120_000, "stop after this many env (car) steps")
@@ -110,7 +107,7 @@ class DDPGConfig:
     eval_interval: int = field(4_000, "env steps between deterministic evaluations (0: never)")
     stop_on_pass: bool = field(True, "stop as soon as an evaluation reports passed = True")
     checkpoint_interval: int = field(5_000, "vector steps per segment: checkpoint + env reset")
-    torch_threads: int = field(1, "torch intra-op threads (1 measured fastest for these sizes)")
+    torch_threads: int = field(1, "torch intra-op threads of a training process (its cells run in parallel processes)")
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str, what: str) -> None:

@@ -52,24 +52,24 @@ class IRLConfig:
     dropout_in: float = field(0.2, "dropout rate on the network input (paper §IV-C: 20 %)")
     dropout_hidden: float = field(0.5, "dropout rate after each hidden layer (paper §IV-C: 50 %)")
     l2: float = field(1e-4, "λ of eq. 21's (λ/2)‖w‖² on weight matrices, both stages (not printed in the paper)")
-    lr: float = field(1e-2, "Adam learning rate, both stages (measured with batch 4096: 1e-3 and 3e-3 need 2-3x the epochs)")
-    batch_size: int = field(4096, "samples (expert + baseline) per minibatch; 4096 measured fastest to the early stop (1024 and 16384 slower)")
+    lr: float = field(1e-2, "Adam learning rate, both stages (docs/decisions.md)")
+    batch_size: int = field(4096, "samples (expert + baseline) per minibatch (docs/decisions.md)")
     max_epochs: int = field(60, "upper bound on epochs per stage")
     patience: int = field(4, "early stopping: epochs without held-out improvement > min_delta before stopping")
     min_delta: float = field(1e-4, "early stopping: smallest held-out loss decrease that counts as improvement")
     val_fraction: float = field(0.1, "held-out fraction of each class (by episode when groups are given)")
     gamma: float = field(DDPG_DEFAULT_GAMMA, "discount γ of eqs. 22-24; default = the DDPG stage's default discount 0.99 (paper does not print γ)")
     seed: int = field(0, "seed of initialisation, dropout, shuffling and the held-out split")
-    torch_threads: int = field(1, "torch.set_num_threads during training (0 = leave as is); 1 measured faster than 2 on the shared 2-core machine")
+    torch_threads: int = field(1, "torch.set_num_threads during training (0 = leave as is)")
     zero_init_output: bool = field(
-        True, "start q̃ and Ṽ with zero output weights, so the eq. 23 classifier starts as F's (measured: fewer epochs)"
+        True, "start q̃ and Ṽ with zero output weights, so the eq. 23 classifier starts as F's"
     )
     normalizer: Literal["fit", "torcs", "identity"] = field(
         "fit", "input normalisation: 'fit' standardises on the training states, 'torcs' fixed 31-sensor scales"
     )
     terminal_pricing: TerminalMode = field(
-        DEFAULT_TERMINAL_PRICING, "how transition_reward prices episode ends (see irl/reward_model.py): absorbing failure state, "
-                  "offset, or none; offset made the shaped policies smoothest (docs/decisions.md)"
+        DEFAULT_TERMINAL_PRICING, "how transition_reward prices episode ends (irl/reward_model.py): absorbing failure state, "
+                  "offset, or none (docs/decisions.md)"
     )
     failure_quantile: float = field(0.01, "quantile of baseline shaped rewards that prices each step of the absorbing failure state")
     success_quantile: float | None = field(0.5, "quantile of expert shaped rewards that prices each step after a finished course; None = no tail")
