@@ -35,7 +35,7 @@ some machines, not comparable across them).
 The switch is the environment variable ``COMFORT_IRL_NUMERICS`` (``portable`` | ``native``),
 read when ``comfort_irl`` is first imported, because the libraries read their variables when
 they load; the pipeline's ``[numerics] mode`` records it in a run, and the command line
-restarts itself in the mode a run's configuration asks for (``pipeline.cli``). A variable the
+restarts itself in the mode a run's configuration asks for (``cli.options.numerics_for``). A variable the
 user has set already is left as it is and reported (``state()["overridden"]``). Libraries
 imported before ``comfort_irl`` (NumPy, say) keep what they chose; ``state()`` says so.
 """

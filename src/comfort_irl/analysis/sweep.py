@@ -1,4 +1,4 @@
-"""A sweep's figures and report rows, from its summary (``pipeline.sweep``'s ``RUN/sweep/summary.json``).
+"""A sweep's figures and report rows, from its summary (``experiments.sweep``'s ``RUN/sweep/summary.json``).
 
 One figure per swept axis: the axis's values along x, one line per combination of the other
 axes' values, three panels — Table III's accuracy and recall (F(s) > 0, training data), the

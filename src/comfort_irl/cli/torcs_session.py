@@ -12,11 +12,11 @@ TORCS the user runs (``--simulator scr://127.0.0.1:PORT``) resumes with either.
 
 from __future__ import annotations
 
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
-__all__ = ["DEFAULT_PORT", "REPLY_TIMEOUT_MS", "torcs_port", "cars_needed", "torcs_simulator", "command_session"]
+__all__ = ["DEFAULT_PORT", "REPLY_TIMEOUT_MS", "torcs_port", "cars_needed", "torcs_simulator"]
 
 DEFAULT_PORT = 3001
 REPLY_TIMEOUT_MS = 5000.0  # a trainer's update between two steps must not let TORCS reuse old controls
@@ -68,15 +68,3 @@ def torcs_simulator(cfg: Any, run_dir: str | Path, port: int, *, torcs_dir: str 
         yield f"scr://127.0.0.1:{port}"
     finally:
         group.stop()
-
-
-def command_session(args: Any, resolve: Callable[[Any, Path | None], Any]) -> tuple[Path, Any, Any]:
-    """(run dir, resolved config, the context the stages run in) of a reproduce or stage command:
-    with ``--simulator torcs[:PORT]`` the TORCS races above (``resolve``, the command line's, puts
-    their ``scr://`` address into the config), else nothing."""
-    run = Path(args.out if args.command == "reproduce" else args.run)
-    port = torcs_port(getattr(args, "simulator", None))
-    cfg = resolve(args, None if args.command == "reproduce" else run)
-    if port is None:
-        return run, cfg, nullcontext()
-    return run, cfg, torcs_simulator(cfg, run, port, torcs_dir=args.torcs_dir)
