@@ -247,15 +247,16 @@ class _EnvCore:
         cfg = self.cfg
         sim = self.sim
         b = self._buf
-        driver = _env_step_parallel if sim._parallel else _env_step_serial
-        driver(sim.state, sim._ctl, sim.gear, sim._prm, sim._gear_tab, sim._hinge, sim.n_sub, sim.physics_dt,
-               sim._seg, sim._segs, sim._pieces, sim._ray_c, sim._ray_s, sim._s_window, sim._rays_out,
-               sim._scratch, sim.track.half_width_m, sim._obs, steer, b["accel"], b["brake"], b["gear"],
+        driver = _env_step_parallel if sim.parallel else _env_step_serial
+        c, k = sim.cars, sim.course
+        driver(c.state, c.ctl, c.gear, k.prm, k.gear_tab, k.hinge, k.n_sub, k.dt,
+               c.seg, k.segs, k.pieces, k.ray_c, k.ray_s, k.s_window, c.rays,
+               c.scratch, k.half_width, c.obs, steer, b["accel"], b["brake"], b["gear"],
                self._ctrl_p, cfg.target_speed_kmh, self.steps, cfg.no_progress_steps, cfg.no_progress_kmh,
-               sim.track.length_m, self._kind, FAIL_REWARD[self._kind], FINISH_REWARD[self._kind], FINISH_BONUS[self._kind],
+               k.length, self._kind, FAIL_REWARD[self._kind], FINISH_REWARD[self._kind], FINISH_BONUS[self._kind],
                b["reward"], b["terminated"], b["success"], b["terms"], BLOCK)
-        sim._obs_fresh = True
-        self.obs = sim._obs
+        sim._obs_fresh = True  # the fused step wrote the sensors
+        self.obs = c.obs
         st = sim.state
         info = {
             "distRaced": st[S] - st[S0],
@@ -267,7 +268,7 @@ class _EnvCore:
             "y": st[Y].copy(),
             "rewards": {k: b["terms"][j].copy() for j, k in enumerate(self._term_names)},
         }
-        return sim._obs.copy(), b["reward"].copy(), b["terminated"].copy(), info
+        return c.obs.copy(), b["reward"].copy(), b["terminated"].copy(), info
 
 
 def _check_action(action: Any, n: int) -> np.ndarray:

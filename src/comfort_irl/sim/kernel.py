@@ -4,8 +4,9 @@ Everything the single env, the vector env and the SCR server step goes through `
 Its parts: ``layout`` (state rows, units), ``tyre`` (the magic formula), ``physics`` (controls
 and substeps; the physics notes and the 2 ms step are documented there), ``sensors`` (Frenet
 coordinates, range finders, the 31 SCR sensors as the SCR server computes them), ``episode``
-(rewards and the episode-end rule) and ``jit`` (the Numba settings). This module holds the
-batched drivers over blocks of cars and the ``Simulator`` class.
+(rewards and the episode-end rule) and ``jit`` (the Numba settings). This module holds the step
+order of a block of cars (``step_block``, ``observe_block``), the batched drivers over blocks
+and the ``Simulator`` class.
 
 Lateral acceleration per control step: ``lat_acc_g`` is the physical a_y = dvy/dt + vx r
 (the sum of lateral forces over the mass), averaged over the substeps, in g;
@@ -15,14 +16,14 @@ Lateral acceleration per control step: ``lat_acc_g`` is the physical a_y = dvy/d
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, NamedTuple
 
 import numba
 import numpy as np
 
 from . import track as trk
 from .episode import end_flags, state_episode_ends
-from .jit import jit, jit_par
+from .jit import jit, jit_inline, jit_par
 from .layout import (
     BLOCK, CPSI, D, DEFAULT_CONTROL_DT, DEFAULT_PHYSICS_DT, HT, KMH, LATACC, NC, NS, PARALLEL_MIN_CARS, PROXY,
     PSI, RPM, RPM_PER_RAD_S, S, S0, SPSI, TIME, VX, W0, W1, W2, W3, X, Y, Z,
@@ -32,48 +33,103 @@ from .physics import _controls_block, _hinges, _physics_block, gear_for_speed
 from .sensors import _frenet_update, _pack_block, _rays_block
 from .vehicle import P, VehicleParams
 
-__all__ = ["Simulator", "DEFAULT_PHYSICS_DT", "DEFAULT_CONTROL_DT", "PARALLEL_MIN_CARS", "num_threads", "threading_layer"]
+__all__ = ["Simulator", "Cars", "Course", "Controls", "step_block", "observe_block", "DEFAULT_PHYSICS_DT",
+           "DEFAULT_CONTROL_DT", "PARALLEL_MIN_CARS", "num_threads", "threading_layer"]
 
 
+class Cars(NamedTuple):
+    """The per-car arrays a step changes (``Simulator.cars``; one column, or row, per car)."""
+
+    state: np.ndarray  # (NS, N) float64, the rows of layout.py
+    ctl: np.ndarray  # (NC, N) float64, the controls latched for the current step
+    gear: np.ndarray  # (N,) int64, the engaged gear
+    seg: np.ndarray  # (N,) int64, each car's track segment (where the Frenet search starts)
+    rays: np.ndarray  # (19, N) float64, the range finders before packing
+    scratch: np.ndarray  # (3, N) float64, the ray casts' work rows
+    obs: np.ndarray  # (N, 31) float32, the sensors observe() returns copies of
+
+
+class Course(NamedTuple):
+    """What a step reads and never changes (``Simulator.course``): the car, the time steps, the
+    track and the range finders' set-up."""
+
+    prm: np.ndarray  # VehicleParams.kernel_array(), indexed by vehicle.P
+    gear_tab: np.ndarray  # VehicleParams.gear_table(): ratio and efficiency per gear -1..6
+    hinge: np.ndarray  # the engine torque curve's knots (physics._hinges)
+    n_sub: int  # physics substeps per control step
+    dt: float  # physics substep [s]
+    segs: np.ndarray  # track.geometry.segments
+    pieces: np.ndarray  # track.geometry.pieces, the edges the range finders hit
+    ray_c: np.ndarray  # cos of the 19 range-finder angles
+    ray_s: np.ndarray  # sin of the 19 range-finder angles
+    s_window: float  # arc length around a car that holds every edge a range finder reaches [m]
+    half_width: float  # track half width [m]
+    length: float  # course length [m]
+
+
+class Controls(NamedTuple):
+    """One step's controls, arrays of shape (N,) or (1,) (one value for every car)."""
+
+    steer: np.ndarray  # float64, [-1, 1], + left
+    accel: np.ndarray  # float64, [0, 1]
+    brake: np.ndarray  # float64, [0, 1]
+    gear: np.ndarray  # int64, -1..6
+
+
+# --- the step order of a block of cars, written once: Simulator.step and observe run it ----------
+@jit_inline
+def step_block(cars, course, controls, b0, b1):
+    """One control step of cars b0..b1: controls latched, physics substeps, Frenet coordinates."""
+    _controls_block(cars.state, cars.ctl, cars.gear, course.prm, course.gear_tab, controls.steer, controls.accel,
+                    controls.brake, controls.gear, b0, b1)
+    _physics_block(cars.state, cars.ctl, course.prm, course.hinge, course.n_sub, course.dt, b0, b1)
+    _frenet_update(cars.state, cars.seg, course.segs, b0, b1)
+
+
+@jit_inline
+def observe_block(cars, course, b0, b1):
+    """The sensors of cars b0..b1 (range finders, then the 31 values) into cars.obs."""
+    _rays_block(cars.state, course.pieces, course.ray_c, course.ray_s, course.s_window, cars.rays,
+                cars.scratch[0], cars.scratch[1], cars.scratch[2], b0, b1)
+    _pack_block(cars.state, cars.gear, cars.rays, course.half_width, cars.obs, b0, b1)
+
+
+# The drivers run the blocks over all cars, on the calling thread or on Numba's. They take plain
+# tuples and name them inside: Numba types a plain tuple argument in C, a namedtuple in Python
+# (measured ~4 us more per call, a quarter of a single env's kernel step), so callers keep them
+# as plain tuples, built once.
 @jit
-def _step_serial(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, steer, accel, brake, gear_cmd, block):
-    n = st.shape[1]
+def _step_serial(cars_t, course_t, controls_t, block):
+    cars, course, controls = Cars(*cars_t), Course(*course_t), Controls(*controls_t)
+    n = cars.state.shape[1]
     for b0 in range(0, n, block):
-        b1 = min(b0 + block, n)
-        _controls_block(st, ctl, gear, prm, gear_tab, steer, accel, brake, gear_cmd, b0, b1)
-        _physics_block(st, ctl, prm, hinge, n_sub, dt, b0, b1)
-        _frenet_update(st, seg_idx, segs, b0, b1)
+        step_block(cars, course, controls, b0, min(b0 + block, n))
 
 
 @jit_par
-def _step_parallel(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, steer, accel, brake, gear_cmd, block):
-    n = st.shape[1]
+def _step_parallel(cars_t, course_t, controls_t, block):
+    cars, course, controls = Cars(*cars_t), Course(*course_t), Controls(*controls_t)
+    n = cars.state.shape[1]
     for b in numba.prange((n + block - 1) // block):
         b0 = b * block
-        b1 = min(b0 + block, n)
-        _controls_block(st, ctl, gear, prm, gear_tab, steer, accel, brake, gear_cmd, b0, b1)
-        _physics_block(st, ctl, prm, hinge, n_sub, dt, b0, b1)
-        _frenet_update(st, seg_idx, segs, b0, b1)
+        step_block(cars, course, controls, b0, min(b0 + block, n))
 
 
 @jit
-def _observe_serial(st, gear, pieces, ray_c, ray_s, s_window, rays, scratch, half_width, obs, block):
-    n = st.shape[1]
+def _observe_serial(cars_t, course_t, block):
+    cars, course = Cars(*cars_t), Course(*course_t)
+    n = cars.state.shape[1]
     for b0 in range(0, n, block):
-        b1 = min(b0 + block, n)
-        _rays_block(st, pieces, ray_c, ray_s, s_window, rays, scratch[0], scratch[1], scratch[2], b0, b1)
-        _pack_block(st, gear, rays, half_width, obs, b0, b1)
+        observe_block(cars, course, b0, min(b0 + block, n))
 
 
 @jit_par
-def _observe_parallel(st, gear, pieces, ray_c, ray_s, s_window, rays, scratch, half_width, obs, block):
-    n = st.shape[1]
+def _observe_parallel(cars_t, course_t, block):
+    cars, course = Cars(*cars_t), Course(*course_t)
+    n = cars.state.shape[1]
     for b in numba.prange((n + block - 1) // block):
         b0 = b * block
-        b1 = min(b0 + block, n)
-        _rays_block(st, pieces, ray_c, ray_s, s_window, rays, scratch[0], scratch[1], scratch[2], b0, b1)
-        _pack_block(st, gear, rays, half_width, obs, b0, b1)
-
+        observe_block(cars, course, b0, min(b0 + block, n))
 
 
 class Simulator:
@@ -112,27 +168,23 @@ class Simulator:
         self.physics_dt = float(physics_dt)
         self.n_sub = int(n_sub)
         self.track_angles_deg = tuple(float(a) for a in angles)
-        self._ray_c = np.cos(np.radians(angles))
-        self._ray_s = np.sin(np.radians(angles))
-        self._prm = self.params.kernel_array()
-        self._gear_tab = self.params.gear_table()
-        self._hinge = _hinges(self.params.torque_table())
         geo = self.track.geometry
-        self._segs = geo.segments
-        self._pieces = geo.pieces
         radii = [s.radius_m for s in self.track.segments if s.kind == "arc"]
         stretch = max([r / (r - self.track.half_width_m) for r in radii], default=1.0)
-        self._s_window = TRACK_MAX_RANGE_M * stretch + self.track.width_m
+        self._course = Course(
+            prm=self.params.kernel_array(), gear_tab=self.params.gear_table(),
+            hinge=_hinges(self.params.torque_table()), n_sub=self.n_sub, dt=self.physics_dt,
+            segs=geo.segments, pieces=geo.pieces, ray_c=np.cos(np.radians(angles)), ray_s=np.sin(np.radians(angles)),
+            s_window=TRACK_MAX_RANGE_M * stretch + self.track.width_m, half_width=self.track.half_width_m,
+            length=self.track.length_m)
 
         n = self.num_cars
-        self.state = np.zeros((NS, n))
-        self.state[CPSI] = 1.0
-        self._ctl = np.zeros((NC, n))
-        self.gear = np.ones(n, dtype=np.int64)
-        self._seg = np.zeros(n, dtype=np.int64)
-        self._rays_out = np.zeros((19, n))
-        self._scratch = np.zeros((3, n))
-        self._obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        state = np.zeros((NS, n))
+        state[CPSI] = 1.0
+        self._cars = Cars(state=state, ctl=np.zeros((NC, n)), gear=np.ones(n, dtype=np.int64),
+                          seg=np.zeros(n, dtype=np.int64), rays=np.zeros((19, n)), scratch=np.zeros((3, n)),
+                          obs=np.zeros((n, OBS_DIM), dtype=np.float32))
+        self._plain = (tuple(self._cars), tuple(self._course))  # as the drivers take them (see _step_serial)
         self._obs_fresh = False
         self.reset()
 
@@ -195,18 +247,19 @@ class Simulator:
         st[VX, idx] = v
         st[W0, idx] = st[W1, idx] = v / self.params.front_tyre_radius_m
         st[W2, idx] = st[W3, idx] = v / self.params.rear_tyre_radius_m
-        prm = self._prm
+        prm = self._course.prm
         st[Z, idx] = prm[P.CG_H] - (prm[P.K_LIFT_F] + prm[P.K_LIFT_R]) * v * v / prm[P.K_HEAVE]
         self.gear[idx] = gear if gear is not None else gear_for_speed(spd, self.params)
         w_rear = v / self.params.rear_tyre_radius_m
-        ratio = self._gear_tab[self.gear[idx] + 1, 0]
+        ratio = self._course.gear_tab[self.gear[idx] + 1, 0]
         st[RPM, idx] = np.maximum(np.abs(w_rear * ratio) * RPM_PER_RAD_S, prm[P.IDLE_RPM])
-        self._seg[idx] = np.searchsorted(self._segs[:, trk.SEG_S0], s_m, side="right") - 1
+        segs, seg = self._course.segs, self._cars.seg
+        seg[idx] = np.searchsorted(segs[:, trk.SEG_S0], s_m, side="right") - 1
         sub = np.zeros((NS, k))
         sub[X], sub[Y] = x, y
-        seg_sub = self._seg[idx].copy()
-        _frenet_update(sub, seg_sub, self._segs, 0, k)
-        self._seg[idx] = seg_sub
+        seg_sub = seg[idx].copy()
+        _frenet_update(sub, seg_sub, segs, 0, k)
+        seg[idx] = seg_sub
         st[S, idx], st[D, idx], st[HT, idx] = sub[S], sub[D], sub[HT]
         st[S0, idx] = st[S, idx]
         self._obs_fresh = False
@@ -221,21 +274,47 @@ class Simulator:
         """One control step for every car: steer in [-1, 1] (+ left, x 21 deg), accel and brake
         in [0, 1], gear in -1..6 (all clipped to those ranges; arrays of shape (N,) or scalars).
         Non-finite values are the caller's to refuse (the envs do)."""
-        step = _step_parallel if self._parallel else _step_serial
-        step(self.state, self._ctl, self.gear, self._prm, self._gear_tab, self._hinge, self.n_sub, self.physics_dt,
-             self._seg, self._segs, self._controls(steer, np.float64, "steer"), self._controls(accel, np.float64, "accel"),
-             self._controls(brake, np.float64, "brake"), self._controls(gear, np.int64, "gear"), BLOCK)
+        controls = (self._controls(steer, np.float64, "steer"), self._controls(accel, np.float64, "accel"),
+                    self._controls(brake, np.float64, "brake"), self._controls(gear, np.int64, "gear"))  # a Controls
+        self._run(_step_serial, _step_parallel, controls)
         self._obs_fresh = False
+
+    def _run(self, serial: Callable, parallel: Callable, *parts: tuple) -> None:
+        (parallel if self._parallel else serial)(*self._plain, *parts, BLOCK)
 
     # --- sensors ----------------------------------------------------------------------------
     def observe(self) -> np.ndarray:
         """The (N, 31) float32 SCR sensors (``observation.SENSOR_NAMES``); a fresh copy."""
         if not self._obs_fresh:
-            observe = _observe_parallel if self._parallel else _observe_serial
-            observe(self.state, self.gear, self._pieces, self._ray_c, self._ray_s, self._s_window, self._rays_out,
-                    self._scratch, self.track.half_width_m, self._obs, BLOCK)
+            self._run(_observe_serial, _observe_parallel)
             self._obs_fresh = True
-        return self._obs.copy()
+        return self._cars.obs.copy()
+
+    # --- the kernel's arrays (read-only references; the arrays themselves are the live state) --
+    @property
+    def cars(self) -> Cars:
+        """The per-car arrays a step changes (``state`` and ``gear`` among them)."""
+        return self._cars
+
+    @property
+    def course(self) -> Course:
+        """The constants a step reads: vehicle parameters, time steps, track, range finders."""
+        return self._course
+
+    @property
+    def state(self) -> np.ndarray:
+        """(NS, N) float64, the rows of ``layout.py``."""
+        return self._cars.state
+
+    @property
+    def gear(self) -> np.ndarray:
+        """(N,) int64, the engaged gear of each car."""
+        return self._cars.gear
+
+    @property
+    def parallel(self) -> bool:
+        """Whether steps run their blocks of cars on Numba's threads (N >= PARALLEL_MIN_CARS)."""
+        return self._parallel
 
     # --- per-car quantities -----------------------------------------------------------------
     @property
