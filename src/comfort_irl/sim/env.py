@@ -13,7 +13,7 @@ simulator's envs only: ``comfort_irl.rollout.envs`` picks them or an SCR client 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import gymnasium as gym
 import numba
@@ -34,11 +34,9 @@ from .episode import (
     tutorial_scalar,
 )
 from .jit import jit, jit_par
-from .kernel import Simulator
-from .layout import BLOCK, DEFAULT_CONTROL_DT, DEFAULT_PHYSICS_DT, KMH, LATACC, PROXY, S, S0, TIME, X, Y
+from .kernel import Cars, Controls, Course, Simulator, observe_block, step_block
+from .layout import DEFAULT_CONTROL_DT, DEFAULT_PHYSICS_DT, KMH, LATACC, PROXY, S, S0, TIME, X, Y
 from .observation import IDX_ANGLE, IDX_GEAR, IDX_RPM, IDX_SPEED_X, IDX_TRACK_POS, SCR_DEFAULT_TRACK_ANGLES_DEG, SENSOR_INDEX, TRACK_MAX_RANGE_M, OBS_DIM
-from .physics import _controls_block, _physics_block
-from .sensors import _frenet_update, _pack_block, _rays_block
 from .track import load_track
 from .vehicle import GRAVITY, VehicleParams
 
@@ -112,66 +110,79 @@ def _config(cfg: EnvConfig | None, overrides: dict[str, Any]) -> EnvConfig:
     return cfg
 
 
-# --- the fused env step: controller, kernel, sensors, episode ends and reward in one call -------
+# --- the fused env step: controller, kernel step, sensors, episode ends and reward in one call ---
+class Task(NamedTuple):
+    """The fused step's constants: the speed/gear controller, the episode-end rule, the reward."""
+
+    controller: np.ndarray  # ControllerParams.as_tuple()
+    target_kmh: float
+    no_progress_steps: int
+    no_progress_kmh: float
+    kind: int  # index into episode.REWARD_KINDS
+    fail_reward: float
+    finish_reward: float
+    finish_bonus: bool
+
+
+class Outcome(NamedTuple):
+    """What the fused step writes per car besides the simulator."""
+
+    steps: np.ndarray  # (N,) int64, control steps since the car's reset (incremented)
+    reward: np.ndarray  # (N,) float64
+    terminated: np.ndarray  # (N,) bool, failed or succeeded
+    success: np.ndarray  # (N,) bool
+    terms: np.ndarray  # (terms, N) float64, the reward's terms (KAI_TERMS or TUTORIAL_TERMS)
+
+
 @jit
-def _env_block(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
-               rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-               no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
-               b0, b1):
+def _env_block(cars, course, controls, task, out, b0, b1):
+    obs = cars.obs
+    p = task.controller
     # the built-in controller reads the observation a client reads (float32 sensors)
     for i in range(b0, b1):
-        accel[i], brake[i], gear_cmd[i] = speed_gear_scalar(
-            obs[i, IDX_SPEED_X], obs[i, IDX_RPM], obs[i, IDX_GEAR], target,
-            ctrl_p[0], ctrl_p[1], ctrl_p[2], ctrl_p[3], ctrl_p[4])
-    _controls_block(st, ctl, gear, prm, gear_tab, steer, accel, brake, gear_cmd, b0, b1)
-    _physics_block(st, ctl, prm, hinge, n_sub, dt, b0, b1)
-    _frenet_update(st, seg_idx, segs, b0, b1)
-    _rays_block(st, pieces, ray_c, ray_s, s_window, rays, scratch[0], scratch[1], scratch[2], b0, b1)
-    _pack_block(st, gear, rays, half_width, obs, b0, b1)
+        controls.accel[i], controls.brake[i], controls.gear[i] = speed_gear_scalar(
+            obs[i, IDX_SPEED_X], obs[i, IDX_RPM], obs[i, IDX_GEAR], task.target_kmh, p[0], p[1], p[2], p[3], p[4])
+    step_block(cars, course, controls, b0, b1)
+    observe_block(cars, course, b0, b1)
     for i in range(b0, b1):
-        steps[i] += 1
+        out.steps[i] += 1
     # episode ends by the one rule (episode.py): failed into ``terminated``, success into ``success``
-    state_episode_ends(st, obs, half_width, length, steps, no_prog_steps, no_prog_kmh, terminated, success, b0, b1)
+    terminated, success, terms = out.terminated, out.success, out.terms
+    state_episode_ends(cars.state, obs, course.half_width, course.length, out.steps, task.no_progress_steps,
+                       task.no_progress_kmh, terminated, success, b0, b1)
     for i in range(b0, b1):
         angle = float(obs[i, IDX_ANGLE])
         pos = float(obs[i, IDX_TRACK_POS])
         speed = float(obs[i, IDX_SPEED_X])
         failed = terminated[i]
         done_ok = success[i]
-        if kind == 0:
-            yac = st[PROXY, i] * GRAVITY * KMH  # km/h/s, gym_torcs_kai's Yac
+        if task.kind == 0:
+            yac = cars.state[PROXY, i] * GRAVITY * KMH  # km/h/s, gym_torcs_kai's Yac
             r, terms[0, i], terms[1, i], terms[2, i], terms[3, i] = kai_scalar(angle, pos, speed, yac)
         else:
             r, terms[0, i], terms[1, i], terms[2, i] = tutorial_scalar(angle, pos, speed)
-        reward[i] = end_reward(r, failed, done_ok, fail_r, finish_r, finish_bonus)
+        out.reward[i] = end_reward(r, failed, done_ok, task.fail_reward, task.finish_reward, task.finish_bonus)
         terminated[i] = failed or done_ok
 
 
+# Drivers over the blocks, called through Simulator.step_fused with plain tuples (see kernel._step_serial).
 @jit
-def _env_step_serial(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
-                     rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-                     no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
-                     block):
-    n = st.shape[1]
+def _env_step_serial(cars_t, course_t, controls_t, task_t, out_t, block):
+    cars, course, controls = Cars(*cars_t), Course(*course_t), Controls(*controls_t)
+    task, out = Task(*task_t), Outcome(*out_t)
+    n = cars.state.shape[1]
     for b0 in range(0, n, block):
-        _env_block(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
-                   rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-                   no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
-                   b0, min(b0 + block, n))
+        _env_block(cars, course, controls, task, out, b0, min(b0 + block, n))
 
 
 @jit_par
-def _env_step_parallel(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
-                       rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-                       no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
-                       block):
-    n = st.shape[1]
+def _env_step_parallel(cars_t, course_t, controls_t, task_t, out_t, block):
+    cars, course, controls = Cars(*cars_t), Course(*course_t), Controls(*controls_t)
+    task, out = Task(*task_t), Outcome(*out_t)
+    n = cars.state.shape[1]
     for b in numba.prange((n + block - 1) // block):
         b0 = b * block
-        _env_block(st, ctl, gear, prm, gear_tab, hinge, n_sub, dt, seg_idx, segs, pieces, ray_c, ray_s, s_window,
-                   rays, scratch, half_width, obs, steer, accel, brake, gear_cmd, ctrl_p, target, steps,
-                   no_prog_steps, no_prog_kmh, length, kind, fail_r, finish_r, finish_bonus, reward, terminated, success, terms,
-                   b0, min(b0 + block, n))
+        _env_block(cars, course, controls, task, out, b0, min(b0 + block, n))
 
 
 def observation_space(frames: int = 1, encoding: str = "stack") -> gym.spaces.Box:
@@ -225,14 +236,16 @@ class _EnvCore:
         self.sim = build_simulator(cfg, num_cars, vehicle=vehicle)
         self.track = self.sim.track
         self.controller = controller or ControllerParams()
-        self._ctrl_p = np.array(self.controller.as_tuple())
-        self._kind = REWARD_KINDS.index(cfg.reward)
+        kind = REWARD_KINDS.index(cfg.reward)
+        self._task = Task(np.array(self.controller.as_tuple()), float(cfg.target_speed_kmh), int(cfg.no_progress_steps),
+                          float(cfg.no_progress_kmh), kind, FAIL_REWARD[kind], FINISH_REWARD[kind], FINISH_BONUS[kind])
         self._term_names = KAI_TERMS if cfg.reward == "kai" else TUTORIAL_TERMS
         self.steps = np.zeros(num_cars, dtype=np.int64)
-        self._buf = {"accel": np.zeros(num_cars), "brake": np.zeros(num_cars),
-                     "gear": np.zeros(num_cars, dtype=np.int64), "reward": np.zeros(num_cars),
-                     "terminated": np.zeros(num_cars, dtype=np.bool_), "success": np.zeros(num_cars, dtype=np.bool_),
-                     "terms": np.zeros((len(self._term_names), num_cars))}
+        self._out = Outcome(self.steps, np.zeros(num_cars), np.zeros(num_cars, dtype=np.bool_),
+                            np.zeros(num_cars, dtype=np.bool_), np.zeros((len(self._term_names), num_cars)))
+        # the controller's accel, brake and gear, written by the fused step
+        self._controls = (np.zeros(num_cars), np.zeros(num_cars), np.zeros(num_cars, dtype=np.int64))
+        self._plain = (tuple(self._task), tuple(self._out))  # as Simulator.step_fused passes them
         self.obs = self.sim.observe()
 
     def reset(self, idx: np.ndarray, rngs: list[np.random.Generator]) -> None:
@@ -244,31 +257,21 @@ class _EnvCore:
     def step(self, steer: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One control step of every car (steer already checked and clipped); returns
         (obs, reward, terminated, info) with the per-car arrays of the info contract."""
-        cfg = self.cfg
-        sim = self.sim
-        b = self._buf
-        driver = _env_step_parallel if sim.parallel else _env_step_serial
-        c, k = sim.cars, sim.course
-        driver(c.state, c.ctl, c.gear, k.prm, k.gear_tab, k.hinge, k.n_sub, k.dt,
-               c.seg, k.segs, k.pieces, k.ray_c, k.ray_s, k.s_window, c.rays,
-               c.scratch, k.half_width, c.obs, steer, b["accel"], b["brake"], b["gear"],
-               self._ctrl_p, cfg.target_speed_kmh, self.steps, cfg.no_progress_steps, cfg.no_progress_kmh,
-               k.length, self._kind, FAIL_REWARD[self._kind], FINISH_REWARD[self._kind], FINISH_BONUS[self._kind],
-               b["reward"], b["terminated"], b["success"], b["terms"], BLOCK)
-        sim._obs_fresh = True  # the fused step wrote the sensors
-        self.obs = c.obs
-        st = sim.state
+        out = self._out
+        controls = (steer, *self._controls)  # a kernel.Controls
+        self.obs = self.sim.step_fused(_env_step_serial, _env_step_parallel, controls, *self._plain)
+        st = self.sim.state
         info = {
             "distRaced": st[S] - st[S0],
             "lat_acc_g": st[LATACC].copy(),
             "lat_acc_proxy_g": st[PROXY].copy(),
-            "success": b["success"].copy(),
+            "success": out.success.copy(),
             "time": st[TIME].copy(),
             "x": st[X].copy(),
             "y": st[Y].copy(),
-            "rewards": {k: b["terms"][j].copy() for j, k in enumerate(self._term_names)},
+            "rewards": {k: out.terms[j].copy() for j, k in enumerate(self._term_names)},
         }
-        return c.obs.copy(), b["reward"].copy(), b["terminated"].copy(), info
+        return self.obs.copy(), out.reward.copy(), out.terminated.copy(), info
 
 
 def _check_action(action: Any, n: int) -> np.ndarray:

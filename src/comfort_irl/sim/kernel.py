@@ -5,8 +5,8 @@ Its parts: ``layout`` (state rows, units), ``tyre`` (the magic formula), ``physi
 and substeps; the physics notes and the 2 ms step are documented there), ``sensors`` (Frenet
 coordinates, range finders, the 31 SCR sensors as the SCR server computes them), ``episode``
 (rewards and the episode-end rule) and ``jit`` (the Numba settings). This module holds the step
-order of a block of cars (``step_block``, ``observe_block``), the batched drivers over blocks
-and the ``Simulator`` class.
+order of a block of cars (``step_block``, ``observe_block``: the envs' fused step in env.py runs
+the same two), the batched drivers over blocks and the ``Simulator`` class.
 
 Lateral acceleration per control step: ``lat_acc_g`` is the physical a_y = dvy/dt + vx r
 (the sum of lateral forces over the mass), averaged over the substeps, in g;
@@ -76,7 +76,7 @@ class Controls(NamedTuple):
     gear: np.ndarray  # int64, -1..6
 
 
-# --- the step order of a block of cars, written once: Simulator.step and observe run it ----------
+# --- the step order, written once: Simulator.step/observe and the envs' fused step run these ----
 @jit_inline
 def step_block(cars, course, controls, b0, b1):
     """One control step of cars b0..b1: controls latched, physics substeps, Frenet coordinates."""
@@ -278,6 +278,17 @@ class Simulator:
                     self._controls(brake, np.float64, "brake"), self._controls(gear, np.int64, "gear"))  # a Controls
         self._run(_step_serial, _step_parallel, controls)
         self._obs_fresh = False
+
+    def step_fused(self, serial: Callable, parallel: Callable, *parts: tuple) -> np.ndarray:
+        """One control step by a caller's compiled driver ``f(cars, course, *parts, BLOCK)``,
+        ``parallel`` where this simulator runs its blocks on threads, else ``serial``. ``f`` must
+        run ``step_block`` and then ``observe_block`` on every block of cars (the envs' fused step
+        adds the controller before and the episode ends and rewards after). ``parts`` are plain
+        tuples, as ``cars`` and ``course`` are passed (see ``_step_serial``). Returns
+        ``cars.obs``, the new sensors (the array itself)."""
+        self._run(serial, parallel, *parts)
+        self._obs_fresh = True
+        return self._cars.obs
 
     def _run(self, serial: Callable, parallel: Callable, *parts: tuple) -> None:
         (parallel if self._parallel else serial)(*self._plain, *parts, BLOCK)
