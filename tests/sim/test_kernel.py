@@ -191,7 +191,7 @@ def test_parallel_batch_equals_single_cars():
     rng = np.random.default_rng(5)
     offs = rng.uniform(-2, 2, n)
     batch = Simulator("zcourse", num_cars=n)
-    assert batch._parallel or __import__("numba").config.NUMBA_NUM_THREADS == 1
+    assert batch.parallel or __import__("numba").config.NUMBA_NUM_THREADS == 1
     batch.reset(offset_m=offs, speed_kmh=80.0)
     steer = rng.uniform(-0.05, 0.05, (30, n))
     for k in range(30):
