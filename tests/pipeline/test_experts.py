@@ -134,7 +134,7 @@ def test_worker_processes_serve_several_attempts_with_the_same_results(tmp_path,
     base = load_pipeline_config("quick").experts
     config = dataclasses.replace(base, k=3, max_attempts=3, workers=2,
                                  ddpg=dataclasses.replace(base.ddpg, total_env_steps=1600, eval_interval=800))
-    from comfort_irl.pipeline import executor
+    from comfort_irl.jobs import executor
 
     started = []
     real_pool = executor.ProcessPoolExecutor

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from comfort_irl.pipeline import torcs_sim
+from comfort_irl.cli import torcs_session as torcs_sim
 from comfort_irl.cli import main
 from comfort_irl.pipeline.config import load_pipeline_config
 
