@@ -155,7 +155,8 @@ def reward_scales_for(s: Setup, stems: dict[str, Path]) -> dict[str, dict[str, f
 
     ref = dataset_transitions(s.run, s.env.frames, s.env.frame_encoding)
     zero = np.zeros(len(ref["s"]), dtype=bool)
-    values = {"learned": build_reward("learned", s.run, s.shaped.ddpg.gamma).fn(ref["s"], ref["s_next"], zero, zero)}
+    learned = build_reward("learned", s.run, s.shaped.ddpg.gamma, 1.0, s.env.frames, s.env.frame_encoding)
+    values = {"learned": learned.fn(ref["s"], ref["s_next"], zero, zero)}
     for tag, stem in stems.items():
         values[tag] = peer_models.PeerModel(stem).reward(ref["s"], ref["s_next"], zero, zero)
     return reward_scales(values, s.controls.normalisation)
