@@ -74,3 +74,17 @@ def test_a_policy_of_another_state_is_refused(frames_run):
     policy = Policy.load(run / "shaped" / "policy_seed005")
     with pytest.raises(ValueError, match="62"):
         rollout_course(policy, EnvConfig(), num_cars=1, seed=0)
+
+
+def test_the_peers_reward_scales_read_the_k_frame_state(frames_run):
+    """benchmarks/peers.py's normalisation reference is the run's K-frame transitions (a 2-frame
+    history run once failed there: 'model takes 62, data/env has 31')."""
+    import importlib.util
+
+    run, _ = frames_run
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "peers.py"
+    spec = importlib.util.spec_from_file_location("peers_k_frames", path)
+    peers = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(peers)
+    scales = peers.reward_scales_for(peers.load_setup(run), {})
+    assert scales["learned"]["scale"] == 1.0 and scales["learned"]["rms"] > 0
