@@ -143,7 +143,7 @@ def test_unknown_config_field_is_refused():
 
 
 def test_run_demo_writes_both_figures(tmp_path):
-    out = run_demo(tmp_path)
+    out = run_demo(tmp_path, threshold_g=0.3)
     assert out["success"] and out["comfortable"]
     assert (tmp_path / "lat_acc.png").stat().st_size > 0 and (tmp_path / "path.png").stat().st_size > 0
 

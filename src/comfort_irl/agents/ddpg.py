@@ -199,7 +199,8 @@ def evaluation_env_config(env_spec: Any, num_envs: int) -> Any:
 
 
 def _default_evaluator(env_spec: Any, seed: int) -> Callable[["Policy"], dict[str, Any]] | None:
-    """Deterministic course run + comfort test (0.3 g, physical) for sim envs."""
+    """Deterministic course run + comfort test for sim envs, by the default criterion
+    (``rollout.ComfortConfig()``: the paper's 0.3 g, physical); a pipeline stage passes its own evaluator."""
     if env_spec is None:
         return None
     from ..rollout import comfort_test, rollout_course
@@ -278,7 +279,7 @@ def train_ddpg(
       mismatched checkpoint raises ``CheckpointError`` naming the file and field), and it is
       rewritten at every segment boundary.
     evaluator: ``evaluator(policy) -> metrics`` run every ``config.eval_interval`` env steps;
-      default for sim envs: a noise-free course run and the 0.3 g comfort test. With
+      default for sim envs: a noise-free course run and the comfort test of ``ComfortConfig()``. With
       ``config.stop_on_pass`` training stops at the first evaluation with ``passed`` true.
     curves: CSV path for the learning curves (written at checkpoints and at the end; default
       STEM.curves.csv beside a checkpoint).

@@ -18,6 +18,7 @@ def _drive_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _drive(args: argparse.Namespace) -> int:
+    from ..rollout.comfort import ComfortConfig
     from ..sim.demo import run_demo
     from ..sim.env import EnvConfig
     from ..sim.track import load_track
@@ -25,7 +26,8 @@ def _drive(args: argparse.Namespace) -> int:
     env = EnvConfig(track=args.track)
     need = math.ceil(1.5 * load_track(args.track).length_m / (env.target_speed_kmh / 3.6) / env.control_dt)
     env = EnvConfig(track=args.track, max_episode_steps=max(env.max_episode_steps, need))  # long courses
-    print(json.dumps(run_demo(Path(args.out), env), indent=2, default=str))
+    # the [comfort] default: drive has no run, so no configured criterion
+    print(json.dumps(run_demo(Path(args.out), env, threshold_g=ComfortConfig().threshold_g), indent=2, default=str))
     return 0
 
 

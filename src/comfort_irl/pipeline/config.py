@@ -10,7 +10,6 @@ stage commands (``--run RUN``) read exactly what the first one used.
 from __future__ import annotations
 
 import dataclasses
-import math
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, Mapping, Sequence
@@ -20,6 +19,7 @@ from ..config import ConfigError, apply_overrides, field, from_dict, load_toml, 
 from ..data.generate import GenerateConfig
 from ..io import ArtifactError, read_json, write_json
 from ..irl.trainer import IRLConfig
+from ..rollout.comfort import ComfortConfig  # re-exported: [comfort] is defined where comfort is judged
 from ..sim.env import EnvConfig
 from .controls import ControlsConfig
 from .experts import ExpertSearchConfig
@@ -42,22 +42,6 @@ class AnalysisConfig:
     def __post_init__(self) -> None:
         if not 0 < self.holdout_fraction < 1:
             raise ValueError(f"analysis.holdout_fraction must be in (0, 1), got {self.holdout_fraction}")
-
-
-@dataclasses.dataclass(frozen=True)
-class ComfortConfig:
-    """The comfort criterion, one setting for every stage: the expert search's acceptance, the
-    datasets' premise, the shaped policies' and the controls' judgement, figures and report."""
-
-    threshold_g: float = field(0.3, "comfort threshold on max |a_y| over a course run [g] (paper: 0.3)")
-    measure: Literal["physical", "proxy"] = field(
-        "physical", "lateral acceleration the threshold applies to: physical a_y or the Δ speedY/Δt proxy")
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.threshold_g, (int, float)) and math.isfinite(self.threshold_g) and self.threshold_g > 0):
-            raise ConfigError(f"comfort.threshold_g = {self.threshold_g!r}: expected a positive number of g")
-        if self.measure not in ("physical", "proxy"):
-            raise ConfigError(f"comfort.measure = {self.measure!r}: expected 'physical' or 'proxy'")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -5,7 +5,8 @@ the learners (agents, data, irl), below the analyses and the pipeline.
   (``evaluate_policy``).
 - ``noise``: the steering noise added to the policy's steering: ``steering_noise`` (one draw of
   the law), ``SteeringNoise`` (a white, held or Ornstein–Uhlenbeck process, step by step).
-- ``comfort.comfort_test`` / ``max_abs_after``: the paper's acceptance rule and max |a_y|.
+- ``comfort.comfort_test`` / ``max_abs_after``: the paper's acceptance rule and max |a_y|;
+  ``comfort.ComfortConfig``: the criterion itself (``[comfort]``), handed to every stage.
 - ``measures.comfort_measures``: RMS a_y, lateral jerk, ISO 2631-1 W_d RMS and comfort band, time
   above 0.1 g and the threshold, steering rate (``ComfortResult.measures``).
 - ``schema.Trajectory``: one episode of one car, as every stage sees it.
@@ -13,7 +14,7 @@ the learners (agents, data, irl), below the analyses and the pipeline.
 - ``envs.make_env`` / ``make_vector_env``: built-in simulator or SCR clients, by ``EnvConfig.simulator``.
 """
 
-from .comfort import START_TRANSIENT_S, ComfortResult, comfort_test, max_abs_after
+from .comfort import START_TRANSIENT_S, ComfortConfig, ComfortResult, comfort_test, max_abs_after
 from .course import evaluate_policy, rollout_course
 from .envs import make_env, make_vector_env
 from .measures import MEASURE_KEYS, NUMERIC_MEASURE_KEYS, comfort_measures, measures_from_arrays
@@ -22,7 +23,7 @@ from .normalization import ObsNormalizer
 from .schema import SchemaError, Trajectory
 
 __all__ = [
-    "rollout_course", "steering_noise", "evaluate_policy", "comfort_test", "ComfortResult", "max_abs_after",
+    "rollout_course", "steering_noise", "evaluate_policy", "comfort_test", "ComfortConfig", "ComfortResult", "max_abs_after",
     "START_TRANSIENT_S", "Trajectory", "SchemaError", "ObsNormalizer", "make_env", "make_vector_env",
     "comfort_measures", "measures_from_arrays", "MEASURE_KEYS", "NUMERIC_MEASURE_KEYS",
     "SteeringNoise", "NOISE_PROCESSES",

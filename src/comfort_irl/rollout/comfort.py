@@ -1,27 +1,79 @@
 """The comfort test and the comfort measures of a course run (paper §IV-A).
 
 ``comfort_test`` is the paper's acceptance rule for an expert: the car reached the end of the
-course and max |a_y| over the run stayed below the threshold (0.3 g by default). It is a pure
-function of a ``Trajectory``, and its result carries the comfort measures of ``measures.py``. ``max_abs_after`` is the same maximum without the hand-over
+course and max |a_y| over the run stayed below the threshold (``ComfortConfig``: the paper's 0.3 g
+by default). It is a pure function of a ``Trajectory``, and its result carries the comfort
+measures of ``measures.py``. ``max_abs_after`` is the same maximum without the hand-over
 transient of a flying start (``START_TRANSIENT_S``).
+
+``ComfortConfig`` is the pipeline's ``[comfort]`` section, the one comfort criterion every stage
+is handed; it lives here, in the lowest layer that judges comfort, so that every default of a
+threshold refers to it. ``ComfortCopies`` rebuilds the keys of runs made when the stage
+configurations held copies of it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Literal
+from typing import Any, Literal, Mapping
 
 import numpy as np
 
+from ..config import ConfigError, field
 from .measures import comfort_measures
 from .schema import Trajectory
 
-__all__ = ["ComfortResult", "comfort_test", "max_abs_after", "START_TRANSIENT_S", "Measure"]
+__all__ = ["ComfortConfig", "ComfortCopies", "ComfortResult", "comfort_test", "max_abs_after", "START_TRANSIENT_S",
+           "Measure"]
 
 G = 9.80665  # m/s^2 per g
 
 Measure = Literal["physical", "proxy"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ComfortConfig:
+    """The comfort criterion, one setting for every stage: the expert search's acceptance, the
+    datasets' premise, the shaped policies' and the controls' judgement, figures and report.
+    The stages take it as an argument; none holds a copy."""
+
+    threshold_g: float = field(0.3, "comfort threshold on max |a_y| over a course run [g] (paper: 0.3)")
+    measure: Measure = field(
+        "physical", "lateral acceleration the threshold applies to: physical a_y or the Δ speedY/Δt proxy")
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.threshold_g, (int, float)) and math.isfinite(self.threshold_g) and self.threshold_g > 0):
+            raise ConfigError(f"comfort.threshold_g = {self.threshold_g!r}: expected a positive number of g")
+        if self.measure not in ("physical", "proxy"):
+            raise ConfigError(f"comfort.measure = {self.measure!r}: expected 'physical' or 'proxy'")
+
+
+@dataclasses.dataclass(frozen=True)
+class ComfortCopies:
+    """Where a stage configuration held its copy of [comfort] before the criterion was passed
+    down: the copy's field names (old name -> ``ComfortConfig`` field) and the field they stood
+    before. ``insert`` puts the criterion back there: the keys of runs made when each stage held
+    a copy of [comfort] (stage keys, the expert search's stamp, records and summaries), so that
+    those runs hash, resume and read as before, without retraining."""
+
+    names: Mapping[str, str]
+    before: str
+
+    def values(self, comfort: ComfortConfig) -> dict[str, Any]:
+        """{old field name: its value under ``comfort``}."""
+        return {old: getattr(comfort, new) for old, new in self.names.items()}
+
+    def insert(self, data: Mapping[str, Any], comfort: ComfortConfig) -> dict[str, Any]:
+        """``data`` (the stage configuration's ``to_dict``) with ``comfort`` under the old names, in
+        their old place (JSON written from it keeps its key order too)."""
+        copies, out = self.values(comfort), {}
+        for key, value in data.items():
+            if key == self.before:
+                out.update(copies)
+            out[key] = value
+        out.update({k: v for k, v in copies.items() if k not in out})  # ``before`` absent: at the end
+        return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +106,8 @@ class ComfortResult:
         return dataclasses.asdict(self)
 
 
-def comfort_test(traj: Trajectory, threshold_g: float = 0.3, measure: Measure = "physical") -> ComfortResult:
+def comfort_test(traj: Trajectory, threshold_g: float = ComfortConfig.threshold_g,
+                 measure: Measure = ComfortConfig.measure) -> ComfortResult:
     """Accept ``traj`` if it reached the end of the course with max |a_y| < ``threshold_g``.
 
     ``measure`` picks the lateral acceleration the threshold applies to: "physical" (the

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..sim.frames import current_frame
 from ..vector import info_array, true_next_obs
-from .comfort import ComfortResult, Measure, comfort_test
+from .comfort import ComfortConfig, ComfortResult, Measure, comfort_test
 from .noise import SteeringNoise, check_noise_process, steering_noise
 from .schema import Trajectory
 
@@ -190,8 +190,8 @@ def evaluate_policy(
     env_config: Any,
     *,
     seed: int = 0,
-    threshold_g: float = 0.3,
-    measure: Measure = "physical",
+    threshold_g: float = ComfortConfig.threshold_g,
+    measure: Measure = ComfortConfig.measure,
 ) -> tuple[ComfortResult, Trajectory]:
     """Deterministic evaluation: one noise-free course run, then the comfort test."""
     traj = rollout_course(policy, env_config, num_cars=1, seed=seed, steer_noise=0.0)[0]

@@ -12,6 +12,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..io import atomic_path
+from .comfort import ComfortConfig
 from .schema import Trajectory
 
 __all__ = ["plot_lateral_acceleration", "trace_arrays", "pyplot", "save_figure"]
@@ -61,7 +62,7 @@ def plot_lateral_acceleration(
     traces: Sequence[Trajectory | Mapping[str, Any]] | Trajectory | Mapping[str, Any],
     out_path: str | Path,
     *,
-    threshold_g: float = 0.3,
+    threshold_g: float = ComfortConfig.threshold_g,
     measure: str = "physical",
     labels: Sequence[str] | None = None,
     title: str | None = None,

@@ -46,8 +46,10 @@ def drive_episode(cfg: EnvConfig | None = None, seed: int = 0, policy=None) -> d
     return out
 
 
-def run_demo(out_dir: str | Path, cfg: EnvConfig | None = None, threshold_g: float = 0.3, seed: int = 0) -> dict[str, Any]:
-    """Drive the course with ``lane_keeping_steer`` and write the two figures into ``out_dir``."""
+def run_demo(out_dir: str | Path, cfg: EnvConfig | None = None, *, threshold_g: float, seed: int = 0) -> dict[str, Any]:
+    """Drive the course with ``lane_keeping_steer`` and write the two figures into ``out_dir``.
+    ``threshold_g``: the comfort threshold drawn and judged [g], the caller's (sim sits below the
+    layer that defines [comfort], ``rollout.ComfortConfig``)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
