@@ -28,7 +28,7 @@ def main() -> None:
 
     run = Path(args.run)
     cfg = load_run_config(run)
-    dt, threshold = float(cfg.env.control_dt), float(cfg.shaped.comfort_threshold_g)
+    dt, threshold = float(cfg.env.control_dt), float(cfg.comfort.threshold_g)
     cells: dict[tuple[str, str], list[dict]] = {}
     for folder in ("controls", "shaped"):
         for path in sorted((run / folder).glob("*.json")):

@@ -63,7 +63,7 @@ def main() -> None:
         ddpg = dataclasses.replace(trainer_config(trainer, cfg.shaped.ddpg, plain_scale), **extra)
         for reward in rewards:
             for s in seeds:
-                job = cell_job(run, cfg.shaped, cfg.env, reward=reward, trainer=trainer, seed=s, scale=scales[reward]["scale"],
+                job = cell_job(run, cfg.shaped, cfg.env, comfort=cfg.comfort, reward=reward, trainer=trainer, seed=s, scale=scales[reward]["scale"],
                                out=out, tag="pending", stage="grid", ddpg=ddpg, patience=args.patience)
                 jobs.append(dataclasses.replace(job, tag=f"{reward}_{trainer}_{job.key[:8]}_seed{s:03d}"))
     t0 = time.perf_counter()

@@ -37,12 +37,12 @@ import numpy as np
 import torch
 
 
-def _ours_first_pass(search_cfg, seed: int) -> dict:
+def _ours_first_pass(search_cfg, comfort, seed: int) -> dict:
     from comfort_irl.pipeline.experts import run_attempt
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        rec = run_attempt(tmp, search_cfg, seed)
+        rec = run_attempt(tmp, search_cfg, seed, comfort=comfort)
         wall = time.perf_counter() - t0
     tr = rec["training"]
     return {
@@ -102,7 +102,7 @@ def _sb3_policy(model, action_scale: float, normalizer=None):
 
 
 def _sb3_run(env_cfg, *, total_steps: int, eval_every: int, time_cap_s: float, seed: int, tuned: bool,
-             ddpg_cfg=None, threshold_g: float = 0.3, train_freq: int = 1) -> dict:
+             comfort, ddpg_cfg=None, train_freq: int = 1) -> dict:
     """SB3 DDPG, one env, one gradient step per env step. ``tuned``: our network size, our fixed
     observation normaliser (a TransformObservation wrapper; SB3 does not normalise, and the raw
     sensors - rpm in thousands, range finders up to 200 m - saturate its tanh actor), the same
@@ -145,7 +145,7 @@ def _sb3_run(env_cfg, *, total_steps: int, eval_every: int, time_cap_s: float, s
             if eval_every and self.num_timesteps % eval_every == 0:
                 te = time.perf_counter()
                 traj = rollout_course(_sb3_policy(self.model, scale, normalizer), env_cfg, num_cars=1, seed=0)[0]
-                res = comfort_test(traj, threshold_g=threshold_g)
+                res = comfort_test(traj, threshold_g=comfort.threshold_g, measure=comfort.measure)
                 state["eval_s"] += time.perf_counter() - te
                 state["evals"] += 1
                 state["last"] = {k: res.to_dict()[k] for k in ("passed", "distance_m", "max_abs_lat_acc_g")}
@@ -167,7 +167,7 @@ def _sb3_run(env_cfg, *, total_steps: int, eval_every: int, time_cap_s: float, s
             "evals": state["evals"], "last_eval": state["last"]}
 
 
-def _throughput_rounds(quick_cfg, args) -> dict:
+def _throughput_rounds(quick_cfg, comfort, args) -> dict:
     same = dataclasses.replace(quick_cfg.ddpg, updates_per_step=float(quick_cfg.ddpg.num_envs))
     short_warmup = dataclasses.replace(quick_cfg.ddpg, warmup_steps=quick_cfg.ddpg.batch_size)  # as ours
     n_tp, n_sb3 = (3_000, 1_000) if args.quick else (6_000, 2_000)
@@ -175,12 +175,12 @@ def _throughput_rounds(quick_cfg, args) -> dict:
     for k in range(args.rounds):
         ours = _ours_throughput(quick_cfg.env, same, n_tp)
         sb3 = _sb3_run(quick_cfg.env, total_steps=n_sb3, eval_every=0, time_cap_s=1e9, seed=k, tuned=True,
-                       ddpg_cfg=short_warmup)
+                       comfort=comfort, ddpg_cfg=short_warmup)
         rounds.append({"ours_env_steps_per_s": ours["env_steps_per_s"], "sb3_env_steps_per_s": sb3["env_steps_per_s"],
                        "ratio": ours["env_steps_per_s"] / sb3["env_steps_per_s"], "load_average_1min": os.getloadavg()[0]})
     ours_med = statistics.median(r["ours_env_steps_per_s"] for r in rounds)
     sb3_default = _sb3_run(quick_cfg.env, total_steps=n_sb3 if args.quick else 4_000, eval_every=0, time_cap_s=1e9,
-                           seed=0, tuned=False)
+                           seed=0, tuned=False, comfort=comfort)
     return {
         "throughput_1_update_per_env_step": {
             "rounds": rounds, "ours_env_steps_per_s_median": ours_med,
@@ -209,13 +209,13 @@ def main(argv=None) -> int:
     from comfort_irl.pipeline.experts import train_experts
 
     torch.set_num_threads(1)
-    quick_cfg = load_pipeline_config("quick").experts  # the profiles' own expert-search settings
-    paper_cfg = load_pipeline_config("paper").experts
+    quick, paper = load_pipeline_config("quick"), load_pipeline_config("paper")
+    quick_cfg, paper_cfg = quick.experts, paper.experts  # the profiles' own expert-search settings
     out: dict = {"machine_note": "2 shared CPU cores; numbers are noisy lower bounds", "quick": args.quick,
                  "load_average_start": os.getloadavg()}
     out["updates_per_s_by_torch_threads"] = {str(t): _update_rate(quick_cfg.ddpg, t) for t in (1, 2)}
     if args.throughput_only:
-        out.update(_throughput_rounds(quick_cfg, args))
+        out.update(_throughput_rounds(quick_cfg, quick.comfort, args))
         out["load_average_end"] = os.getloadavg()
         print(json.dumps(out, indent=2, default=str))
         return 0
@@ -225,7 +225,7 @@ def main(argv=None) -> int:
     first_cfg = quick_cfg
     if args.quick:  # cap each attempt's wall time so that --quick stays short
         first_cfg = dataclasses.replace(quick_cfg, ddpg=dataclasses.replace(quick_cfg.ddpg, time_budget_s=60.0))
-    runs = [_ours_first_pass(first_cfg, s) for s in range(seeds)]
+    runs = [_ours_first_pass(first_cfg, quick.comfort, s) for s in range(seeds)]
     passed = [r for r in runs if r["passed"]]
     out["ours_first_pass"] = {
         "runs": runs, "passed": len(passed), "of": len(runs),
@@ -240,7 +240,7 @@ def main(argv=None) -> int:
     #    rate is that of training), interleaved round by round so that both see the same machine
     #    state; the ratio is the median of the per-round ratios. SB3's defaults ([400, 300]) and
     #    ours at our own ratio (1 update per vector step) are measured once.
-    out.update(_throughput_rounds(quick_cfg, args))
+    out.update(_throughput_rounds(quick_cfg, quick.comfort, args))
     print(json.dumps({"progress": "throughput", "ratio": out["ratio_env_steps_per_s_same_updates_per_env_step"]},
                      default=str), file=sys.stderr)
 
@@ -249,7 +249,7 @@ def main(argv=None) -> int:
     sb3_seeds = 1 if args.quick else min(seeds, 3)
     ratio = max(1, round(quick_cfg.ddpg.num_envs / quick_cfg.ddpg.updates_per_step))  # our updates per env step
     sb3 = [_sb3_run(quick_cfg.env, total_steps=10**7, eval_every=quick_cfg.ddpg.eval_interval, time_cap_s=cap, seed=s,
-                    tuned=True, ddpg_cfg=quick_cfg.ddpg, train_freq=ratio) for s in range(sb3_seeds)]
+                    tuned=True, comfort=quick.comfort, ddpg_cfg=quick_cfg.ddpg, train_freq=ratio) for s in range(sb3_seeds)]
     sb3_times = [r["first_pass_wall_s"] if r["passed"] else cap for r in sb3]
     out["sb3_first_pass"] = {"runs": sb3, "cap_s": cap, "passed": sum(r["passed"] for r in sb3), "of": len(sb3),
                              "median_first_pass_wall_s_or_cap": statistics.median(sb3_times),
@@ -263,12 +263,12 @@ def main(argv=None) -> int:
 
     # 5. whole searches
     with tempfile.TemporaryDirectory() as tmp:
-        s = train_experts(tmp, quick_cfg, progress=False)
+        s = train_experts(tmp, quick_cfg, comfort=quick.comfort, progress=False)
         out["search_quick"] = {k: s[k] for k in ("reached_k", "message", "k", "count", "attempts", "wall_s", "workers")}
         out["search_quick"]["max_abs_lat_acc_g"] = [e["max_abs_lat_acc_g"] for e in s["experts"]]
     if not args.quick:
         with tempfile.TemporaryDirectory() as tmp:
-            s = train_experts(tmp, paper_cfg, progress=False)
+            s = train_experts(tmp, paper_cfg, comfort=paper.comfort, progress=False)
             out["search_paper"] = {k: s[k] for k in ("reached_k", "message", "k", "count", "attempts", "wall_s", "workers")}
             out["search_paper"]["max_abs_lat_acc_g"] = [e["max_abs_lat_acc_g"] for e in s["experts"]]
             out["search_paper"]["max_abs_lat_acc_proxy_g"] = [e["max_abs_lat_acc_proxy_g"] for e in s["experts"]]

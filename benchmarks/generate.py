@@ -68,9 +68,10 @@ def write_only(n: int, steps: int) -> dict:
 
 
 def full(args) -> dict:
+    from comfort_irl.rollout.comfort import ComfortConfig
     from comfort_irl.sim import EnvConfig
 
-    env_config = EnvConfig()
+    env_config = EnvConfig()  # with the default comfort criterion
     if args.run:
         stems = find_expert_models(args.run)[: args.k]
         policies = load_expert_policies(stems)
@@ -84,7 +85,7 @@ def full(args) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="bench-generate-"))
     try:
         t0 = time.perf_counter()
-        s = generate_trajectories(tmp, cfg, env_config, progress=False, policies=policies)
+        s = generate_trajectories(tmp, cfg, env_config, comfort=ComfortConfig(), progress=False, policies=policies)
         total = time.perf_counter() - t0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -169,7 +169,7 @@ def main() -> None:
         judge_env.close()
         phys, prox = float(np.max(np.abs(traj.lat_acc_g))), float(np.max(np.abs(traj.lat_acc_proxy_g)))
         cells.append({"seed": seed, "finished": traj.success, "distance_m": traj.distance_m,
-                      "comfortable": bool(traj.success and phys < cfg.shaped.comfort_threshold_g),
+                      "comfortable": bool(traj.success and phys < cfg.comfort.threshold_g),
                       "max_lat_acc_g": phys, "max_lat_acc_proxy_g": prox,
                       "env_steps": history.summary["env_steps"], "train_wall_s": round(time.perf_counter() - t1, 1)})
     print(json.dumps({

@@ -13,7 +13,7 @@ with this project's code, exactly as the controls do:
    Equal budget: the run's DDPG env-step budget (``shaped.ddpg.total_env_steps``) for each online
    learner, documented defaults otherwise, no tuning runs for any method.
 2. Each peer's final policy is judged by ``pipeline.shaped.judge`` (the comfort test of the
-   shaped stage and the controls: one deterministic course run, 0.3 g physical).
+   shaped stage and the controls: one deterministic course run, by the run's [comfort]).
 3. AIRL's and GAIL's learned rewards r(s, s′) drive this project's DDPG
    (``pipeline.shaped.train_and_select``, the controls' trainers, normalisation and oracle-free
    stop; no comfort measure is read before the judgement).
@@ -50,10 +50,11 @@ sys.path.insert(0, str(HERE / "peers"))
 import peer_models  # noqa: E402
 
 from comfort_irl.analysis.stats import summarize  # noqa: E402
-from comfort_irl.config import from_dict  # noqa: E402
 from comfort_irl.io import atomic_write_text, read_json, write_json  # noqa: E402
 from comfort_irl.jobs.cells import TrainJob  # noqa: E402
+from comfort_irl.pipeline.config import read_run_config  # noqa: E402
 from comfort_irl.pipeline.controls import ControlsConfig  # noqa: E402
+from comfort_irl.rollout.comfort import ComfortConfig  # noqa: E402
 from comfort_irl.pipeline.shaped import trainer_config  # noqa: E402
 from comfort_irl.pipeline.shaped import ShapedConfig, judge  # noqa: E402
 from comfort_irl.sim.env import EnvConfig  # noqa: E402
@@ -68,6 +69,7 @@ PEERS_PYTHON = HERE / "peers" / ".venv" / "bin" / "python"
 class Setup:
     run: Path
     env: EnvConfig
+    comfort: ComfortConfig
     shaped: ShapedConfig
     controls: ControlsConfig
     seeds: tuple[int, ...]
@@ -81,10 +83,10 @@ class Setup:
 
 
 def load_setup(run: Path, seeds=None, env_steps=None, trainers=None, workers=2) -> Setup:
-    cfg = read_json(run / "config.json")
-    shaped = from_dict(ShapedConfig, cfg["shaped"], source=f"{run}/config.json:shaped")
-    controls = from_dict(ControlsConfig, cfg["controls"], source=f"{run}/config.json:controls")
-    return Setup(run, from_dict(EnvConfig, cfg["env"], source=f"{run}/config.json:env"), shaped, controls,
+    # the pipeline's reader: [comfort] as the run has it (an older config.json's stage copies checked and dropped)
+    cfg = read_run_config(run / "config.json")
+    shaped, controls = cfg.shaped, cfg.controls
+    return Setup(run, cfg.env, cfg.comfort, shaped, controls,
                  tuple(seeds or controls.seeds), int(env_steps or shaped.ddpg.total_env_steps),
                  tuple(trainers or controls.trainers), workers)
 
@@ -134,7 +136,7 @@ def judge_peer_policies(s: Setup, records: dict[str, dict]) -> dict[str, list[di
             out[m].append({"seed": seed, "failed": rec["failed"]})
             continue
         policy = peer_models.PeerModel(s.out / "models" / f"{tag}_policy")
-        metrics, _ = judge(policy, s.env, seed, s.shaped.comfort_threshold_g, s.shaped.measure, {"id": tag, "seed": seed})
+        metrics, _ = judge(policy, s.env, seed, s.comfort.threshold_g, s.comfort.measure, {"id": tag, "seed": seed})
         metrics.update(env_steps_to_policy=rec["env_steps"], wall_to_policy_s=rec["wall_s"],
                        reward_wall_s=rec["reward_wall_s"], reward_env_steps=None)
         out[m].append(metrics)
@@ -198,7 +200,7 @@ def run_ddpg_on_peer_rewards(s: Setup, records: dict[str, dict], log) -> tuple[d
         for tag, stem in sorted(stems.items()):
             m, seed = records[tag]["method"], int(records[tag]["seed"])
             job = TrainJob(reward=m, scale=scales[tag]["scale"], ddpg=ddpg, env=s.env, seed=seed, patience=s.shaped.stop_patience,
-                           threshold_g=s.shaped.comfort_threshold_g, measure=s.shaped.measure, model_digest=_digest(stem),
+                           threshold_g=s.comfort.threshold_g, measure=s.comfort.measure, model_digest=_digest(stem),
                            out=str(out), tag=f"{m}_{trainer}_seed{seed:03d}", run=str(s.run), trainer=trainer,
                            stage="peers-ddpg", reward_model=str(stem))
             jobs.append(job)
@@ -347,12 +349,12 @@ def main(argv=None) -> None:
     rs = rows(s, ctrl, peers, ddpg)
     res_path = s.run / "results.json"
     floor = read_json(res_path).get("course", {}).get("centripetal_floor_g") if res_path.exists() else None
-    fig = figure(all_cells, rs, s.out / "comparison.png", s.shaped.comfort_threshold_g, floor)
+    fig = figure(all_cells, rs, s.out / "comparison.png", s.comfort.threshold_g, floor)
     atomic_write_text(s.out / "table.csv", table_csv(rs))
     any_rec = next((r for r in records.values() if "versions" in r), {})
     result = {
         "run": str(s.run), "seeds": list(s.seeds), "env_step_budget": s.env_steps, "trainers": list(s.trainers),
-        "threshold_g": s.shaped.comfort_threshold_g, "measure": s.shaped.measure, "centripetal_floor_g": floor,
+        "threshold_g": s.comfort.threshold_g, "measure": s.comfort.measure, "centripetal_floor_g": floor,
         "rows": rs, "peer_settings": {m: next((r["settings"] for r in records.values() if r.get("method") == m and "settings" in r), None)
                                       for m in PEERS},
         "action_scale": any_rec.get("action_scale"), "versions": any_rec.get("versions"),

@@ -47,7 +47,7 @@ def main() -> None:
                         if f.is_file():
                             f.unlink()
     t0 = time.perf_counter()
-    res = run_transfer(run, tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
+    res = run_transfer(run, tracks, cfg.env, cfg.shaped, comfort=cfg.comfort, control=args.control, normalisation=cfg.controls.normalisation,
                        progress=False)
     wall = time.perf_counter() - t0
     rows = []

@@ -11,6 +11,7 @@ import numpy as np
 from comfort_irl.analysis.classifier import evaluate_density_ratio_classifier
 from comfort_irl.analysis.gradients import state_cost_gradients
 from comfort_irl.data.generate import GenerateConfig, generate_trajectories
+from comfort_irl.rollout.comfort import ComfortConfig
 from comfort_irl.data.loader import load_irl_arrays
 from comfort_irl.irl.trainer import IRLConfig, train_logreg_irl
 
@@ -19,7 +20,7 @@ from toy_data_env import ToyVectorEnv
 
 def test_toy_datasets_train_a_separating_classifier(tmp_path, toy_policies):
     cfg = GenerateConfig(episodes_per_model=4, baseline_noise=0.5, figures=False, seed=3)
-    generate_trajectories(tmp_path, cfg, ToyVectorEnv(8), progress=False, policies=toy_policies, track="toy")
+    generate_trajectories(tmp_path, cfg, ToyVectorEnv(8), comfort=ComfortConfig(), progress=False, policies=toy_policies, track="toy")
     a = load_irl_arrays(tmp_path)
     model, hist = train_logreg_irl(
         a.expert_s, a.expert_s_next, a.baseline_s, a.baseline_s_next,
@@ -41,7 +42,7 @@ def test_loader_builds_k_frame_pairs_from_the_recorded_frames(tmp_path, toy_poli
     from comfort_irl.data.loader import read_trajectories
 
     cfg = GenerateConfig(episodes_per_model=2, baseline_noise=0.5, figures=False, seed=5)
-    generate_trajectories(tmp_path, cfg, ToyVectorEnv(4), progress=False, policies=toy_policies, track="toy")
+    generate_trajectories(tmp_path, cfg, ToyVectorEnv(4), comfort=ComfortConfig(), progress=False, policies=toy_policies, track="toy")
     one, three = load_irl_arrays(tmp_path), load_irl_arrays(tmp_path, frames=3)
     assert three.expert_s.shape == (one.num_expert, 93) and three.frames == 3
     np.testing.assert_array_equal(three.labels, one.labels)

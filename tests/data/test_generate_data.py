@@ -15,6 +15,7 @@ import pytest
 
 from comfort_irl.config import ConfigError, from_dict
 from comfort_irl.data.generate import GenerateConfig, find_expert_models, generate_trajectories
+from comfort_irl.rollout.comfort import ComfortConfig
 from comfort_irl.data.loader import DatasetError, load_irl_arrays, read_trajectories
 from comfort_irl.data.minari_io import dataset_id, minari_datasets_path, write_datasets
 from comfort_irl.rollout import rollout_course
@@ -25,10 +26,10 @@ sys.path.insert(0, str(Path(__file__).parents[1]))
 from float_bounds import actor_pre_error, gamma, tanh_diff_bound  # noqa: E402
 
 
-def _generate(run, policies, M=2, seed=0, track="toy", **kw):
+def _generate(run, policies, M=2, seed=0, track="toy", comfort=ComfortConfig(), **kw):
     cfg = GenerateConfig(episodes_per_model=M, seed=seed, **kw)
     env = ToyVectorEnv(len(policies) * M)
-    return generate_trajectories(run, cfg, env, progress=False, policies=policies, track=track)
+    return generate_trajectories(run, cfg, env, comfort=comfort, progress=False, policies=policies, track=track)
 
 
 def test_generate_outputs_and_totals(tmp_path, toy_policies):
@@ -141,7 +142,7 @@ def test_baseline_noise_with_a_correlation_time_is_recorded(tmp_path, toy_polici
     cfg = GenerateConfig(episodes_per_model=2, figures=False, baseline_noise_process="hold", baseline_noise_time_s=0.2)
     env = ToyVectorEnv(4)
     env.cfg = SimpleNamespace(control_dt=0.02)  # the control step rollout_course reads off a built env
-    s = generate_trajectories(tmp_path, cfg, env, progress=False, policies=toy_policies, track="toy")
+    s = generate_trajectories(tmp_path, cfg, env, comfort=ComfortConfig(), progress=False, policies=toy_policies, track="toy")
     for cls, want, steps in (("expert", ("white", None), 1), ("baseline", ("hold", 0.2), 10)):
         trajs = read_trajectories(tmp_path, cls)
         for t in trajs:
@@ -270,7 +271,7 @@ def test_experts_loaded_from_run_and_routed_per_car(tmp_path):
         Policy(actor, ObsNormalizer.identity(31), {"seed": i}).save(
             tmp_path / "experts" / f"expert_{i:02d}", extra_meta={"accepted": i != 1})
     cfg = GenerateConfig(episodes_per_model=2, figures=False)
-    s = generate_trajectories(tmp_path, cfg, ToyVectorEnv(4), progress=False, track="toy")
+    s = generate_trajectories(tmp_path, cfg, ToyVectorEnv(4), comfort=ComfortConfig(), progress=False, track="toy")
     assert s["models"] == ["expert_00", "expert_02"]
     for cls in ("expert", "baseline"):
         trajs = read_trajectories(tmp_path, cls)
@@ -303,11 +304,11 @@ def test_fig5_shows_a_finished_expert_episode(tmp_path, monkeypatch):
     ep = lambda ok, d: types.SimpleNamespace(success=ok, distance_m=d)  # noqa: E731
     cfg = generate.GenerateConfig()
     left, done = ep(False, 505.0), ep(True, 600.0)
-    generate._figures(tmp_path, {"expert": [(left, "e0", 0), (done, "e1", 1)], "baseline": [(ep(False, 90.0), "e0", 0)]}, cfg)
+    generate._figures(tmp_path, {"expert": [(left, "e0", 0), (done, "e1", 1)], "baseline": [(ep(False, 90.0), "e0", 0)]}, cfg, ComfortConfig())
     fig5 = next(c for c in calls if c[1] == "fig5_expert_example.png")
     assert fig5[0] == [done] and fig5[2]["title"] == "Expert trajectory (paper Fig. 5)"
     calls.clear()
-    generate._figures(tmp_path, {"expert": [(left, "e0", 0)], "baseline": [(ep(False, 90.0), "e0", 0)]}, cfg)
+    generate._figures(tmp_path, {"expert": [(left, "e0", 0)], "baseline": [(ep(False, 90.0), "e0", 0)]}, cfg, ComfortConfig())
     fig5 = next(c for c in calls if c[1] == "fig5_expert_example.png")
     assert fig5[0] == [left] and "no expert episode finished" in fig5[2]["title"] and "505 m" in fig5[2]["title"]
 
@@ -322,7 +323,7 @@ def test_dataset_ids_name_the_course(tmp_path, toy_policies):
     with pytest.raises(ValueError, match=r"track 'my course': the course name 'my course' in the dataset id must be"):
         dataset_id("expert", "my course")
     with pytest.raises(ValueError, match="no track to name the datasets by: pass track= or an env_config with a .track"):
-        generate_trajectories(tmp_path, GenerateConfig(), ToyVectorEnv(2), progress=False, policies=toy_policies)
+        generate_trajectories(tmp_path, GenerateConfig(), ToyVectorEnv(2), comfort=ComfortConfig(), progress=False, policies=toy_policies)
     # a new course replaces the run's datasets: one course per run
     _generate(tmp_path, toy_policies, M=1, figures=False, track="other")
     assert sorted(p.name for p in (tmp_path / "datasets" / "comfort-irl").iterdir() if p.is_dir()) == ["other"]
@@ -370,3 +371,17 @@ def test_generation_summary_carries_the_comfort_measures_per_class(tmp_path, toy
         assert all(0.0 <= rr <= pp + 1e-12 for rr, pp in zip(rms, peak))  # RMS never exceeds the maximum
     # baseline noise makes every run less smooth than the experts' (the premise, by the measures)
     assert s["measures"]["baseline"]["rms_lat_acc_g"]["median"] > s["measures"]["expert"]["rms_lat_acc_g"]["median"]
+
+
+def test_the_comfort_criterion_handed_to_generation_judges_the_table_and_is_recorded_as_before(tmp_path, toy_policies):
+    """The table is judged by the criterion passed in; summary.json's config and the datasets'
+    sidecars carry it under GenerateConfig's former field names, in their former place."""
+    import json
+
+    s = _generate(tmp_path, toy_policies, M=1, figures=False, comfort=ComfortConfig(threshold_g=0.25, measure="proxy"))
+    assert {(r["comfort_threshold_g"], r["comfort_measure"]) for r in s["table"]} == {(0.25, "proxy")}
+    keys = list(s["config"])
+    assert (s["config"]["comfort_threshold_g"], s["config"]["comfort_measure"]) == (0.25, "proxy")
+    assert keys[-3:] == ["comfort_threshold_g", "comfort_measure", "figures"]
+    sidecar = next((tmp_path / "datasets").rglob("episodes.json"))
+    assert json.loads(sidecar.read_text())["generation"]["generate_config"] == s["config"]

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from comfort_irl.data.generate import GenerateConfig, generate_trajectories
+from comfort_irl.rollout.comfort import ComfortConfig
 from comfort_irl.data.loader import load_irl_arrays, read_trajectories
 from comfort_irl.sim import EnvConfig, lane_keeping_steer
 
@@ -19,7 +20,7 @@ def two_runs(tmp_path_factory):
     for name in ("a", "b"):
         run = tmp_path_factory.mktemp(name)
         s = generate_trajectories(run, GenerateConfig(episodes_per_model=2, seed=5, figures=False), EnvConfig(),
-                                  progress=False, policies={"lane_keeper": lane_keeping_steer})
+                                  comfort=ComfortConfig(), progress=False, policies={"lane_keeper": lane_keeping_steer})
         out.append((run, s))
     return out
 

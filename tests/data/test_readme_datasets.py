@@ -6,6 +6,7 @@ import re
 from pathlib import Path
 
 from comfort_irl.data.generate import GenerateConfig, generate_trajectories
+from comfort_irl.rollout.comfort import ComfortConfig
 from comfort_irl.data.minari_io import dataset_id
 
 from toy_data_env import ToyVectorEnv
@@ -28,7 +29,7 @@ def test_readme_dataset_snippet_runs_against_a_generated_run(tmp_path, monkeypat
 
     # the README's paths are relative to where the user ran `make quick`: runs/quick
     summary = generate_trajectories(tmp_path / "runs" / "quick", GenerateConfig(episodes_per_model=2, figures=False),
-                                    ToyVectorEnv(4), progress=False, policies=toy_policies, track="zcourse")
+                                    ToyVectorEnv(4), comfort=ComfortConfig(), progress=False, policies=toy_policies, track="zcourse")
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "elsewhere"))  # the snippet must set it; restored after
     ns: dict = {}

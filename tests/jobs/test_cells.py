@@ -13,6 +13,7 @@ from comfort_irl.config import config_hash, to_dict
 from comfort_irl.jobs.cells import TrainJob
 from comfort_irl.pipeline.controls import ControlsConfig, controls_jobs
 from comfort_irl.pipeline.shaped import ShapedConfig, shaped_jobs, trainer_config
+from comfort_irl.rollout.comfort import ComfortConfig
 from comfort_irl.sim.env import EnvConfig
 
 
@@ -77,17 +78,20 @@ def test_shaped_controls_transfer_and_robustness_build_the_same_cell(tmp_path, m
     for mod in (controls, transfer, robustness):
         monkeypatch.setattr(mod, "scales_for_run", lambda *a, **k: scales)
     shaped, env = ShapedConfig(seeds=(100,)), EnvConfig()
+    comfort = ComfortConfig(threshold_g=0.25, measure="proxy")  # every place judges by the criterion it is handed
     ctrl_cfg = ControlsConfig(seeds=(100,), rewards=("learned", "kai"), trainers=("plain",))
-    a = shaped_jobs(run, shaped, env, progress=False)[0]
-    b = next(j for j in controls_jobs(run, ctrl_cfg, shaped, env, None)[0] if j.reward == "learned")
-    c = next(j for j in transfer._jobs(run, ["zcourse"], env, shaped, (100,), "kai", 0.5, False, "plain")[0]
+    a = shaped_jobs(run, shaped, env, progress=False, comfort=comfort)[0]
+    b = next(j for j in controls_jobs(run, ctrl_cfg, shaped, env, None, comfort=comfort)[0] if j.reward == "learned")
+    c = next(j for j in transfer._jobs(run, ["zcourse"], env, shaped, comfort, (100,), "kai", 0.5, False, "plain")[0]
              if j.reward == "learned")
-    d = next(j for j in robustness.robustness_jobs(run, shaped, ctrl_cfg, env, (shaped.plain_action_scale,), "kai", False)[0]
+    d = next(j for j in robustness.robustness_jobs(run, shaped, ctrl_cfg, env, (shaped.plain_action_scale,), "kai", False,
+                                                   comfort=comfort)[0]
              if j.reward == "learned" and j.label("stop") == "first finish")
     assert a.key == b.key == c.key == d.key
+    assert (a.threshold_g, a.measure) == (d.threshold_g, d.measure) == (0.25, "proxy")
     assert (a.tag, b.tag, c.tag) == ("seed100", "learned_plain_seed100", "zcourse_learned_plain_seed100")
     assert b.reuse_tag == "seed100" and c.reuse_tag == "seed100" and d.reuse_tag == "learned_plain_seed100"
     assert a.ddpg == trainer_config("plain", shaped.ddpg, shaped.plain_action_scale)
     # the control, through the same door: its scale and no model file
-    k = next(j for j in controls_jobs(run, ctrl_cfg, shaped, env, None)[0] if j.reward == "kai")
+    k = next(j for j in controls_jobs(run, ctrl_cfg, shaped, env, None, comfort=comfort)[0] if j.reward == "kai")
     assert k.scale == 0.5 and k.model_digest is None and k.key != b.key

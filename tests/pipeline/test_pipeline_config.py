@@ -6,7 +6,8 @@ import json
 import pytest
 
 from comfort_irl.config import ConfigError
-from comfort_irl.pipeline.config import PipelineConfig, load_pipeline_config, load_run_config, save_run_config
+from comfort_irl.pipeline.config import (ComfortConfig, PipelineConfig, key_data, load_pipeline_config, load_run_config,
+                                         save_run_config)
 from comfort_irl.pipeline.experts import ExpertSearchConfig
 from comfort_irl.sim.env import EnvConfig
 
@@ -70,10 +71,16 @@ def test_an_env_override_on_an_existing_run_is_not_an_experts_env_clash(tmp_path
     assert cfg.env.target_speed_kmh == 70.0 and cfg.experts.env == cfg.env
 
 
-def test_one_comfort_threshold_fills_every_stage_copy():
+def test_the_comfort_criterion_lives_in_comfort_only():
+    """No stage section holds a copy of [comfort]: the stages are handed cfg.comfort."""
+    from comfort_irl.pipeline.config import DERIVED_COMFORT
+    from comfort_irl.rollout.comfort import ComfortConfig as Defined
+
     cfg = load_pipeline_config("paper", overrides=["comfort.threshold_g=0.2", "comfort.measure=proxy"])
-    assert (cfg.experts.threshold_g, cfg.generate.comfort_threshold_g, cfg.shaped.comfort_threshold_g) == (0.2, 0.2, 0.2)
-    assert (cfg.experts.measure, cfg.generate.comfort_measure, cfg.shaped.measure) == ("proxy",) * 3
+    assert (cfg.comfort.threshold_g, cfg.comfort.measure) == (0.2, "proxy")
+    for section, keys in DERIVED_COMFORT.items():
+        assert not set(keys) & {f.name for f in dataclasses.fields(getattr(cfg, section))}, section
+    assert ComfortConfig is Defined and ComfortConfig().threshold_g == 0.3  # the paper's, its one default
 
 
 def test_setting_a_stage_copy_of_the_threshold_is_an_error_naming_it():
@@ -85,16 +92,33 @@ def test_setting_a_stage_copy_of_the_threshold_is_an_error_naming_it():
     with pytest.raises(ConfigError, match=r"generate\.comfort_threshold_g = 0\.3 differs from comfort\.threshold_g = 0\.2"):
         load_pipeline_config("paper", overrides=["comfort.threshold_g=0.2", "generate.comfort_threshold_g=0.3"])
     with pytest.raises(ConfigError, match=r"shaped\.measure = 'proxy' differs from comfort\.measure = 'physical'"):
-        PipelineConfig(shaped=dataclasses.replace(PipelineConfig().shaped, measure="proxy"))
+        load_pipeline_config("paper", overrides=["shaped.measure=proxy"])
     with pytest.raises(ConfigError, match=r"comfort\.threshold_g = -1\.0: expected a positive number"):
         load_pipeline_config("paper", overrides=["comfort.threshold_g=-1.0"])
-    # a copy equal to [comfort] (as in a saved config.json) is accepted
-    assert load_pipeline_config("paper", overrides=["comfort.threshold_g=0.2", "experts.threshold_g=0.2"]).experts.threshold_g == 0.2
+    # a copy equal to [comfort] (as in an older config.json) is accepted, and dropped
+    assert load_pipeline_config("paper", overrides=["comfort.threshold_g=0.2", "experts.threshold_g=0.2"]) == \
+        load_pipeline_config("paper", overrides=["comfort.threshold_g=0.2"])
+
+
+def test_an_older_config_json_with_the_stage_copies_still_loads(tmp_path):
+    """RUN/config.json of a run made when the stages held copies of [comfort]: equal copies are
+    dropped (the run resumes), a differing one is refused in one line naming it."""
+    cfg = load_pipeline_config("quick", overrides=["comfort.threshold_g=0.25", "comfort.measure=proxy"])
+    old = key_data(cfg)  # to_dict(cfg) with the copies where the stage configurations held them
+    assert old["shaped"]["comfort_threshold_g"] == 0.25 and old["generate"]["comfort_measure"] == "proxy"
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    assert load_run_config(tmp_path) == cfg
+    old["generate"]["comfort_threshold_g"] = 0.3
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    with pytest.raises(ConfigError) as err:
+        load_run_config(tmp_path)
+    assert "generate.comfort_threshold_g = 0.3 differs from comfort.threshold_g = 0.25" in str(err.value)
+    assert "set comfort.threshold_g instead" in str(err.value) and "\n" not in str(err.value)
 
 
 def test_saved_config_with_a_changed_threshold_round_trips(tmp_path):
     cfg = load_pipeline_config("quick", overrides=["comfort.threshold_g=0.25"])
     save_run_config(tmp_path, cfg)
     saved = json.loads((tmp_path / "config.json").read_text())
-    assert saved["comfort"]["threshold_g"] == 0.25 and saved["generate"]["comfort_threshold_g"] == 0.25
+    assert saved["comfort"]["threshold_g"] == 0.25 and "comfort_threshold_g" not in saved["generate"]
     assert load_run_config(tmp_path) == cfg

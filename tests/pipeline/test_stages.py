@@ -67,6 +67,41 @@ def _threshold_values(obj, path=""):
             yield from _threshold_values(v, f"{path}[{i}]")
 
 
+def test_stage_keys_are_those_of_runs_made_when_each_stage_held_a_copy_of_comfort():
+    """Until [comfort] was passed down, experts, generate and shaped each held a copy of it, and
+    the stage keys hashed those sections: the keys built the old way, by hand (each section's
+    to_dict plus its copy fields), equal today's, so such runs resume without retraining."""
+    from comfort_irl.config import config_hash, to_dict
+    from comfort_irl.jobs.manifest import stage_key
+    from comfort_irl.pipeline.config import key_data
+
+    cfg = load_pipeline_config("quick", overrides=["comfort.threshold_g=0.25", "comfort.measure=proxy"])
+    t, m = 0.25, "proxy"
+    common = {"env": to_dict(cfg.env), "numerics": to_dict(cfg.numerics)}
+    experts = {**to_dict(cfg.experts), "threshold_g": t, "measure": m}
+    generate = {**to_dict(cfg.generate), "comfort_threshold_g": t, "comfort_measure": m}
+    shaped = {**to_dict(cfg.shaped), "comfort_threshold_g": t, "measure": m}
+    old = {"train-experts": {"experts": experts, **common},
+           "generate": {"generate": generate, **common},
+           "irl": {"irl": to_dict(cfg.irl), "numerics": common["numerics"]},
+           "train-shaped": {"shaped": shaped, **common},
+           "controls": {"controls": to_dict(cfg.controls), "shaped": shaped, "irl": to_dict(cfg.irl), **common},
+           "analyse": {"analysis": to_dict(cfg.analysis), "numerics": common["numerics"]}}
+    stages = pipeline_stages(cfg, progress=False)
+    assert [s.name for s in stages] == list(old)
+    upstream: dict[str, str] = {}
+    for s in stages:  # each key as the manifest computes it: the section and the upstream keys
+        upstream[s.name] = stage_key(s.config, [upstream[d] for d in s.depends])
+        assert upstream[s.name] == stage_key(old[s.name], [upstream[d] for d in s.depends]), s.name
+    # results.json's config_hash likewise
+    whole = {**to_dict(cfg), "experts": experts, "generate": generate, "shaped": shaped}
+    assert config_hash(key_data(cfg)) == config_hash(whole)
+    # another criterion is another key for the stages that apply it, and the same for irl
+    other = pipeline_stages(load_pipeline_config("quick", overrides=["comfort.threshold_g=0.2"]), progress=False)
+    changed = {a.name for a, b in zip(stages, other) if stage_key(a.config, []) != stage_key(b.config, [])}
+    assert changed == {"train-experts", "generate", "train-shaped", "controls"}
+
+
 def test_sensor_coverage_against_a_hand_made_reference(finished_run):
     """Experts whose finders all read 0–10 m: on the straight every step has a finder beyond (the
     one straight ahead reads 200 m), none below; against experts that read 0–300 m, none outside."""
@@ -91,7 +126,7 @@ def test_one_comfort_threshold_reaches_every_stage(finished_run):
     """comfort.threshold_g = 0.2 is what every stage applied: no 0.3 in any JSON the run wrote,
     no ±0.3 line in any figure, none in the report but the paper's own column."""
     run, cfg, _, _ = finished_run
-    assert (cfg.experts.threshold_g, cfg.generate.comfort_threshold_g, cfg.shaped.comfort_threshold_g) == (0.2, 0.2, 0.2)
+    assert cfg.comfort.threshold_g == 0.2
     found = []
     for f in sorted(run.rglob("*.json")):
         found += [(f"{f.relative_to(run)}{p}", v) for p, v in _threshold_values(json.loads(f.read_text()))]

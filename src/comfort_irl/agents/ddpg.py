@@ -199,8 +199,8 @@ def evaluation_env_config(env_spec: Any, num_envs: int) -> Any:
 
 
 def _default_evaluator(env_spec: Any, seed: int) -> Callable[["Policy"], dict[str, Any]] | None:
-    """Deterministic course run + comfort test for sim envs, by the default criterion
-    (``rollout.ComfortConfig()``: the paper's 0.3 g, physical); a pipeline stage passes its own evaluator."""
+    """Deterministic course run + comfort test by ``rollout.ComfortConfig()`` (the [comfort]
+    default) for sim envs; a pipeline stage passes its own evaluator."""
     if env_spec is None:
         return None
     from ..rollout import comfort_test, rollout_course

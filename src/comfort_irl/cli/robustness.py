@@ -31,7 +31,7 @@ def _run(args: argparse.Namespace) -> int:
     cfg = load_run_config(run)
     executor = executor_from_args(args)
     try:
-        res = run_robustness(run, cfg.shaped, cfg.controls, cfg.env, bounds=args.bounds, control=args.control,
+        res = run_robustness(run, cfg.shaped, cfg.controls, cfg.env, comfort=cfg.comfort, bounds=args.bounds, control=args.control,
                              workers=args.workers, progress=not args.no_progress, executor=executor)
     finally:
         if executor is not None:

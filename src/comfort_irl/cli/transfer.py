@@ -35,7 +35,7 @@ def _run(args: argparse.Namespace) -> int:
     cfg = load_run_config(run)
     executor = executor_from_args(args)
     try:
-        res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, control=args.control, normalisation=cfg.controls.normalisation,
+        res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, comfort=cfg.comfort, control=args.control, normalisation=cfg.controls.normalisation,
                            seeds=args.seeds, workers=args.workers, progress=not args.no_progress, executor=executor,
                            trainer=args.trainer or cfg.shaped.trainer)
     finally:

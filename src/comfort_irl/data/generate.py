@@ -39,6 +39,7 @@ import numpy as np
 from ..config import field, to_dict
 from ..io import atomic_write_text, read_json, write_json
 from .minari_io import CLASS_LABELS, dataset_id, datasets_root, write_datasets
+from ..rollout.comfort import ComfortConfig, ComfortCopies
 from ..rollout.measures import MEASURE_KEYS, summarize_measures
 from ..rollout.schema import Trajectory
 
@@ -60,6 +61,10 @@ TABLE_COLUMNS = (
 # the comfort measures (rollout/measures.py) as further CSV columns; the two maxima are the columns above
 CSV_MEASURE_COLUMNS = tuple(k for k in MEASURE_KEYS if k not in ("max_lat_acc_g", "max_lat_acc_proxy_g"))
 
+# GenerateConfig held [comfort] as comfort_threshold_g and comfort_measure, before figures: the
+# stage key, the datasets' sidecars and summary.json's "config" carry them there, as they did
+COMFORT_COPIES = ComfortCopies({"comfort_threshold_g": "threshold_g", "comfort_measure": "measure"}, before="figures")
+
 
 @dataclasses.dataclass(frozen=True)
 class GenerateConfig:
@@ -77,9 +82,6 @@ class GenerateConfig:
     baseline_noise_time_s: float = field(
         0.5, "correlation time T [s] of the hold and ou baseline noise (> 0; white ignores it)")
     seed: int = field(0, "seed of the rollouts: env resets and steering noise (each class derives its own)")
-    comfort_threshold_g: float = field(0.3, "comfort threshold [g] of the per-trajectory table; in a pipeline derived from comfort.threshold_g")
-    comfort_measure: Literal["physical", "proxy"] = field(
-        "physical", "physical a_y or proxy dspeedY/dt; in a pipeline derived from comfort.measure")
     figures: bool = field(True, "write the Figs. 5-6 examples and the overlay of all trajectories")
 
     def __post_init__(self) -> None:
@@ -96,10 +98,6 @@ class GenerateConfig:
         t = self.baseline_noise_time_s
         if isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t) and t > 0):
             raise ValueError(f"baseline_noise_time_s: must be a finite number of seconds > 0, got {t!r}")
-        if not (math.isfinite(self.comfort_threshold_g) and self.comfort_threshold_g > 0):
-            raise ValueError(f"comfort_threshold_g: must be a positive number, got {self.comfort_threshold_g}")
-        if self.comfort_measure not in ("physical", "proxy"):
-            raise ValueError(f"comfort_measure: {self.comfort_measure!r} is not 'physical' or 'proxy'")
 
     def noise_for(self, cls: str) -> float:
         """Noise width of a class."""
@@ -193,13 +191,13 @@ def _rollout_class(cls, policies, names, config, env_config):
     return out
 
 
-def _table_rows(episodes, config, track) -> list[dict[str, Any]]:
+def _table_rows(episodes, config, track, comfort: ComfortConfig) -> list[dict[str, Any]]:
     from ..rollout import comfort_test
 
     rows = []
     for cls, items in episodes.items():
         for eid, (t, name, k) in enumerate(items):
-            res = comfort_test(t, threshold_g=config.comfort_threshold_g, measure=config.comfort_measure)
+            res = comfort_test(t, threshold_g=comfort.threshold_g, measure=comfort.measure)
             rows.append({
                 "dataset": dataset_id(cls, track), "episode_id": eid, "model": name, "model_index": k, "class": cls,
                 "noise_width": config.noise_for(cls), "noise_distribution": config.noise_distribution,
@@ -208,7 +206,7 @@ def _table_rows(episodes, config, track) -> list[dict[str, Any]]:
                 "distance_m": round(t.distance_m, 4), "success": bool(t.success),
                 "terminated": bool(t.terminated[-1]), "truncated": bool(t.truncated[-1]),
                 "max_abs_lat_acc_g": res.max_abs_lat_acc_g, "max_abs_lat_acc_proxy_g": res.max_abs_lat_acc_proxy_g,
-                "comfort_measure": config.comfort_measure, "comfort_threshold_g": config.comfort_threshold_g,
+                "comfort_measure": comfort.measure, "comfort_threshold_g": comfort.threshold_g,
                 "comfort_satisfied": bool(res.passed), "comfort_reason": res.reason,
                 "measures": res.measures,
             })
@@ -253,7 +251,7 @@ def _process_label(config: GenerateConfig) -> str:
     return "" if process == "white" else f", {process} T={time_s:g} s"
 
 
-def _figures(run_dir: Path, episodes, config) -> list[Path]:
+def _figures(run_dir: Path, episodes, config, comfort: ComfortConfig) -> list[Path]:
     from ..rollout.figures import plot_lateral_acceleration
 
     fig_dir = run_dir / "figures"
@@ -263,7 +261,7 @@ def _figures(run_dir: Path, episodes, config) -> list[Path]:
     ex_title = ("Expert trajectory (paper Fig. 5)" if finished else
                 f"Expert trajectory (paper Fig. 5); no expert episode finished: this one ended at {ex.distance_m:.0f} m")
     ba, ba_name, _ = episodes["baseline"][0]
-    thr = config.comfort_threshold_g
+    thr = comfort.threshold_g
     paths = [
         plot_lateral_acceleration([ex], fig_dir / "fig5_expert_example.png", threshold_g=thr, measure="both",
                                   labels=[f"{ex_name}, w={config.expert_noise:g}"], title=ex_title),
@@ -286,6 +284,7 @@ def generate_trajectories(
     config: GenerateConfig,
     env_config: Any,
     *,
+    comfort: ComfortConfig,
     progress: bool = True,
     policies: Mapping[str, Callable[[np.ndarray], np.ndarray]] | None = None,
     track: str | None = None,
@@ -294,6 +293,8 @@ def generate_trajectories(
 
     run_dir: the run folder (reads ``experts/``, writes ``datasets/`` and ``figures/``).
     env_config: the ``comfort_irl.sim.EnvConfig`` of the course (passed to ``rollout_course``).
+    comfort: the comfort criterion of the table's comfort test and the figures' threshold lines
+      (the run's [comfort]).
     policies: ``{model name: callable obs (N, 31) → steering (N, 1)}`` to use instead of the
       models in ``RUN/experts`` (tests, or policies already in memory).
     track: the course name in the dataset ids (default ``env_config.track``; required when
@@ -329,19 +330,20 @@ def generate_trajectories(
             timings[f"rollout_{cls}_s"] = time.perf_counter() - t0
             bar.update()
         t0 = time.perf_counter()
-        rows = _table_rows(episodes, config, track)
+        rows = _table_rows(episodes, config, track, comfort)
         timings["table_s"] = time.perf_counter() - t0
         bar.set_postfix_str("writing Minari datasets")
         t0 = time.perf_counter()
         root = datasets_root(run_dir)
         env_dict = to_dict(env_config) if dataclasses.is_dataclass(env_config) else repr(env_config)
+        recorded = COMFORT_COPIES.insert(to_dict(config), comfort)  # the criterion beside the settings, as before
         dirs = write_datasets(root, episodes, track=track, models=names,
-                              extra={"generate_config": to_dict(config), "env_config": env_dict})
+                              extra={"generate_config": recorded, "env_config": env_dict})
         csv_path = atomic_write_text(root / "trajectories.csv", _csv_text(rows))
         timings["write_s"] = time.perf_counter() - t0
         bar.update()
         t0 = time.perf_counter()
-        fig_paths = _figures(run_dir, episodes, config) if config.figures else []
+        fig_paths = _figures(run_dir, episodes, config, comfort) if config.figures else []
         timings["figures_s"] = time.perf_counter() - t0
         bar.update()
     finally:
@@ -356,7 +358,7 @@ def generate_trajectories(
         "totals": totals,
         **totals,
         "models": names,
-        "config": to_dict(config),
+        "config": recorded,
         "datasets": {cls: {"id": dataset_id(cls, track), "path": rel(d)} for cls, d in dirs.items()},
         "minari_datasets_path": rel(root),
         "table_csv": rel(csv_path),

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from ..io import write_json
+from ..rollout.comfort import ComfortConfig
 from ..sim.env import EnvConfig
 from ..jobs.cells import TrainJob, cell_workers
 from ..layout import CONTROLS_DIR, ROBUSTNESS_DIR, SHAPED_DIR
@@ -32,8 +33,10 @@ STOPS = {"first finish": 0, "whole budget": -1}  # name -> shaped.stop_patience
 
 
 def robustness_jobs(run: Path, shaped: ShapedConfig, controls: ControlsConfig, env_config: EnvConfig,
-                    bounds: Sequence[float], control: str, progress: bool) -> tuple[list[TrainJob], dict[str, Any]]:
-    """The grid's cells (tags name bound, stop, reward and seed; labels bound and stop) and the scales."""
+                    bounds: Sequence[float], control: str, progress: bool, *,
+                    comfort: ComfortConfig) -> tuple[list[TrainJob], dict[str, Any]]:
+    """The grid's cells (tags name bound, stop, reward and seed; labels bound and stop), judged by
+    ``comfort``, and the scales."""
     scales = scales_for_run(run, ("learned", control), controls.normalisation, shaped.ddpg.gamma, env_config.control_dt,
                             env_config.frames, env_config.frame_encoding)
     jobs = []
@@ -44,7 +47,7 @@ def robustness_jobs(run: Path, shaped: ShapedConfig, controls: ControlsConfig, e
             for reward in ("learned", control):
                 for s in controls.seeds:
                     # no dot in a tag: it names checkpoint files (bound 0.25 -> b025)
-                    jobs.append(cell_job(run, cell, env_config, reward=reward, trainer="plain", seed=s,
+                    jobs.append(cell_job(run, cell, env_config, comfort=comfort, reward=reward, trainer="plain", seed=s,
                                          scale=scales[reward]["scale"], out=run / ROBUSTNESS_DIR,
                                          tag=f"{reward}_plain_b{round(bound * 100):03d}_{stop_tag}_seed{s:03d}",
                                          stage="robustness", reuse_tag=controls_tag(reward, "plain", s), progress=progress,
@@ -53,9 +56,10 @@ def robustness_jobs(run: Path, shaped: ShapedConfig, controls: ControlsConfig, e
 
 
 def run_robustness(run_dir: str | Path, shaped: ShapedConfig, controls: ControlsConfig, env_config: EnvConfig, *,
-                   bounds: Sequence[float] | None = None, control: str = "kai", workers: int | None = None,
+                   comfort: ComfortConfig, bounds: Sequence[float] | None = None, control: str = "kai", workers: int | None = None,
                    progress: bool = True, log: Callable[[str], None] | None = None, executor: Any = None) -> dict[str, Any]:
-    """Train, select (no oracle) and judge the grid; write and return ``RUN/robustness/summary.json``."""
+    """Train, select (no oracle) and judge (by ``comfort``, the run's [comfort]) the grid; write and
+    return ``RUN/robustness/summary.json``."""
     from ..analysis.stats import fisher_exact_greater
 
     run = Path(run_dir)
@@ -63,7 +67,7 @@ def run_robustness(run_dir: str | Path, shaped: ShapedConfig, controls: Controls
     if any(not 0 < b <= 1 for b in bounds):
         raise ValueError(f"robustness: bounds {list(bounds)}: expected fractions of the steering lock in (0, 1]")
     (run / ROBUSTNESS_DIR).mkdir(parents=True, exist_ok=True)
-    jobs, scales = robustness_jobs(run, shaped, controls, env_config, bounds, control, progress)
+    jobs, scales = robustness_jobs(run, shaped, controls, env_config, bounds, control, progress, comfort=comfort)
     workers = cell_workers(controls.workers if workers is None else workers, env_config)
     done = run_cells(jobs, workers, reuse=[run / CONTROLS_DIR, run / SHAPED_DIR],
                      executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
@@ -82,7 +86,7 @@ def run_robustness(run_dir: str | Path, shaped: ShapedConfig, controls: Controls
                         sum(m["comfortable"] for m in learned), len(learned), row["comfortable"], len(ms))
                 rows.append(row)
     result = {"rows": rows, "bounds": list(bounds), "stops": list(STOPS), "control": control,
-              "seeds": list(controls.seeds), "comfort_threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure,
+              "seeds": list(controls.seeds), "comfort_threshold_g": comfort.threshold_g, "measure": comfort.measure,
               "reward_scale": {r: scales[r]["scale"] for r in ("learned", control)}}
     write_json(run / ROBUSTNESS_DIR / "summary.json", result)
     return result

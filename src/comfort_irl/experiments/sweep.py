@@ -220,9 +220,9 @@ def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executo
     jobs, keys = [], set()
     for p in points:  # every point's cells in one batch, so a cluster runs them side by side
         pdir, cfg = out / "points" / p["id"], cfgs[p["id"]]
-        shaped = shaped_jobs(pdir, cfg.shaped, cfg.env, progress=False)
+        shaped = shaped_jobs(pdir, cfg.shaped, cfg.env, progress=False, comfort=cfg.comfort)
         keys.update((str(pdir), j.key) for j in shaped)
-        ctrl, _ = controls_jobs(pdir, cfg.controls, cfg.shaped, cfg.env, cfg.irl, progress=False)
+        ctrl, _ = controls_jobs(pdir, cfg.controls, cfg.shaped, cfg.env, cfg.irl, comfort=cfg.comfort, progress=False)
         jobs += shaped + [j for j in ctrl if (str(pdir), j.key) not in keys]  # a cell equal to a shaped one is copied later
     jobs = [dataclasses.replace(j, stage=f"sweep {Path(j.run).name}") for j in jobs]
 
@@ -302,7 +302,7 @@ def _collect(run: Path, grid: Grid, points: list[dict[str, Any]], cfgs: dict[str
                           **{f"table_iii_{k}": indices.get("train", {}).get(k) for k in INDEX_KEYS}})
     return {"format": SUMMARY_FORMAT, "grid": grid.to_dict(), "points": rows, "cells": cells,
             "points_run": f"{len(points)} of {len(grid_points(grid))}",
-            "comfort_threshold_g": cfgs[points[0]["id"]].shaped.comfort_threshold_g, "wall_s": round(wall, 1),
+            "comfort_threshold_g": cfgs[points[0]["id"]].comfort.threshold_g, "wall_s": round(wall, 1),
             "note": ("Table III indices: F(s) > 0 on each point's training data (paper convention; accuracy, recall, "
                      "precision and F are the same in both conventions). Shaped: the learned reward under the shaped "
                      "stage's trainer, the grid's seeds. Controls margin: per control, comfortable policies of the learned "

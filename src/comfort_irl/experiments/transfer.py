@@ -27,6 +27,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..io import write_json
+from ..rollout.comfort import ComfortConfig
 from ..sim.env import EnvConfig
 from ..sim.observation import OBS_DIM, SENSOR_INDEX
 from ..sim.track import load_track
@@ -110,8 +111,9 @@ def sensor_coverage(run: Path, env_config: EnvConfig, model=None, reference: dic
             "learned_reward_median_experts": float(np.median(r_ref))}
 
 
-def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, seeds: Sequence[int],
-          control: str, scale: float, progress: bool, trainer: str) -> tuple[list[TrainJob], dict[str, dict[str, Any]]]:
+def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, comfort: ComfortConfig,
+          seeds: Sequence[int], control: str, scale: float, progress: bool,
+          trainer: str) -> tuple[list[TrainJob], dict[str, dict[str, Any]]]:
     # the constrained trainer's tags keep their older form ({course}_{reward}_seedNNN)
     part = "" if trainer == "constrained" else f"_{trainer}"
     courses: dict[str, dict[str, Any]] = {}
@@ -132,7 +134,7 @@ def _jobs(run: Path, tracks: Sequence[str], env_config: EnvConfig, shaped: Shape
                 # on the run's own course a cell may be the shaped stage's or the controls' (equal keys only)
                 reuse_tag = (f"seed{s:03d}" if reward == "learned" and trainer == shaped.trainer
                              else controls_tag(reward, trainer, s)) if same else None
-                jobs.append(cell_job(run, shaped, env_c, reward=reward, trainer=trainer, seed=s, scale=sc, out=out,
+                jobs.append(cell_job(run, shaped, env_c, comfort=comfort, reward=reward, trainer=trainer, seed=s, scale=sc, out=out,
                                      tag=f"{track.name}_{reward}{part}_seed{s:03d}", stage="transfer", reuse_tag=reuse_tag,
                                      progress=progress, labels=(("course", track.name),)))
     return jobs, courses
@@ -152,12 +154,12 @@ def _condition(cells: list[dict[str, Any]], reward: str, floor_g: float) -> dict
 
 
 def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConfig, shaped: ShapedConfig, *,
-                 control: str = "kai", normalisation: str = "learned_rms", seeds: Sequence[int] | None = None,
+                 comfort: ComfortConfig, control: str = "kai", normalisation: str = "learned_rms", seeds: Sequence[int] | None = None,
                  trainer: str = "constrained",
                  workers: int | None = None, progress: bool = True,
                  log: Callable[[str], None] | None = None, executor: Any = None) -> dict[str, Any]:
-    """Train, select (no oracle) and judge the learned reward and ``control`` on every course of
-    ``tracks``; write ``RUN/transfer/summary.json`` and return it."""
+    """Train, select (no oracle) and judge (by ``comfort``, the run's [comfort]) the learned reward
+    and ``control`` on every course of ``tracks``; write ``RUN/transfer/summary.json`` and return it."""
     run = Path(run_dir)
     RunLayout(run).require_reward_model()
     if control not in REWARDS or control in ("learned", "permuted"):
@@ -170,7 +172,8 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
         raise ValueError(f"transfer: trainer {trainer!r}: expected one of {list(TRAINERS)}")
     scales = scales_for_run(run, ("learned", control), normalisation, shaped.ddpg.gamma, env_config.control_dt,
                             env_config.frames, env_config.frame_encoding)
-    jobs, courses = _jobs(run, tracks, env_config, shaped, seeds, control, scales[control]["scale"], progress, trainer)
+    jobs, courses = _jobs(run, tracks, env_config, shaped, comfort, seeds, control, scales[control]["scale"], progress,
+                          trainer)
     (run / TRANSFER_DIR).mkdir(parents=True, exist_ok=True)
     workers = cell_workers(shaped.workers if workers is None else workers, env_config)  # 1 on scr://
     done = run_cells(jobs, workers, reuse=[run / SHAPED_DIR, run / CONTROLS_DIR],
@@ -188,7 +191,7 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
                      "conditions": cond, "sensors": sensor_coverage(run, c["env"], model, ref)})
     result = {"courses": rows, "control": control, "trainer": trainer, "reward_scale": {r: scales[r]["scale"] for r in ("learned", control)},
               "normalisation": normalisation, "seeds": list(seeds), "trained_on": own,
-              "stop_patience": shaped.stop_patience, "comfort_threshold_g": shaped.comfort_threshold_g, "measure": shaped.measure,
+              "stop_patience": shaped.stop_patience, "comfort_threshold_g": comfort.threshold_g, "measure": comfort.measure,
               "target_speed_kmh": env_config.target_speed_kmh}
     write_json(run / TRANSFER_DIR / f"summary_{trainer}.json", result)  # each trainer's table kept
     write_json(run / TRANSFER_DIR / "summary.json", result)  # the latest, which the report shows

@@ -5,6 +5,11 @@ Resolution order (later wins): the dataclass defaults (the paper's settings), th
 file, then ``--set section.key=value`` overrides. Unknown keys anywhere are errors that name
 the file and the key. The resolved configuration is written to ``RUN/config.json`` so later
 stage commands (``--run RUN``) read exactly what the first one used.
+
+The comfort criterion is ``[comfort]`` alone (``ComfortConfig``, defined in ``rollout.comfort``):
+each stage is handed ``cfg.comfort``. The stage sections once held copies of it; an older file's
+copies are dropped when they equal ``[comfort]`` and refused when they differ, and ``key_data``
+puts them back into what is hashed, so runs made then keep their keys.
 """
 
 from __future__ import annotations
@@ -16,16 +21,16 @@ from typing import Any, Literal, Mapping, Sequence
 
 from .. import numerics
 from ..config import ConfigError, apply_overrides, field, from_dict, load_toml, parse_overrides, to_dict
-from ..data.generate import GenerateConfig
+from ..data.generate import COMFORT_COPIES as GENERATE_COPIES, GenerateConfig
 from ..io import ArtifactError, read_json, write_json
 from ..irl.trainer import IRLConfig
 from ..rollout.comfort import ComfortConfig  # re-exported: [comfort] is defined where comfort is judged
 from ..sim.env import EnvConfig
 from .controls import ControlsConfig
-from .experts import ExpertSearchConfig
-from .shaped import ShapedConfig
+from .experts import COMFORT_COPIES as EXPERTS_COPIES, ExpertSearchConfig
+from .shaped import COMFORT_COPIES as SHAPED_COPIES, ShapedConfig
 
-__all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "ComfortConfig", "NumericsConfig", "check_numerics", "DERIVED_COMFORT", "load_pipeline_config", "save_run_config", "load_run_config", "read_run_config", "PROFILES"]
+__all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "ComfortConfig", "NumericsConfig", "check_numerics", "COMFORT_COPIES", "DERIVED_COMFORT", "key_data", "load_pipeline_config", "save_run_config", "load_run_config", "read_run_config", "PROFILES"]
 
 PROFILES = ("paper", "quick", "history")
 
@@ -68,19 +73,17 @@ def check_numerics(cfg: "PipelineConfig", source: str) -> None:
                           f"{numerics.ENV_VAR}={cfg.numerics.mode}")
 
 
-# The stage fields that are copies of [comfort] (section -> {field: comfort field}). They are
-# filled from it; a profile, file or --set that gives one a different value is refused.
-DERIVED_COMFORT: dict[str, dict[str, str]] = {
-    "experts": {"threshold_g": "threshold_g", "measure": "measure"},
-    "generate": {"comfort_threshold_g": "threshold_g", "comfort_measure": "measure"},
-    "shaped": {"comfort_threshold_g": "threshold_g", "measure": "measure"},
-}
+# The stage sections that held a copy of [comfort] until it was passed down, and where (each
+# stage module says so for its own). A profile, file, --set or older config.json may still name
+# a copy (section -> {field: comfort field}): equal to [comfort] it is dropped, else refused.
+COMFORT_COPIES = {"experts": EXPERTS_COPIES, "generate": GENERATE_COPIES, "shaped": SHAPED_COPIES}
+DERIVED_COMFORT: dict[str, dict[str, str]] = {section: dict(c.names) for section, c in COMFORT_COPIES.items()}
 
 
 def _derived_error(section: str, key: str, value: Any, comfort_key: str, comfort_value: Any, source: str) -> ConfigError:
     return ConfigError(f"{source}: {section}.{key} = {value!r} differs from comfort.{comfort_key} = {comfort_value!r}. "
-                       f"{section}.{key} is derived from comfort.{comfort_key} (one comfort criterion for every "
-                       f"stage) and cannot be set on its own: set comfort.{comfort_key} instead")
+                       f"{section}.{key} is no setting of its own (every stage applies the one comfort criterion, "
+                       f"[comfort]): set comfort.{comfort_key} instead")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,20 +108,17 @@ class PipelineConfig:
             if self.experts.env != EnvConfig():
                 _refuse_derived_env(self.experts.env, self.env, "PipelineConfig")
             object.__setattr__(self, "experts", dataclasses.replace(self.experts, env=self.env))
-        # The comfort criterion likewise: each stage's copy is filled from [comfort]; a copy that
-        # is neither its default nor comfort's value was set on its own, refused.
-        for section, keys in DERIVED_COMFORT.items():
-            stage = getattr(self, section)
-            defaults = type(stage)()
-            changes = {}
-            for key, ckey in keys.items():
-                value, want = getattr(stage, key), getattr(self.comfort, ckey)
-                if value != want:
-                    if value != getattr(defaults, key):
-                        raise _derived_error(section, key, value, ckey, want, "PipelineConfig")
-                    changes[key] = want
-            if changes:
-                object.__setattr__(self, section, dataclasses.replace(stage, **changes))
+
+
+def key_data(cfg: PipelineConfig) -> dict[str, Any]:
+    """``to_dict(cfg)`` with each stage section's former copy of [comfort] put back in its place
+    (``COMFORT_COPIES``): the keys of runs made when each stage held a copy of [comfort]. What is
+    hashed from the configuration (stage keys, results.json's config_hash) is hashed from this,
+    so a run made then hashes the same for the same settings and resumes without retraining."""
+    data = to_dict(cfg)
+    for section, copies in COMFORT_COPIES.items():
+        data[section] = copies.insert(data[section], cfg.comfort)
+    return data
 
 
 def _refuse_derived_env(experts_env: EnvConfig, env: EnvConfig, source: str, keys: Sequence[str] | None = None) -> None:
@@ -144,9 +144,10 @@ def _profile_data(profile: str) -> tuple[dict[str, Any], str]:
 
 def _check_sections(data: dict[str, Any], source: str) -> dict[str, Any]:
     """The task is configured once, in [env], and the comfort criterion once, in [comfort]. Keys
-    given under experts.env (or a stage's copy of a comfort field) must equal env's (comfort's),
-    as in a saved config.json, which holds the derived copies, and are then dropped; any that
-    differs is a ``ConfigError`` naming it."""
+    given under experts.env (or a stage's former copy of a comfort field) must equal env's
+    (comfort's), as in a saved config.json, which holds experts.env (and, before the criterion
+    was passed down, the copies), and are then dropped; any that differs is a ``ConfigError``
+    naming it."""
     data = _check_comfort_copies(data, source)
     data = _moved_plain_scale(data, source)
     experts = data.get("experts")
@@ -180,6 +181,8 @@ def _moved_plain_scale(data: dict[str, Any], source: str) -> dict[str, Any]:
 
 
 def _check_comfort_copies(data: dict[str, Any], source: str) -> dict[str, Any]:
+    """``data`` without the stage sections' former copies of [comfort] (``DERIVED_COMFORT``: an
+    older config.json has them), each checked to equal [comfort] first."""
     given = data.get("comfort", {})
     if not isinstance(given, Mapping):
         return data  # from_dict reports [comfort] itself

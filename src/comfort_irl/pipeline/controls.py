@@ -30,6 +30,7 @@ from ..io import read_json, write_json
 from ..sim.env import EnvConfig
 from ..jobs.cells import TrainJob, cell_workers
 from ..layout import CONTROLS_DIR, PERMUTED_MODEL, SHAPED_DIR, RunLayout
+from ..rollout.comfort import ComfortConfig
 from .rewards import NORMALISATIONS, REWARDS, scales_for_run, train_permuted_model
 from .shaped import TRAINERS, ShapedConfig, cell_job, model_digest, run_cells, trainer_config
 
@@ -82,9 +83,9 @@ def _ensure_permuted(run: Path, irl_config: Any, seed: int, env_config: EnvConfi
 
 
 def controls_jobs(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedConfig, env_config: EnvConfig,
-                  irl_config: Any, *, progress: bool = True) -> tuple[list[TrainJob], dict[str, Any]]:
-    """The stage's (reward, trainer, seed) cells, and the reward scales; trains the permutation
-    control's reward model first if it is missing."""
+                  irl_config: Any, *, comfort: ComfortConfig, progress: bool = True) -> tuple[list[TrainJob], dict[str, Any]]:
+    """The stage's (reward, trainer, seed) cells, judged by ``comfort``, and the reward scales;
+    trains the permutation control's reward model first if it is missing."""
     run = Path(run_dir)
     RunLayout(run).require_reward_model()
     out = run / CONTROLS_DIR
@@ -94,7 +95,7 @@ def controls_jobs(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedC
     gamma = shaped.ddpg.gamma
     scales = scales_for_run(run, controls.rewards, controls.normalisation, gamma, env_config.control_dt,
                             env_config.frames, env_config.frame_encoding)
-    jobs = [cell_job(run, shaped, env_config, reward=reward, trainer=trainer, seed=s, scale=scales[reward]["scale"],
+    jobs = [cell_job(run, shaped, env_config, comfort=comfort, reward=reward, trainer=trainer, seed=s, scale=scales[reward]["scale"],
                      out=out, tag=controls_tag(reward, trainer, s), stage="controls", reuse_tag=f"seed{s:03d}",
                      progress=progress)
             for trainer in controls.trainers for reward in controls.rewards for s in controls.seeds]
@@ -107,21 +108,24 @@ def controls_tag(reward: str, trainer: str, seed: int) -> str:
 
 
 def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedConfig, env_config: EnvConfig,
-                 irl_config: Any, *, progress: bool = True, log: Callable[[str], None] | None = None,
-                 executor: Any = None) -> dict[str, Any]:
-    """Train, select (no oracle) and judge every (reward, trainer, seed) cell; write the summary."""
+                 irl_config: Any, *, comfort: ComfortConfig, progress: bool = True,
+                 log: Callable[[str], None] | None = None, executor: Any = None) -> dict[str, Any]:
+    """Train, select (no oracle) and judge (by ``comfort``) every (reward, trainer, seed) cell;
+    write the summary."""
     run = Path(run_dir)
-    jobs, scales = controls_jobs(run, controls, shaped, env_config, irl_config, progress=progress)
+    jobs, scales = controls_jobs(run, controls, shaped, env_config, irl_config, comfort=comfort, progress=progress)
     # on scr:// one cell at a time, here (the server's ports hold one training run's cars)
     done = run_cells(jobs, cell_workers(controls.workers, env_config), reuse=[run / SHAPED_DIR],
                      executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
-    result = summarize_controls(jobs, done, scales, controls, shaped)
+    result = summarize_controls(jobs, done, scales, controls, shaped, comfort=comfort)
     write_json(run / CONTROLS_DIR / "summary.json", result)
     return result
 
 
-def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: ShapedConfig) -> dict[str, Any]:
-    """Per (trainer, reward): rates, medians with intervals, and the difference to the learned reward."""
+def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: ShapedConfig, *,
+                       comfort: ComfortConfig) -> dict[str, Any]:
+    """Per (trainer, reward): rates, medians with intervals, and the difference to the learned
+    reward; ``comfort``: the criterion the cells were judged by, which the summary and verdict name."""
     from ..analysis.stats import bootstrap_median_diff_ci, fisher_exact_greater, summarize
     from .shaped import summarize_cells
 
@@ -153,8 +157,8 @@ def summarize_controls(jobs, done, scales, controls: ControlsConfig, shaped: Sha
                     row["vs_learned"]["max_lat_jerk_g_s"] = bootstrap_median_diff_ci(jerk, jerks(base))
             rows.append(row)
     return {"conditions": rows, "config": to_dict(controls), "normalisation": controls.normalisation,
-            "stop_patience": shaped.stop_patience, "comfort_threshold_g": shaped.comfort_threshold_g,
-            "measure": shaped.measure, "verdict": verdict(rows, shaped.comfort_threshold_g)}
+            "stop_patience": shaped.stop_patience, "comfort_threshold_g": comfort.threshold_g,
+            "measure": comfort.measure, "verdict": verdict(rows, comfort.threshold_g)}
 
 
 def _ci_above(row: dict[str, Any], key: str) -> bool | None:

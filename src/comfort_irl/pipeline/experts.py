@@ -1,10 +1,10 @@
 """Stage 1 of the paper: train DDPG seeds until K models pass the comfort test.
 
-``train_experts(out_dir, config)`` tries seeds ``first_seed, first_seed + 1, ...`` (at most
+``train_experts(out_dir, config, comfort=...)`` tries seeds ``first_seed, first_seed + 1, ...`` (at most
 ``max_attempts``), several at once on an executor (``executor.py``: by default a pool of spawned
 worker processes, each running attempts one after the other, so start-up is paid once per
 worker; or Ray tasks), each attempt a ``train_ddpg`` run on the hand-written reward that stops at its first passing evaluation (a noise-free course run:
-end reached, max |a_y| < threshold). The accepted experts are the first K passing seeds *in seed
+end reached, max |a_y| < ``comfort``'s threshold). The accepted experts are the first K passing seeds *in seed
 order*, so the result does not depend on the number of workers or on which process finished
 first; an attempt still running on a seed above the K-th passing one is stopped.
 
@@ -21,7 +21,8 @@ Layout under ``out_dir``::
 
 Crash safety: running ``train_experts`` again on the same ``out_dir`` with the same config
 keeps every finished attempt (and so every accepted model), resumes unfinished ones from their
-checkpoints, and goes on. A different config in an existing ``out_dir`` is an error.
+checkpoints, and goes on. A different config (or comfort criterion) in an existing ``out_dir``
+is an error.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from ..agents.policy import Policy
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
 from .. import numerics
 from ..io import ArtifactError, read_json, write_json
+from ..rollout.comfort import ComfortConfig, ComfortCopies
 from ..sim.env import EnvConfig
 from ..jobs.executor import LocalExecutor
 
@@ -49,6 +51,10 @@ __all__ = [
 ]
 
 RESULT_FORMAT = "comfort_irl.expert_attempt/1"
+
+# ExpertSearchConfig held [comfort] as threshold_g and measure, before eval_seed: the search's
+# stamp (``_check_out_dir``) and stage key are computed with them, as they were
+COMFORT_COPIES = ComfortCopies({"threshold_g": "threshold_g", "measure": "measure"}, before="eval_seed")
 
 
 def _default_ddpg() -> DDPGConfig:
@@ -66,9 +72,6 @@ class ExpertSearchConfig:
     k: int = field(10, "number of experts to find (paper: 10)")
     max_attempts: int = field(40, "cap on seeds tried; the search stops there and says so")
     first_seed: int = field(0, "seed of the first attempt; attempts use consecutive seeds")
-    threshold_g: float = field(0.3, "comfort threshold [g]; in a pipeline derived from comfort.threshold_g")
-    measure: Literal["physical", "proxy"] = field(
-        "physical", "physical a_y or the Δ speedY/Δt proxy; in a pipeline derived from comfort.measure")
     eval_seed: int = field(0, "env seed of the deterministic comfort run")
     workers: int = field(0, "parallel attempt processes (0: one per CPU core; 1 on an scr:// simulator)")
     start_method: Literal["spawn", "forkserver"] = field("spawn", "multiprocessing start method")
@@ -80,8 +83,6 @@ class ExpertSearchConfig:
             raise ConfigError(f"ExpertSearchConfig.k = {self.k}: expected >= 1")
         if self.max_attempts < self.k:
             raise ConfigError(f"ExpertSearchConfig.max_attempts = {self.max_attempts}: expected >= k = {self.k}")
-        if not self.threshold_g > 0:
-            raise ConfigError(f"ExpertSearchConfig.threshold_g = {self.threshold_g}: expected > 0")
         if self.workers < 0:
             raise ConfigError(f"ExpertSearchConfig.workers = {self.workers}: expected >= 0 (0: one per core)")
         if self.workers > 1 and self.env.simulator != "builtin":
@@ -113,8 +114,9 @@ def _stop_file(out_dir: Path, seed: int) -> Path:
 
 
 def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
-                progress_queue: Any = None, progress: bool = False) -> dict[str, Any]:
-    """Train one DDPG seed to its first passing evaluation or its budget; write result.json.
+                progress_queue: Any = None, progress: bool = False, *, comfort: ComfortConfig) -> dict[str, Any]:
+    """Train one DDPG seed to its first passing evaluation (the comfort test of ``comfort``) or
+    its budget; write result.json.
 
     Resumes from the attempt's checkpoint if there is one. Returns the attempt record (seed,
     status "passed" | "failed", reason, metrics of the last evaluation, training counters).
@@ -139,7 +141,7 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
 
     def evaluator(policy: Policy) -> dict[str, Any]:
         traj = rollout_course(policy, eval_env, num_cars=1, seed=config.eval_seed)[0]
-        return comfort_test(traj, threshold_g=config.threshold_g, measure=config.measure).to_dict()
+        return comfort_test(traj, threshold_g=comfort.threshold_g, measure=comfort.measure).to_dict()
 
     stop = _stop_file(Path(out_dir), seed)
     tb = CurveWriter(adir / "tb")
@@ -176,7 +178,7 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
                                         "distance_m", "time_s", "num_steps", "threshold_g", "measure", "reason",
                                         "measures")}
     policy.meta["metrics"] = metrics
-    policy.meta["search"] = {"threshold_g": config.threshold_g, "measure": config.measure, "eval_seed": config.eval_seed}
+    policy.meta["search"] = {"threshold_g": comfort.threshold_g, "measure": comfort.measure, "eval_seed": config.eval_seed}
     policy.meta["env_config"] = to_dict(config.env)
     policy.save(adir / "policy")
     passes = [e for e in history.evals if e.get("passed")]
@@ -201,16 +203,18 @@ def run_attempt(out_dir: str | Path, config: ExpertSearchConfig, seed: int,
 def _attempt_job(job: dict[str, Any]) -> dict[str, Any]:
     """One attempt as an executor job (any process, any node)."""
     config = from_dict(ExpertSearchConfig, job["config"], source="expert search (worker)")
-    return run_attempt(job["out"], config, job["seed"], None, job["progress"])
+    comfort = from_dict(ComfortConfig, job["comfort"], source="expert search (worker): comfort")
+    return run_attempt(job["out"], config, job["seed"], None, job["progress"], comfort=comfort)
 
 
 # ---------------------------------------------------------------------------- the search
 
 
-def _check_out_dir(out_dir: Path, config: ExpertSearchConfig) -> None:
+def _check_out_dir(out_dir: Path, config: ExpertSearchConfig, comfort: ComfortConfig) -> None:
     """Refuse to mix two configurations in one out_dir (the K/cap/worker settings may change)."""
     stamp = out_dir / "experts" / "search_config.json"
-    learn = {k: v for k, v in to_dict(config).items() if k not in ("k", "max_attempts", "workers", "start_method")}
+    learn = {k: v for k, v in COMFORT_COPIES.insert(to_dict(config), comfort).items()
+             if k not in ("k", "max_attempts", "workers", "start_method")}
     learn["numerics"] = numerics.apply()  # attempts trained on other code paths are not this search's
     if stamp.exists():
         saved = read_json(stamp)
@@ -264,9 +268,10 @@ def _done(config: ExpertSearchConfig, results: dict[int, dict[str, Any]]) -> tup
     return False, None
 
 
-def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: bool = True,
+def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, comfort: ComfortConfig, progress: bool = True,
                   executor: Any = None) -> dict[str, Any]:
-    """Run the expert search into ``out_dir``; returns (and writes experts/summary.json) a summary.
+    """Run the expert search into ``out_dir``, accepting by ``comfort`` (the run's [comfort]);
+    returns (and writes experts/summary.json) a summary.
 
     Summary keys: reached_k / cap_hit, message (says whether K was reached or the attempt cap
     was hit), k (= k_target), count (experts accepted), attempts, failed, cancelled, accepted and
@@ -276,7 +281,7 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: 
     """
     out_dir = Path(out_dir)
     (out_dir / "experts").mkdir(parents=True, exist_ok=True)
-    _check_out_dir(out_dir, config)
+    _check_out_dir(out_dir, config, comfort)
     t0 = time.perf_counter()
     seeds = list(range(config.first_seed, config.first_seed + config.max_attempts))
     results: dict[int, dict[str, Any]] = {}
@@ -319,7 +324,7 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: 
             running.add(s)
             write_attempts()
             yield {"stage": "train-experts", "seed": s, "out": str(out_dir), "config": cfg_data,
-                   "progress": progress and workers == 1}
+                   "comfort": to_dict(comfort), "progress": progress and workers == 1}
 
     try:
         write_attempts()
@@ -364,8 +369,8 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, progress: 
         "failed": sorted(s for s, r in results.items() if r["status"] != "passed"),
         "cancelled": sorted(cancelled),
         "experts": experts,
-        "threshold_g": config.threshold_g,
-        "measure": config.measure,
+        "threshold_g": comfort.threshold_g,
+        "measure": comfort.measure,
         "reward": to_dict(config.env).get("reward"),
         "wall_s": time.perf_counter() - t0,
         "first_expert_train_s": min(firsts) if firsts else None,

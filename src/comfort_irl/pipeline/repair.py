@@ -62,7 +62,7 @@ def _repair_manifest(run: Path) -> str:
 def config_from_manifest(run: Path) -> tuple[Any, list[str]]:
     """(the PipelineConfig rebuilt from the stage configurations in RUN/manifest.json, the
     sections no stage recorded, left at the defaults)."""
-    from .config import PipelineConfig, pipeline_config_from_data
+    from .config import DERIVED_COMFORT, PipelineConfig, pipeline_config_from_data
     from .stages import STAGE_NAMES
 
     stages = load_manifest_data(run / MANIFEST_NAME)["stages"]
@@ -78,11 +78,11 @@ def config_from_manifest(run: Path) -> tuple[Any, list[str]]:
                 given.add(section)
     if not given:
         raise ArtifactError(f"{run / MANIFEST_NAME}: records no stage configuration to rebuild {CONFIG_NAME} from")
-    # [comfort] is recorded through its copies in the stages' sections
-    for section, keys in (("experts", ("threshold_g", "measure")), ("generate", ("comfort_threshold_g", "comfort_measure")),
-                          ("shaped", ("comfort_threshold_g", "measure"))):
-        if section in given:
-            data["comfort"] = {"threshold_g": data[section][keys[0]], "measure": data[section][keys[1]]}
+    # [comfort] is recorded through its former copies in the stages' sections (the stage keys
+    # carry them under those names: config.key_data)
+    for section, keys in DERIVED_COMFORT.items():
+        if section in given and all(k in data[section] for k in keys):
+            data["comfort"] = {ckey: data[section][key] for key, ckey in keys.items()}
             given.add("comfort")
             break
     data["profile"] = "rebuilt from manifest.json"

@@ -8,7 +8,7 @@ comfort measure has: the learned reward's returns, the env's success flag and th
 env steps the deterministic policy drives the course once; training stops ``stop_patience``
 evaluations after the first one that finishes the course, and the reported policy is, among the
 evaluations that finished, the one with the highest return under its training reward. Only then
-does the comfort test judge that policy (``judge``). Seeds run in parallel processes; each
+does the comfort test, by the run's [comfort] (the ``comfort`` argument), judge that policy (``judge``). Seeds run in parallel processes; each
 finished seed is written at once, so a killed stage resumes with the seeds still missing.
 
 The trainer (``ShapedConfig.trainer``) is by default the paper's: plain DDPG, no smoothness terms,
@@ -33,11 +33,16 @@ from ..config import config_hash, field, to_dict
 from ..io import ArtifactError, CurveWriter, read_json, write_json
 from ..jobs.cells import TrainJob, cell_workers, run_jobs
 from ..layout import SHAPED_DIR, RunLayout
+from ..rollout.comfort import ComfortConfig, ComfortCopies
 from ..sim.env import EnvConfig
 
 __all__ = ["ShapedConfig", "TRAINERS", "trainer_config", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_workers", "cell_job", "train_cell", "shaped_jobs", "SHAPED_DIR"]
 
 TRAINERS = ("constrained", "plain")
+
+# ShapedConfig held [comfort] as comfort_threshold_g and measure, before workers: the stage key and
+# summary.json's config_hash are computed with them, as they were
+COMFORT_COPIES = ComfortCopies({"comfort_threshold_g": "threshold_g", "measure": "measure"}, before="workers")
 
 
 def trainer_config(trainer: str, constrained: DDPGConfig, plain_action_scale: float) -> DDPGConfig:
@@ -70,8 +75,6 @@ class ShapedConfig:
         0, "oracle-free stop: evaluations to go on after the first deterministic course run that finishes; the "
            "reported policy is the finished evaluation of highest return under the training reward "
            "(0: the first that finishes; -1: train the whole step budget)")
-    comfort_threshold_g: float = field(0.3, "comfort threshold of the final judgement [g]; derived from comfort.threshold_g")
-    measure: str = field("physical", "measure of the comfort test: physical or proxy; derived from comfort.measure")
     workers: int = field(0, "parallel processes; 0 = one per core")
 
     def __post_init__(self) -> None:
@@ -79,10 +82,6 @@ class ShapedConfig:
             raise ValueError("shaped.seeds: at least one seed is needed")
         if len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"shaped.seeds: duplicate seeds in {list(self.seeds)}")
-        if self.measure not in ("physical", "proxy"):
-            raise ValueError(f"shaped.measure: expected 'physical' or 'proxy', got {self.measure!r}")
-        if self.comfort_threshold_g <= 0:
-            raise ValueError(f"shaped.comfort_threshold_g must be > 0, got {self.comfort_threshold_g}")
         if self.workers < 0:
             raise ValueError(f"shaped.workers must be >= 0, got {self.workers}")
         if self.trainer not in TRAINERS:
@@ -270,20 +269,21 @@ def run_cells(jobs: list[TrainJob], workers: int, **kwargs: Any) -> dict[str, di
     return run_jobs(jobs, train_cell, workers, **kwargs)
 
 
-def cell_job(run: Path, shaped: ShapedConfig, env_config: EnvConfig, *, reward: str, trainer: str, seed: int, scale: float,
-             out: Path, tag: str, stage: str, **extra: Any) -> TrainJob:
+def cell_job(run: Path, shaped: ShapedConfig, env_config: EnvConfig, *, comfort: ComfortConfig, reward: str, trainer: str,
+             seed: int, scale: float, out: Path, tag: str, stage: str, **extra: Any) -> TrainJob:
     """The cell every stage and experiment trains: ``reward`` (read from ``run``) under ``trainer``
-    with the shaped stage's stop and the run's comfort test; ``extra`` sets the job's other fields
-    (``patience``, ``ddpg``, ``reuse_tag``, ``labels``...)."""
+    with the shaped stage's stop, judged by the run's comfort test (``comfort``); ``extra`` sets the
+    job's other fields (``patience``, ``ddpg``, ``reuse_tag``, ``labels``...)."""
     fields = {"ddpg": trainer_config(trainer, shaped.ddpg, shaped.plain_action_scale), "patience": shaped.stop_patience,
               "model_digest": model_digest(run, reward), **extra}
-    return TrainJob(reward=reward, scale=scale, env=env_config, seed=seed, threshold_g=shaped.comfort_threshold_g,
-                    measure=shaped.measure, out=str(out), tag=tag, run=str(run), trainer=trainer, stage=stage, **fields)
+    return TrainJob(reward=reward, scale=scale, env=env_config, seed=seed, threshold_g=comfort.threshold_g,
+                    measure=comfort.measure, out=str(out), tag=tag, run=str(run), trainer=trainer, stage=stage, **fields)
 
 
-def shaped_jobs(run: Path, config: ShapedConfig, env_config: EnvConfig, progress: bool) -> list[TrainJob]:
+def shaped_jobs(run: Path, config: ShapedConfig, env_config: EnvConfig, progress: bool, *,
+                comfort: ComfortConfig) -> list[TrainJob]:
     """The stage's cells: the learned reward (normalisation factor 1 by definition) on the stage's trainer."""
-    return [cell_job(run, config, env_config, reward="learned", trainer=config.trainer, seed=s, scale=1.0,
+    return [cell_job(run, config, env_config, comfort=comfort, reward="learned", trainer=config.trainer, seed=s, scale=1.0,
                      out=run / SHAPED_DIR, tag=f"seed{s:03d}", stage="train-shaped", progress=progress,
                      figure_title=f"Shaped-reward DDPG ({config.trainer} trainer), seed {s} (cf. paper Fig. 7)")
             for s in config.seeds]
@@ -311,15 +311,16 @@ def summarize_cells(cells: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvConfig, *, progress: bool = True,
-                     executor: Any = None) -> dict[str, Any]:
-    """Train, select (no oracle) and judge every seed not already done with this configuration;
-    return the per-seed metrics and their summary (median, min, max, 95 % bootstrap CI)."""
+def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvConfig, *, comfort: ComfortConfig,
+                     progress: bool = True, executor: Any = None) -> dict[str, Any]:
+    """Train, select (no oracle) and judge (by ``comfort``, the run's [comfort]) every seed not
+    already done with this configuration; return the per-seed metrics and their summary
+    (median, min, max, 95 % bootstrap CI)."""
     run = Path(run_dir)
     RunLayout(run).require_reward_model()
     out = run / SHAPED_DIR
     out.mkdir(parents=True, exist_ok=True)
-    jobs = shaped_jobs(run, config, env_config, progress)
+    jobs = shaped_jobs(run, config, env_config, progress, comfort=comfort)
     # on scr:// one cell at a time, here (the server's ports hold one training run's cars)
     done = run_cells(jobs, cell_workers(config.workers, env_config), executor=executor if env_config.simulator == "builtin" else None)
     seeds = [done[j.tag] for j in jobs]
@@ -335,9 +336,11 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
             + caps + (", left-right equivariant actor" if d.mirror_actor else "") + ". "
             f"No oracle: every {d.eval_interval} env steps (at most {d.total_env_steps}) the deterministic policy drives "
             f"the course without its lateral acceleration being read; training {stop}, and the reported policy is the "
-            f"finished evaluation with the highest learned-reward return. The comfort test ({config.comfort_threshold_g} g, "
-            f"{config.measure}) judges that policy only. Median training wall time per seed "
+            f"finished evaluation with the highest learned-reward return. The comfort test ({comfort.threshold_g} g, "
+            f"{comfort.measure}) judges that policy only. Median training wall time per seed "
             f"{float(np.median([m['train_wall_s'] for m in seeds])):.0f} s.")
-    result = {"seeds": seeds, "summary": summarize_cells(seeds), "config_hash": config_hash(to_dict(config)), "note": note}
+    # the hash of the configuration with its former comfort copy, as runs made then recorded it
+    result = {"seeds": seeds, "summary": summarize_cells(seeds),
+              "config_hash": config_hash(COMFORT_COPIES.insert(to_dict(config), comfort)), "note": note}
     write_json(out / "summary.json", result)
     return result

@@ -31,11 +31,11 @@ from typing import Any, Callable
 
 
 from ..analysis.sections import PEERS_RESULTS, TORCS_COMPARE
-from ..config import config_hash, to_dict
+from ..config import config_hash
 from ..io import ArtifactError, read_json, write_json
 from ..layout import CONTROLS_DIR, REWARD_MODEL, SHAPED_DIR, TRANSFER_DIR, RunLayout
 from ..sim.track import centripetal_floor_g, load_track  # re-exported: the one implementation is sim.track's
-from .config import PipelineConfig, load_run_config
+from .config import PipelineConfig, key_data, load_run_config
 from ..jobs.manifest import Manifest, Stage, run_stages
 
 __all__ = [
@@ -69,7 +69,7 @@ def _rel(run: Path, paths) -> list[str]:
 def run_experts(run_dir: Path, cfg: PipelineConfig, progress: bool = True, executor: Any = None) -> tuple[list[str], dict[str, Any]]:
     from .experts import train_experts
 
-    summary = train_experts(run_dir, cfg.experts, progress=progress, executor=executor)
+    summary = train_experts(run_dir, cfg.experts, comfort=cfg.comfort, progress=progress, executor=executor)
     # each expert's JSON sidecar too: generate reads it (acceptance flag, normalisation)
     outputs = [f"experts/expert_{m['index']:02d}.{ext}" for m in summary["accepted"] for ext in ("safetensors", "json")]
     outputs.append("experts/summary.json")
@@ -79,7 +79,7 @@ def run_experts(run_dir: Path, cfg: PipelineConfig, progress: bool = True, execu
 def run_generate(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[list[str], dict[str, Any]]:
     from ..data.generate import generate_trajectories
 
-    summary = generate_trajectories(run_dir, cfg.generate, cfg.env, progress=progress)
+    summary = generate_trajectories(run_dir, cfg.generate, cfg.env, comfort=cfg.comfort, progress=progress)
     return list(summary["outputs"]), {"totals": summary.get("totals", {})}
 
 
@@ -127,7 +127,7 @@ def write_irl_curves(history: dict[str, Any], folder: Path) -> bool:
 def run_shaped(run_dir: Path, cfg: PipelineConfig, progress: bool = True, executor: Any = None) -> tuple[list[str], dict[str, Any]]:
     from .shaped import run_train_shaped
 
-    res = run_train_shaped(run_dir, cfg.shaped, cfg.env, progress=progress, executor=executor)
+    res = run_train_shaped(run_dir, cfg.shaped, cfg.env, comfort=cfg.comfort, progress=progress, executor=executor)
     outs = ["shaped/summary.json"] + [f"shaped/seed{s:03d}.json" for s in cfg.shaped.seeds]
     sm = res["summary"]
     return outs, {"median_max_lat_acc_g": sm["max_lat_acc_g"]["median"],
@@ -142,7 +142,8 @@ def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True
     from .controls import controls_tag, run_controls
 
     run = Path(run_dir)
-    res = run_controls(run, cfg.controls, cfg.shaped, cfg.env, cfg.irl, progress=progress, executor=executor)
+    res = run_controls(run, cfg.controls, cfg.shaped, cfg.env, cfg.irl, comfort=cfg.comfort, progress=progress,
+                       executor=executor)
     seed = cfg.controls.seeds[0]  # one seed per condition in the overlay
     traces = {t: {r: read_json(RunLayout.cell(run / CONTROLS_DIR, controls_tag(r, t, seed)))["trajectory"] for r in cfg.controls.rewards}
               for t in cfg.controls.trainers}
@@ -253,7 +254,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "schema_version": 1,
         "profile": cfg.profile,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "config_hash": config_hash(to_dict(cfg)),
+        "config_hash": config_hash(key_data(cfg)),  # with the stages' former comfort copies, as before
         "course": course_entry(cfg),
         "experts": {"k_target": experts["k_target"], "count": experts["count"], "attempts": experts["attempts"],
                     "cap_hit": experts.get("cap_hit", False),
@@ -361,15 +362,18 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
     environment it runs on (``env.simulator`` included). With ``run_dir``, the analyse key also
     covers the optional inputs the report reads when present (``_report_inputs``). The stages of
     independent jobs (experts, shaped seeds, controls) run them on ``executor`` (None: local
-    processes); where they ran is in no key, so a run started on one executor finishes on another."""
-    common = {"env": to_dict(cfg.env), "numerics": to_dict(cfg.numerics)}  # numerics: other code paths, other bits
+    processes); where they ran is in no key, so a run started on one executor finishes on another.
+    [comfort] is in the keys of the stages that apply it through ``key_data``, under the field
+    names of the stage copies it once had, so the keys of older runs stay as they were."""
+    data = key_data(cfg)
+    common = {"env": data["env"], "numerics": data["numerics"]}  # numerics: other code paths, other bits
     sections = {
-        "train-experts": {"experts": to_dict(cfg.experts), **common},
-        "generate": {"generate": to_dict(cfg.generate), **common},
-        "irl": {"irl": to_dict(cfg.irl), "numerics": common["numerics"]},
-        "train-shaped": {"shaped": to_dict(cfg.shaped), **common},
-        "controls": {"controls": to_dict(cfg.controls), "shaped": to_dict(cfg.shaped), "irl": to_dict(cfg.irl), **common},
-        "analyse": {"analysis": to_dict(cfg.analysis), "numerics": common["numerics"], **_report_inputs(run_dir)},
+        "train-experts": {"experts": data["experts"], **common},
+        "generate": {"generate": data["generate"], **common},
+        "irl": {"irl": data["irl"], "numerics": common["numerics"]},
+        "train-shaped": {"shaped": data["shaped"], **common},
+        "controls": {"controls": data["controls"], "shaped": data["shaped"], "irl": data["irl"], **common},
+        "analyse": {"analysis": data["analysis"], "numerics": common["numerics"], **_report_inputs(run_dir)},
     }
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
             "controls": ("train-shaped",),
