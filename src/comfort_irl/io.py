@@ -13,12 +13,10 @@ import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterator, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-if TYPE_CHECKING:  # only the annotation: the agents package imports this module
-    from .agents.events import TrainingEvent
 
 __all__ = [
     "ArtifactError",
@@ -225,7 +223,9 @@ class CurveWriter:
         if np.isfinite(value):
             self._writer.add_scalar(tag, float(value), int(step))
 
-    def ddpg_event(self, event: TrainingEvent) -> None:
+    def ddpg_event(self, event: Any) -> None:
+        """One ``agents.events.TrainingEvent`` (its kind, env steps and values; read by duck type:
+        the base layer imports no layer above it)."""
         kind, values = event.kind, event.values
         if self._writer is None or kind not in ("episode", "eval"):
             return

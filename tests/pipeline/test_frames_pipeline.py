@@ -85,6 +85,7 @@ def test_the_peers_reward_scales_read_the_k_frame_state(frames_run):
     path = Path(__file__).resolve().parents[2] / "benchmarks" / "peers.py"
     spec = importlib.util.spec_from_file_location("peers_k_frames", path)
     peers = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = peers  # its dataclasses look their module up there
     spec.loader.exec_module(peers)
     scales = peers.reward_scales_for(peers.load_setup(run), {})
     assert scales["learned"]["scale"] == 1.0 and scales["learned"]["rms"] > 0
