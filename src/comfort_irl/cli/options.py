@@ -210,12 +210,16 @@ def set_reexec(argv: list[str] | None) -> None:
 def resolve(args: argparse.Namespace, run: Path | None, simulator: str | None = None):
     """The configuration a command runs: RUN/config.json with the command's overrides when the run
     exists and no profile is named, else the profile with them; ``simulator`` (default the
-    ``--simulator`` option) replaces env.simulator. Written back to RUN, whose numerics it sets."""
+    ``--simulator`` option; torcs[:PORT] is the scr:// address of the races the command starts)
+    replaces env.simulator. Written back to RUN, whose numerics it sets."""
     from ..config import ConfigError, apply_overrides, load_toml, parse_overrides, to_dict
     from ..sim.track import TrackError, load_track
     from ..pipeline.config import load_pipeline_config, load_run_config, pipeline_config_from_data, save_run_config
 
     simulator = simulator if simulator is not None else getattr(args, "simulator", None)
+    port = torcs_port(simulator)
+    if port is not None:  # --simulator torcs[:PORT]: the stages drive the races the command starts there
+        simulator = f"scr://127.0.0.1:{port}"
     profile = getattr(args, "profile", None)
     if run is not None and (run / "config.json").exists() and profile is None:
         cfg = load_run_config(run)

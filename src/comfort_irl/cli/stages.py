@@ -26,7 +26,7 @@ def _session(args: argparse.Namespace, run: Path, new_run: bool):
     """(config, the context the stages run in): with ``--simulator torcs[:PORT]`` the TORCS races
     (the config drives their ``scr://`` address), else nothing."""
     port = torcs_port(args.simulator)
-    cfg = resolve(args, None if new_run else run, simulator=None if port is None else f"scr://127.0.0.1:{port}")
+    cfg = resolve(args, None if new_run else run)
     return cfg, (nullcontext() if port is None else torcs_simulator(cfg, run, port, torcs_dir=args.torcs_dir))
 
 
