@@ -206,7 +206,7 @@ def run_ddpg_on_peer_rewards(s: Setup, records: dict[str, dict], log) -> tuple[d
                            stage="peers-ddpg", reward_model=str(stem))
             jobs.append(job)
             peer_of[job.tag] = records[tag]
-    done = run_jobs(jobs, ddpg_cell, s.workers, log=log)
+    done = run_jobs(jobs, ddpg_cell, s.workers, log=log, progress=True)
     cells: dict[str, list[dict]] = {}
     for job in sorted(jobs, key=lambda j: j.tag):
         peer, mm = peer_of[job.tag], done[job.tag]

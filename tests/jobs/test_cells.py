@@ -95,3 +95,46 @@ def test_shaped_controls_transfer_and_robustness_build_the_same_cell(tmp_path, m
     # the control, through the same door: its scale and no model file
     k = next(j for j in controls_jobs(run, ctrl_cfg, shaped, env, None, comfort=comfort)[0] if j.reward == "kai")
     assert k.scale == 0.5 and k.model_digest is None and k.key != b.key
+
+
+def test_progress_counts_cells_and_estimates_the_time_left():
+    """One cell was already done (reused); the next takes 10 s of this call, so the two left take
+    about 20 s more at that pace; the last line has no estimate."""
+    from comfort_irl.jobs.cells import CellProgress, _duration
+
+    now = [100.0]
+    lines: list[str] = []
+    p = CellProgress(total=4, done=1, stage="controls", bar=False, clock=lambda: now[0])
+    assert p.left_s() is None
+    now[0] = 110.0
+    p.finished("[controls] a", lines.append)
+    assert lines[-1] == "[controls] a [2/4 cells, about 20 s left]"
+    now[0] = 130.0
+    p.finished("[controls] b", lines.append)
+    assert lines[-1] == "[controls] b [3/4 cells, about 15 s left]"  # 30 s for 2 cells: 15 s per cell
+    p.finished("[controls] c", lines.append)
+    assert lines[-1] == "[controls] c [4/4 cells]"
+    assert (_duration(59), _duration(61), _duration(3725)) == ("59 s", "1 min 01 s", "1 h 02 min")
+
+
+def test_run_jobs_logs_each_cell_with_the_count(tmp_path):
+    from comfort_irl.io import write_json
+    from comfort_irl.jobs.cells import run_jobs
+
+    jobs = [_job(tag=f"c{i}", seed=i, out=str(tmp_path), stage="t") for i in (1, 2, 3)]
+    m = {"success": True, "max_lat_acc_g": 0.1, "max_lat_acc_proxy_g": 0.01, "selected_env_steps": 10, "train_wall_s": 1.0}
+    write_json(jobs[0].record, {"cell_key": jobs[0].key, "metrics": m})  # finished before: reused, not counted again
+    lines: list[str] = []
+    done = run_jobs(jobs, _fake_cell, 1, log=lines.append)
+    assert sorted(done) == ["c1", "c2", "c3"] and len(lines) == 2
+    assert lines[0].startswith("[t] c2: finished=True") and "[2/3 cells, about" in lines[0]
+    assert lines[1].endswith("[3/3 cells]")
+
+
+def _fake_cell(job):
+    from comfort_irl.io import write_json
+
+    m = {"seed": job.seed, "success": True, "max_lat_acc_g": 0.1, "max_lat_acc_proxy_g": 0.01, "selected_env_steps": 10,
+         "train_wall_s": 1.0}
+    write_json(job.record, {"cell_key": job.key, "metrics": m})
+    return m

@@ -69,7 +69,7 @@ def run_robustness(run_dir: str | Path, shaped: ShapedConfig, controls: Controls
     (run / ROBUSTNESS_DIR).mkdir(parents=True, exist_ok=True)
     jobs, scales = robustness_jobs(run, shaped, controls, env_config, bounds, control, progress, comfort=comfort)
     workers = cell_workers(controls.workers if workers is None else workers, env_config)
-    done = run_cells(jobs, workers, reuse=[run / CONTROLS_DIR, run / SHAPED_DIR],
+    done = run_cells(jobs, workers, reuse=[run / CONTROLS_DIR, run / SHAPED_DIR], progress=progress,
                      executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
     rows = []
     for bound in bounds:

@@ -228,7 +228,7 @@ def run_sweep(run_dir: str | Path, grid: Grid, *, progress: bool = True, executo
 
     first = cfgs[points[0]["id"]]
     builtin = all(c.env.simulator == "builtin" for c in cfgs.values())  # scr://: one cell at a time, here
-    run_cells(jobs, cell_workers(first.shaped.workers, first.env), log=log, executor=executor if builtin else None,
+    run_cells(jobs, cell_workers(first.shaped.workers, first.env), log=log, executor=executor if builtin else None, progress=progress,
               reuse=[run / SHAPED_DIR, run / CONTROLS_DIR])
     for p in points:  # the stages after the cells: summaries, controls' reuse, the point's own report
         pdir = out / "points" / p["id"]

@@ -176,7 +176,7 @@ def run_transfer(run_dir: str | Path, tracks: Sequence[str], env_config: EnvConf
                           trainer)
     (run / TRANSFER_DIR).mkdir(parents=True, exist_ok=True)
     workers = cell_workers(shaped.workers if workers is None else workers, env_config)  # 1 on scr://
-    done = run_cells(jobs, workers, reuse=[run / SHAPED_DIR, run / CONTROLS_DIR],
+    done = run_cells(jobs, workers, reuse=[run / SHAPED_DIR, run / CONTROLS_DIR], progress=progress,
                      executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
     from ..irl import RewardModel
 

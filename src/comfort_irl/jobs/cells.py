@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -24,7 +25,7 @@ from ..io import read_json, write_json
 from ..layout import RunLayout
 from ..sim.env import EnvConfig
 
-__all__ = ["TrainJob", "run_jobs", "cell_workers", "worker_count"]
+__all__ = ["TrainJob", "run_jobs", "cell_workers", "worker_count", "CellProgress"]
 
 
 def _not_key(default: Any = None, why: str = "") -> Any:
@@ -132,18 +133,61 @@ def _with_measures(rec: dict[str, Any], job: TrainJob) -> bool:
     return True
 
 
-def _log_cell(log: Callable[[str], None], job: TrainJob, m: dict[str, Any]) -> None:
-    log(f"[{job.stage}] {job.tag}: finished={m['success']} max|a_y|={m['max_lat_acc_g']:.3f} g "
-        f"(proxy {m['max_lat_acc_proxy_g']:.4f} g) after {m['selected_env_steps']} env steps, {m['train_wall_s']:.0f} s")
+def _cell_line(job: TrainJob, m: dict[str, Any]) -> str:
+    return (f"[{job.stage}] {job.tag}: finished={m['success']} max|a_y|={m['max_lat_acc_g']:.3f} g "
+            f"(proxy {m['max_lat_acc_proxy_g']:.4f} g) after {m['selected_env_steps']} env steps, {m['train_wall_s']:.0f} s")
+
+
+def _duration(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s} s" if s < 60 else f"{s // 60} min {s % 60:02d} s" if s < 3600 else f"{s // 3600} h {s % 3600 // 60:02d} min"
+
+
+class CellProgress:
+    """Cells done of the total, with the time left estimated from this call's pace (cells finished
+    per second so far, parallel slots included): a bar on a terminal, and the same count and
+    estimate at the end of each cell's log line (one line per cell, for logs and ``--no-progress``)."""
+
+    def __init__(self, total: int, done: int, stage: str, bar: bool, clock: Callable[[], float] = time.monotonic):
+        self.total, self.done, self.start_done, self.clock = total, done, done, clock
+        self.t0 = clock()
+        self.bar = None
+        if bar:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=total, initial=done, desc=stage or "cells", unit="cell", dynamic_ncols=True)
+
+    def left_s(self) -> float | None:
+        """Estimated seconds until every cell is done (None before the first finishes here)."""
+        ran = self.done - self.start_done
+        return None if ran <= 0 else (self.clock() - self.t0) / ran * (self.total - self.done)
+
+    def finished(self, line: str, log: Callable[[str], None]) -> None:
+        self.done += 1
+        left = self.left_s()
+        tail = f" [{self.done}/{self.total} cells" + ("" if left is None or self.done == self.total
+                                                      else f", about {_duration(left)} left") + "]"
+        if self.bar is not None:
+            self.bar.write(line + tail)
+            self.bar.update(1)
+        else:
+            log(line + tail)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def run_jobs(jobs: Sequence[TrainJob], run_one: Callable[[TrainJob], dict[str, Any]], workers: int = 0, *,
-             log: Callable[[str], None] = _print, reuse: Iterable[Path] = (), executor: Any = None) -> dict[str, dict[str, Any]]:
+             log: Callable[[str], None] = _print, reuse: Iterable[Path] = (), executor: Any = None,
+             progress: bool = False) -> dict[str, dict[str, Any]]:
     """Run every job whose record ``OUT/TAG.json`` is missing or has another key with ``run_one``
     (a module-level function that trains, judges and writes the record; a finished cell is kept:
     resume after a kill); a cell found under one of the ``reuse`` folders (as ``reuse_tag`` or as
     its own tag) with the same key is copied instead of trained. The cells run on ``executor``
-    (an ``executor.Executor``; None: a local pool of ``workers`` processes). Returns {tag: metrics}."""
+    (an ``executor.Executor``; None: a local pool of ``workers`` processes). Each finished cell logs a
+    line with the cells done of the total and the time left (``CellProgress``; with ``progress`` on a
+    terminal, a bar too). Returns {tag: metrics}."""
     from .executor import LocalExecutor
 
     reuse = [Path(f) for f in reuse]
@@ -166,9 +210,14 @@ def run_jobs(jobs: Sequence[TrainJob], run_one: Callable[[TrainJob], dict[str, A
         if ex.slots() > 1:
             todo = [dataclasses.replace(job, progress=False) for job in todo]
 
+        counter = CellProgress(len(jobs), len(done), todo[0].stage, bar=progress and sys.stderr.isatty())
+
         def finished(job: TrainJob, metrics: dict[str, Any]) -> None:
             done[job.tag] = metrics
-            _log_cell(log, job, metrics)
+            counter.finished(_cell_line(job, metrics), log)
 
-        ex.map(run_one, todo, cpus_per_job=max(1, int(todo[0].ddpg.torch_threads)), on_result=finished)
+        try:
+            ex.map(run_one, todo, cpus_per_job=max(1, int(todo[0].ddpg.torch_threads)), on_result=finished)
+        finally:
+            counter.close()
     return done

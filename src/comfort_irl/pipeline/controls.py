@@ -115,7 +115,7 @@ def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedCo
     run = Path(run_dir)
     jobs, scales = controls_jobs(run, controls, shaped, env_config, irl_config, comfort=comfort, progress=progress)
     # on scr:// one cell at a time, here (the server's ports hold one training run's cars)
-    done = run_cells(jobs, cell_workers(controls.workers, env_config), reuse=[run / SHAPED_DIR],
+    done = run_cells(jobs, cell_workers(controls.workers, env_config), reuse=[run / SHAPED_DIR], progress=progress,
                      executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
     result = summarize_controls(jobs, done, scales, controls, shaped, comfort=comfort)
     write_json(run / CONTROLS_DIR / "summary.json", result)

@@ -322,7 +322,8 @@ def run_train_shaped(run_dir: str | Path, config: ShapedConfig, env_config: EnvC
     out.mkdir(parents=True, exist_ok=True)
     jobs = shaped_jobs(run, config, env_config, progress, comfort=comfort)
     # on scr:// one cell at a time, here (the server's ports hold one training run's cars)
-    done = run_cells(jobs, cell_workers(config.workers, env_config), executor=executor if env_config.simulator == "builtin" else None)
+    done = run_cells(jobs, cell_workers(config.workers, env_config), executor=executor if env_config.simulator == "builtin" else None,
+                     progress=progress)
     seeds = [done[j.tag] for j in jobs]
     d = trainer_config(config.trainer, config.ddpg, config.plain_action_scale)
     stop = ("trains the whole step budget" if config.stop_patience < 0 else
