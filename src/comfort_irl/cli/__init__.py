@@ -10,6 +10,7 @@
     comfort-irl sweep --run RUN --grid GRID.toml               # a grid of settings x seeds (sweep/)
     comfort-irl transfer --run RUN --tracks A,B                # the learned reward on other courses
     comfort-irl robustness --run RUN                           # actor bound x stop rule, learned vs a control
+    comfort-irl judge --policy RUN/shaped/policy_seed100 [--track T]   # any saved policy's comfort
     comfort-irl drive --out DIR [--track NAME]                 # the simulator with a built-in lane keeper
     comfort-irl serve --track zcourse --port 3001              # the simulator as an SCR server
     comfort-irl config --profile quick                         # print a resolved configuration
@@ -44,15 +45,15 @@ from __future__ import annotations
 import sys
 from typing import Sequence
 
-from . import config, repair, robustness, simulator, stages, sweep, torcs, tracks, transfer
+from . import config, judge, repair, robustness, simulator, stages, sweep, torcs, tracks, transfer
 from .command import PROG, add_debug_option, guarded
 from .options import Command, Parser, set_reexec
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 # the command table: name (and alias) -> Command, in the order of ``--help``
-COMMANDS: dict[str, Command] = {c.name: c for module in (stages, sweep, transfer, robustness, simulator, tracks, torcs,
-                                                          config, repair) for c in module.COMMANDS}
+COMMANDS: dict[str, Command] = {c.name: c for module in (stages, sweep, transfer, robustness, judge, simulator, tracks,
+                                                          torcs, config, repair) for c in module.COMMANDS}
 ALIASES: dict[str, str] = {alias: c.name for c in COMMANDS.values() for alias in c.aliases}
 
 

@@ -94,10 +94,6 @@ class ShapedConfig:
             raise ValueError("shaped.ddpg.eval_interval must be > 0: the oracle-free stop evaluates the policy")
 
 
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
-
-
 # ----------------------------------------------------------------------------- oracle-free training
 
 
@@ -197,29 +193,11 @@ def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: i
 
 def judge(policy, env_config: EnvConfig, seed: int, threshold_g: float, measure: str, meta: dict[str, Any]):
     """The comfort test on the selected policy's deterministic course run: (metrics, trajectory)."""
-    from ..rollout import START_TRANSIENT_S, comfort_test, max_abs_after, rollout_course
+    from ..rollout import rollout_course
+    from ..rollout.judge import course_metrics
 
     traj = rollout_course(policy, env_config, num_cars=1, seed=seed, steer_noise=0.0, meta=meta)[0]
-    res = comfort_test(traj, threshold_g, measure)
-    metrics = {
-        "seed": seed,
-        "success": bool(res.success),
-        "comfortable": bool(res.passed),
-        "max_lat_acc_g": float(res.max_abs_lat_acc_g),
-        "max_lat_acc_proxy_g": float(res.max_abs_lat_acc_proxy_g),
-        "max_lat_acc_proxy_after_start_g": _finite_or_none(max_abs_after(traj.lat_acc_proxy_g, env_config.control_dt,
-                                                                         START_TRANSIENT_S)),
-        "distance_m": float(res.distance_m),
-        "time_s": res.time_s,
-        "reason": res.reason,
-        # lateral jerk: the first difference of the physical a_y over one control step, unfiltered [g/s]
-        "max_lat_jerk_g_s": _finite_or_none(float(np.max(np.abs(np.diff(traj.lat_acc_g)))) / env_config.control_dt
-                                            if traj.num_steps > 1 else float("nan")),
-        "rms_lat_acc_g": _finite_or_none(float(np.sqrt(np.mean(np.square(traj.lat_acc_g))))),
-        # the comfort measures (rollout/measures.py); their max_lat_jerk_g_s is filtered, the one above is not
-        "measures": res.measures,
-    }
-    return metrics, traj
+    return course_metrics(traj, env_config.control_dt, threshold_g, measure, seed), traj
 
 
 def model_digest(run: Path, reward: str) -> str | None:

@@ -9,6 +9,7 @@ the learners (agents, data, irl), below the analyses and the pipeline.
   ``comfort.ComfortConfig``: the criterion itself (``[comfort]``), handed to every stage.
 - ``measures.comfort_measures``: RMS a_y, lateral jerk, ISO 2631-1 W_d RMS and comfort band, time
   above 0.1 g and the threshold, steering rate (``ComfortResult.measures``).
+- ``judge.judge_policy``: comfort judged for any policy (a saved one, a callable, an SB3 model).
 - ``schema.Trajectory``: one episode of one car, as every stage sees it.
 - ``normalization.ObsNormalizer``: the observation normaliser the policies and reward models share.
 - ``envs.make_env`` / ``make_vector_env``: built-in simulator or SCR clients, by ``EnvConfig.simulator``.
@@ -17,6 +18,7 @@ the learners (agents, data, irl), below the analyses and the pipeline.
 from .comfort import START_TRANSIENT_S, ComfortConfig, ComfortResult, comfort_test, max_abs_after
 from .course import evaluate_policy, rollout_course
 from .envs import make_env, make_vector_env
+from .judge import as_policy, course_metrics, judge_policy
 from .measures import MEASURE_KEYS, NUMERIC_MEASURE_KEYS, comfort_measures, measures_from_arrays
 from .noise import NOISE_PROCESSES, SteeringNoise, steering_noise
 from .normalization import ObsNormalizer
@@ -26,5 +28,5 @@ __all__ = [
     "rollout_course", "steering_noise", "evaluate_policy", "comfort_test", "ComfortConfig", "ComfortResult", "max_abs_after",
     "START_TRANSIENT_S", "Trajectory", "SchemaError", "ObsNormalizer", "make_env", "make_vector_env",
     "comfort_measures", "measures_from_arrays", "MEASURE_KEYS", "NUMERIC_MEASURE_KEYS",
-    "SteeringNoise", "NOISE_PROCESSES",
+    "SteeringNoise", "NOISE_PROCESSES", "judge_policy", "course_metrics", "as_policy",
 ]
