@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # tests/scr/conftest.py reads it from there and pins it by SHA-256.
 GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
-.PHONY: setup quick test test-slow ray-env test-ray test-torcs bench clean peers-env test-peers
+.PHONY: setup quick test test-slow ray-env test-ray test-torcs bench clean peers-env test-peers test-wheel
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
@@ -25,6 +25,10 @@ setup: $(STAMP) $(GYM_TORCS_WHEEL)
 ## The main job: the quick reproduction of the paper into runs/quick.
 quick: $(STAMP)
 	$(BIN)/comfort-irl reproduce --profile quick --out runs/quick
+
+## The package as users install it: the wheel in a fresh venv outside the checkout (its own CI step).
+test-wheel:
+	bash .ci/wheel.sh
 
 ## The default test run (slow tests excluded; see test-slow).
 test: $(STAMP) $(GYM_TORCS_WHEEL)
