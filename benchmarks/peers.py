@@ -175,7 +175,7 @@ def ddpg_cell(job: TrainJob) -> dict[str, Any]:
     torch.set_num_threads(1)
     out, tag, seed = Path(job.out), job.tag, job.seed
     model = peer_models.PeerModel(job.reward_model)
-    reward = TrainingReward(job.reward, "kai", model.reward, job.scale)
+    reward = TrainingReward(job.reward, "kai", model.reward, job.scale, job.env.frames, job.env.frame_encoding)
     policy, rec = train_and_select(job.env, job.ddpg, reward, seed=seed, patience=job.patience,
                                    checkpoint=RunLayout.checkpoint(out, tag))
     metrics, traj = judge(policy, job.env, seed, job.threshold_g, job.measure, {"id": tag, "seed": seed})
