@@ -175,7 +175,7 @@ def ddpg_cell(job: dict[str, Any]) -> dict[str, Any]:
     torch.set_num_threads(1)
     out, tag, seed = Path(job["out"]), job["tag"], int(job["seed"])
     model = peer_models.PeerModel(job["reward_stem"])
-    reward = TrainingReward(job["name"], "kai", model.reward, job["scale"])
+    reward = TrainingReward(job["name"], "kai", model.reward, job["scale"], env.frames, env.frame_encoding)
     policy, rec = train_and_select(env, ddpg, reward, seed=seed, patience=job["patience"], checkpoint=out / f"checkpoint_{tag}")
     metrics, traj = judge(policy, env, seed, job["threshold_g"], job["measure"], {"id": tag, "seed": seed})
     metrics.update(reward=job["name"], trainer=job["trainer"], reward_scale=job["scale"], **rec)
