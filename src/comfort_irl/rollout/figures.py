@@ -15,7 +15,7 @@ from ..io import atomic_path
 from .comfort import ComfortConfig
 from .schema import Trajectory
 
-__all__ = ["plot_lateral_acceleration", "trace_arrays", "pyplot", "save_figure"]
+__all__ = ["plot_lateral_acceleration", "plot_course_map", "course_line", "trace_arrays", "pyplot", "save_figure"]
 
 _MEASURES = ("physical", "proxy", "both")
 _MEASURE_LABEL = {"physical": "a_y (physical)", "proxy": "Δ speedY/Δt (proxy)"}
@@ -126,6 +126,59 @@ def plot_lateral_acceleration(
     if title:
         axes[0, 0].set_title(title)
     fig.tight_layout()
+    return save_figure(fig, out_path, dpi=120)
+
+
+def course_line(track: Any, traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """The (x, y) a car drove, from its record alone: arc length ``distRaced`` along the course and
+    the lateral offset ``trackPos`` × half width (both left-positive, as ``Track.pose_at`` takes
+    them), one point per recorded state (T + 1)."""
+    from ..sim.frames import current_frame
+    from ..sim.observation import IDX_TRACK_POS
+
+    s = np.r_[0.0, np.asarray(traj.dist_raced, dtype=np.float64)]
+    offset = np.asarray(current_frame(traj.observations)[:, IDX_TRACK_POS], dtype=np.float64) * track.half_width_m
+    x, y, _ = track.pose_at(s, offset)
+    return x, y
+
+
+def plot_course_map(track: Any, panels: Mapping[str, Mapping[str, Trajectory]], out_path: str | Path, *,
+                    threshold_g: float = ComfortConfig.threshold_g, title: str | None = None) -> Path:
+    """A top-down map of the course (road edges) with the line each car drove, coloured by its
+    physical |a_y| (one colour scale, 0 to 1.5 × the threshold, the threshold marked on the bar):
+    one panel per key of ``panels`` (e.g. a trainer), each {label: Trajectory}. The lateral axis
+    is stretched when the course is long and narrow (the axis label says so)."""
+    from matplotlib.collections import LineCollection
+
+    plt = pyplot()
+    if not panels:
+        raise ValueError("plot_course_map: no panels to draw")
+    n = len(panels)
+    fig, axes = plt.subplots(n, 1, figsize=(10, 2.6 * n + 0.8), squeeze=False, constrained_layout=True)
+    norm = plt.Normalize(0.0, 1.5 * threshold_g)
+    edges = track.edges(step_m=0.5)
+    line = None
+    for ax, (name, runs) in zip(axes[:, 0], panels.items()):
+        for ex, ey in edges.values():
+            ax.plot(ex, ey, color="0.35", lw=1.0)
+        styles = ("-", "--", ":", "-.")
+        for i, (label, traj) in enumerate(runs.items()):
+            x, y = course_line(track, traj)
+            seg = np.stack([np.c_[x[:-1], y[:-1]], np.c_[x[1:], y[1:]]], axis=1)
+            line = LineCollection(seg, cmap="viridis", norm=norm, lw=2.2, linestyles=styles[i % len(styles)])
+            line.set_array(np.abs(np.asarray(traj.lat_acc_g, dtype=np.float64)))
+            ax.add_collection(line)
+            ax.plot([], [], color="0.2", ls=styles[i % len(styles)], label=label)  # a legend entry per car
+        ax.set_title(name, fontsize=10)
+        ax.set_ylabel("y [m] (stretched)" if track.length_m > 20 * track.width_m else "y [m]")
+        ax.legend(loc="upper left", fontsize=8)
+        ax.autoscale_view()
+    axes[-1, 0].set_xlabel("x [m]")
+    if line is not None:
+        bar = fig.colorbar(line, ax=axes[:, 0].tolist(), label="|a_y| physical [g]")
+        bar.ax.axhline(threshold_g, color="red", lw=1.5)
+    fig.suptitle(title or f"{track.name}: the lines driven, coloured by |a_y| (red mark: {threshold_g:g} g threshold)",
+                 fontsize=11)
     return save_figure(fig, out_path, dpi=120)
 
 

@@ -78,7 +78,7 @@ def judge_policy(policy: Any, env_config: Any = None, *, seeds: Sequence[int] = 
     comfort test of ``comfort`` (default the paper's 0.3 g, physical). Returns the per-seed
     records (``course_metrics``: finished, comfortable, max |a_y| physical and proxy, jerk, the
     ISO 2631-1 W_d RMS and its band, ...) and counts; with ``out``, writes ``out/judge.json`` and a
-    lateral-acceleration figure per seed."""
+    lateral-acceleration figure per seed and a map of the lines driven (``course_map.png``)."""
     from ..config import to_dict
     from ..io import write_json
     from ..sim.env import EnvConfig, observation_space
@@ -109,9 +109,15 @@ def judge_policy(policy: Any, env_config: Any = None, *, seeds: Sequence[int] = 
         from .figures import plot_lateral_acceleration
 
         out = Path(out)
+        from ..sim.track import load_track
+        from .figures import plot_course_map
+
         result["figures"] = [str(plot_lateral_acceleration([t], out / f"lateral_acceleration_seed{r['seed']}.png",
                                                             threshold_g=comfort.threshold_g, measure="both",
                                                             title=f"judged policy, seed {r['seed']}"))
                              for t, r in zip(trajs, runs)]
+        result["figures"].append(str(plot_course_map(
+            load_track(env_config.track), {"judged policy": {f"seed {r['seed']}": t for t, r in zip(trajs, runs)}},
+            out / "course_map.png", threshold_g=comfort.threshold_g)))
         write_json(out / "judge.json", result)
     return result
