@@ -23,7 +23,9 @@ for pattern in ("sim/tracks/*.toml", "pipeline/profiles/*.toml", "analysis/*.jso
     assert list(root.glob(pattern)), f"the wheel has no {pattern}"
 print("wheel:", root)
 PY
-"$bin/comfort-irl" tracks | head -3
+"$bin/comfort-irl" tracks > tracks.txt  # not piped into head: a closed pipe would fail the command
+head -3 tracks.txt
+grep -q "^zcourse " tracks.txt
 "$bin/comfort-irl" config --profile quick > config.json
 "$bin/python" -c "import json; assert json.load(open('config.json'))['profile'] == 'quick'"
 # a tiny run: the quick profile with one expert, one shaped seed and two controls on one trainer
