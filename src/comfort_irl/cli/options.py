@@ -12,15 +12,16 @@ import argparse
 import dataclasses
 import math
 import sys
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, NoReturn
+from typing import Any, Callable, Iterator, NoReturn
 
 from .command import PROG, one_line
 from .torcs_session import torcs_port
 
 __all__ = ["Command", "Parser", "number", "port", "positive_int", "nonnegative_int", "positive_float", "track", "track_list",
            "seed_list", "bound_list", "profile", "override", "simulator", "out_dir", "run_dir", "add_config_args",
-           "add_executor_args", "executor_from_args", "resolve", "numerics_for", "run_numerics", "set_reexec"]
+           "add_executor_args", "executor_of", "experiment_run", "resolve", "numerics_for", "run_numerics", "set_reexec"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,15 +187,38 @@ def add_executor_args(p: argparse.ArgumentParser) -> None:
                    help="times a Ray task whose worker died is retried (default 3)")
 
 
-def executor_from_args(args: argparse.Namespace):
-    """The executor the options ask for; None for the local default (each stage's ``workers``)."""
+@contextmanager
+def executor_of(args: argparse.Namespace) -> Iterator[Any]:
+    """The executor the options ask for while the block runs, closed after; None for the local
+    default (each stage's ``workers``)."""
     from ..jobs.executor import make_executor
 
     if args.executor == "local":
         if args.ray_address:
             raise ValueError(f"--ray-address {args.ray_address}: only with --executor ray")
-        return None
-    return make_executor("ray", address=args.ray_address, max_retries=args.ray_max_retries)
+        yield None
+        return
+    executor = make_executor("ray", address=args.ray_address, max_retries=args.ray_max_retries)
+    try:
+        yield executor
+    finally:
+        executor.close()
+
+
+@contextmanager
+def experiment_run(args: argparse.Namespace) -> Iterator[tuple[Path, Any, Any]]:
+    """(run, its configuration, the executor) of a command that trains over a finished run
+    (transfer, robustness): in the run's numerics; the report is refreshed afterwards (when the
+    analyse stage had run), since it reads what the command wrote."""
+    from ..pipeline.config import load_run_config
+    from ..pipeline.stages import refresh_report
+
+    run = Path(args.run)
+    run_numerics(run)
+    cfg = load_run_config(run)
+    with executor_of(args) as executor:
+        yield run, cfg, executor
+    refresh_report(run, cfg)
 
 
 # Set by main() when it is the process's entry point (argv from sys.argv): a command whose run asks

@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from .options import Command, add_executor_args, bound_list, executor_from_args, nonnegative_int, run_dir, run_numerics, writes
+from .options import Command, add_executor_args, bound_list, experiment_run, nonnegative_int, run_dir, writes
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
@@ -23,20 +22,10 @@ def _arguments(p: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from ..experiments.robustness import ROBUSTNESS_DIR, run_robustness
-    from ..pipeline.config import load_run_config
-    from ..pipeline.stages import refresh_report
 
-    run = Path(args.run)
-    run_numerics(run)  # its jobs train: in the run's numerics, as every stage
-    cfg = load_run_config(run)
-    executor = executor_from_args(args)
-    try:
+    with experiment_run(args) as (run, cfg, executor):
         res = run_robustness(run, cfg.shaped, cfg.controls, cfg.env, comfort=cfg.comfort, bounds=args.bounds, control=args.control,
                              workers=args.workers, progress=not args.no_progress, executor=executor)
-    finally:
-        if executor is not None:
-            executor.close()
-    refresh_report(run, cfg)
     print(json.dumps({"robustness": [{k: r[k] for k in ("bound", "stop", "reward", "n", "comfortable", "finished")}
                                      for r in res["rows"]], "summary": str(run / ROBUSTNESS_DIR / "summary.json")}, indent=2))
     return 0

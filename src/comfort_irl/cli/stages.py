@@ -10,7 +10,7 @@ import json
 from contextlib import nullcontext
 from pathlib import Path
 
-from .options import Command, add_config_args, add_executor_args, executor_from_args, out_dir, resolve, run_dir, writes
+from .options import Command, add_config_args, add_executor_args, executor_of, out_dir, resolve, run_dir, writes
 from .torcs_session import torcs_port, torcs_simulator
 
 STAGE_COMMANDS = (("train-experts", "stage 1: DDPG experts with the hand-written reward"),
@@ -41,13 +41,8 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     run = Path(args.out)
     cfg, session = _session(args, run, new_run=True)
-    executor = executor_from_args(args)
-    try:
-        with session:
-            res = reproduce(run, cfg, progress=not args.no_progress, executor=executor)
-    finally:
-        if executor is not None:
-            executor.close()
+    with executor_of(args) as executor, session:
+        res = reproduce(run, cfg, progress=not args.no_progress, executor=executor)
     print(f"done in {res['total_wall_s']:.1f} s; report: {run / 'report.md'} and {run / 'report.html'}")
     return 0
 
@@ -74,15 +69,10 @@ def _stage_body(name: str):
         run = Path(args.run)
         cfg, session = _session(args, run, new_run=False)
         upto = STAGE_NAMES.index(name) + 1
-        executor = executor_from_args(args) if name in TRAINS_JOBS else None
-        try:
-            with session:
-                stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, run_dir=run, executor=executor)
-                          if s.name in STAGE_NAMES[:upto]]
-                report = run_stages(run, stages, targets=[name])
-        finally:
-            if executor is not None:
-                executor.close()
+        with executor_of(args) if name in TRAINS_JOBS else nullcontext() as executor, session:
+            stages = [s for s in pipeline_stages(cfg, progress=not args.no_progress, run_dir=run, executor=executor)
+                      if s.name in STAGE_NAMES[:upto]]
+            report = run_stages(run, stages, targets=[name])
         print(json.dumps({name: report[name]}, indent=2, default=str))
         return 0
 

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from .command import error
-from .options import Command, add_executor_args, executor_from_args, run_dir, run_numerics, writes
+from .options import Command, add_executor_args, executor_of, run_dir, run_numerics, writes
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
@@ -31,12 +31,8 @@ def _run(args: argparse.Namespace) -> int:
         except ValueError:
             return error(f"argument --points: expected comma-separated point numbers, got {args.points!r}")
     grid = load_grid(args.grid)
-    executor = executor_from_args(args)
-    try:
+    with executor_of(args) as executor:
         res = run_sweep(Path(args.run), grid, progress=not args.no_progress, executor=executor, only=only)
-    finally:
-        if executor is not None:
-            executor.close()
     print(json.dumps({k: res[k] for k in ("points", "results_csv", "summary_json", "figures")}, indent=2, default=str))
     return 0
 

@@ -6,10 +6,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from .options import (Command, add_executor_args, executor_from_args, nonnegative_int, run_dir, run_numerics, seed_list,
-                      track_list, writes)
+from .options import Command, add_executor_args, experiment_run, nonnegative_int, run_dir, seed_list, track_list, writes
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
@@ -27,21 +25,11 @@ def _arguments(p: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from ..experiments.transfer import TRANSFER_DIR, run_transfer
-    from ..pipeline.config import load_run_config
-    from ..pipeline.stages import refresh_report
 
-    run = Path(args.run)
-    run_numerics(run)  # its jobs train: in the run's numerics, as every stage
-    cfg = load_run_config(run)
-    executor = executor_from_args(args)
-    try:
+    with experiment_run(args) as (run, cfg, executor):
         res = run_transfer(run, args.tracks, cfg.env, cfg.shaped, comfort=cfg.comfort, control=args.control, normalisation=cfg.controls.normalisation,
                            seeds=args.seeds, workers=args.workers, progress=not args.no_progress, executor=executor,
                            trainer=args.trainer or cfg.shaped.trainer)
-    finally:
-        if executor is not None:
-            executor.close()
-    refresh_report(run, cfg)
     rows = [{"track": c["track"], **{f"{r['reward']}_{k}": r["summary"][k] for r in c["conditions"]
                                      for k in ("success_rate", "comfort_rate")}} for c in res["courses"]]
     print(json.dumps({"transfer": rows, "summary": str(run / TRANSFER_DIR / "summary.json")}, indent=2))

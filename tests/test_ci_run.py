@@ -1,0 +1,39 @@
+"""CI's entry point fails a step that cannot run however it is started: .ci/run sets CI itself,
+so .ci/skip.sh's ci_skip fails there even when the runner exports no CI (or CI=false)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _prelude() -> str:
+    """.ci/run up to (and with) its sourcing of .ci/skip.sh: what every step runs under."""
+    text = (ROOT / ".ci" / "run").read_text()
+    line = "\n. .ci/skip.sh\n"
+    return text[: text.index(line) + len(line)]
+
+
+def test_a_step_that_cannot_run_fails_under_ci_run_even_without_ci(tmp_path):
+    (tmp_path / ".ci").mkdir()
+    (tmp_path / ".ci" / "skip.sh").write_text((ROOT / ".ci" / "skip.sh").read_text())
+    script = tmp_path / ".ci" / "probe"
+    script.write_text(_prelude() + '\n(ci_skip torcs "no torcs here")\necho "not reached"\n')
+    for ci in (None, "", "0", "false"):
+        env = {k: v for k, v in os.environ.items() if k != "CI"}
+        if ci is not None:
+            env["CI"] = ci
+        out = subprocess.run(["bash", str(script)], capture_output=True, text=True, env=env, timeout=30)
+        assert out.returncode == 1, (ci, out.stdout, out.stderr)
+        assert "FAILED: torcs step: no torcs here" in out.stderr and "SKIPPED" not in out.stdout + out.stderr
+        assert "not reached" not in out.stdout
+
+
+def test_the_make_targets_alone_still_skip_with_the_reason(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "CI"}
+    out = subprocess.run(["bash", "-c", f'. {ROOT / ".ci" / "skip.sh"}; ci_skip torcs "no torcs here"'],
+                         capture_output=True, text=True, env=env, timeout=30)
+    assert out.returncode == 0 and out.stdout.strip() == "SKIPPED: torcs step: no torcs here"
