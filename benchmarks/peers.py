@@ -39,7 +39,7 @@ import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -92,8 +92,11 @@ def load_setup(run: Path, seeds=None, env_steps=None, trainers=None, workers=2) 
 
 
 # --- 1. the peers, in their own environment -------------------------------------------------------
-def train_peers(s: Setup, python: Path, log) -> dict[str, dict]:
-    """Run benchmarks/peers/train.py for every (method, seed) without a record of this budget."""
+def train_peers(s: Setup, python: Path, log, progress: bool = True) -> dict[str, dict]:
+    """Run benchmarks/peers/train.py for every (method, seed) without a record of this budget,
+    with cells done of total and the time left (a bar on a terminal, the count on each line)."""
+    from comfort_irl.jobs.cells import CellProgress
+
     models = s.out / "models"
     todo, done = [], {}
     for m in PEERS:
@@ -119,11 +122,16 @@ def train_peers(s: Setup, python: Path, log) -> dict[str, dict]:
             return tag, {"method": m, "seed": seed, "failed": f"train.py exited {rc}; see {s.out / 'logs' / (tag + '.log')}"}
         return tag, read_json(models / f"{tag}.json")
 
-    with ThreadPoolExecutor(max(1, s.workers)) as pool:
-        for tag, rec in pool.map(one, todo):
-            done[tag] = rec
-            log(f"[peers] {tag}: " + (rec["failed"] if "failed" in rec else
-                                      f"{rec['env_steps']} env steps, {rec['wall_s']:.0f} s"))
+    bar = CellProgress(len(todo) + len(done), len(done), "peers", bar=progress and sys.stderr.isatty())
+    try:
+        with ThreadPoolExecutor(max(1, s.workers)) as pool:
+            for fut in as_completed([pool.submit(one, item) for item in todo]):
+                tag, rec = fut.result()
+                done[tag] = rec
+                bar.finished(f"[peers] {tag}: " + (rec["failed"] if "failed" in rec else
+                                                   f"{rec['env_steps']} env steps, {rec['wall_s']:.0f} s"), log)
+    finally:
+        bar.close()
     return done
 
 
@@ -185,7 +193,7 @@ def ddpg_cell(job: TrainJob) -> dict[str, Any]:
     return metrics
 
 
-def run_ddpg_on_peer_rewards(s: Setup, records: dict[str, dict], log) -> tuple[dict[str, list[dict]], dict]:
+def run_ddpg_on_peer_rewards(s: Setup, records: dict[str, dict], log, progress: bool = True) -> tuple[dict[str, list[dict]], dict]:
     """Each peer reward under this project's DDPG: the one cell runner (``jobs.cells.run_jobs``)
     on typed cells whose reward is the peer's model file (its digest in the key)."""
     from comfort_irl.jobs.cells import run_jobs
@@ -206,7 +214,7 @@ def run_ddpg_on_peer_rewards(s: Setup, records: dict[str, dict], log) -> tuple[d
                            stage="peers-ddpg", reward_model=str(stem))
             jobs.append(job)
             peer_of[job.tag] = records[tag]
-    done = run_jobs(jobs, ddpg_cell, s.workers, log=log, progress=True)
+    done = run_jobs(jobs, ddpg_cell, s.workers, log=log, progress=progress)
     cells: dict[str, list[dict]] = {}
     for job in sorted(jobs, key=lambda j: j.tag):
         peer, mm = peer_of[job.tag], done[job.tag]
@@ -334,16 +342,17 @@ def main(argv=None) -> None:
     p.add_argument("--env-steps", type=int, help="env-step budget of AIRL/GAIL (default: the run's DDPG budget)")
     p.add_argument("--trainers", nargs="*", help="DDPG trainers for the peers' rewards (default: the controls')")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--no-progress", action="store_true", help="no bars: one line per finished cell (with its count) for logs")
     p.add_argument("--peers-python", type=Path, default=PEERS_PYTHON)
     a = p.parse_args(argv)
     log = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
     t0 = time.perf_counter()
     s = load_setup(a.run, a.seeds, a.env_steps, a.trainers, a.workers)
     s.out.mkdir(parents=True, exist_ok=True)
-    records = train_peers(s, a.peers_python, log)
+    records = train_peers(s, a.peers_python, log, progress=not a.no_progress)
     t_train = time.perf_counter() - t0
     peers = judge_peer_policies(s, records)
-    ddpg, scales = run_ddpg_on_peer_rewards(s, records, log)
+    ddpg, scales = run_ddpg_on_peer_rewards(s, records, log, progress=not a.no_progress)
     t_ddpg = time.perf_counter() - t0 - t_train
     ctrl = controls_cells(s)
     all_cells = {**ctrl, **peers, **ddpg}

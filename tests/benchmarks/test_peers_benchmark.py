@@ -129,3 +129,30 @@ def test_table_csv_has_one_row_per_method():
     lines = peers.table_csv(rows).strip().splitlines()
     assert lines[0].startswith("method,trainer,n,failed_runs,finished,comfortable,median_max_lat_acc_g")
     assert lines[1].startswith("BC,-,2,0,2,2,0.2,")
+
+
+def test_the_peers_training_counts_cells_done_of_total_and_keeps_finished_ones(tmp_path):
+    """train_peers on a stand-in interpreter that writes each record: a line per cell ending in
+    [k/n cells ...], the cells with a record of this budget counted as done and not rerun."""
+    import json as _json
+
+    fake = tmp_path / "python"  # argv: train.py --run R --method M --seed S --out DIR --env-steps N
+    fake.write_text("#!/bin/sh\n"
+                    'shift; while [ $# -gt 0 ]; do case $1 in --method) m=$2;; --seed) s=$2;; --out) o=$2;; '
+                    '--env-steps) n=$2;; esac; shift 2; done\n'
+                    'mkdir -p "$o"; tag=$(printf "%s_seed%03d" "$m" "$s")\n'
+                    'printf \'{"method":"%s","seed":%s,"env_step_budget":%s,"env_steps":%s,"wall_s":1}\' '
+                    '"$m" "$s" "$n" "$n" > "$o/$tag.json"\n')
+    fake.chmod(0o755)
+    setup = peers.Setup(run=tmp_path, env=None, comfort=None, shaped=None, controls=None, seeds=(100, 101), env_steps=500,
+                        trainers=("plain",), workers=2)
+    models = tmp_path / "peers" / "models"
+    models.mkdir(parents=True)
+    (models / "bc_seed100.json").write_text(_json.dumps({"method": "bc", "seed": 100, "env_step_budget": 500,
+                                                           "env_steps": 500, "wall_s": 1}))
+    lines: list[str] = []
+    done = peers.train_peers(setup, fake, lines.append, progress=False)
+    assert sorted(done) == sorted(f"{m}_seed{s}" for m in peers.PEERS for s in ("100", "101"))
+    assert len(lines) == 5 and all(ln.startswith("[peers] ") for ln in lines)  # bc_seed100 was kept
+    counts = sorted(int(ln.split("[")[-1].split("/")[0]) for ln in lines)
+    assert counts == [2, 3, 4, 5, 6] and all("/6 cells" in ln for ln in lines)

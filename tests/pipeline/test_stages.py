@@ -201,18 +201,20 @@ def test_results_and_report_carry_the_reward_check(finished_run):
 
 
 def test_results_and_report_name_the_machine_and_its_numerics(finished_run):
-    """Each stage records the CPU, numerics mode and library versions it ran with; results.json
+    """Each stage records the CPU, numerics mode, library versions and commit it ran with; results.json
     groups the stages by machine and the report says which CPU made the numbers."""
     from comfort_irl import numerics
+    from comfort_irl.provenance import code_version, describe
 
     run, _, _, _ = finished_run
-    here = numerics.machine()
+    here, code = numerics.machine(), code_version()
     m = Manifest.open(run)
-    assert all(m.entry(name)["machine"] == here for name in STAGE_NAMES)
+    assert all(m.entry(name)["machine"] == here and m.entry(name)["code"] == code for name in STAGE_NAMES)
     res = json.loads((run / "results.json").read_text())
-    assert res["machines"] == [{**here, "stages": list(STAGE_NAMES)}]
+    assert res["machines"] == [{**here, "code": code, "stages": list(STAGE_NAMES)}]
     assert here["mode"] == "portable" and here["versions"]["numpy"]
-    assert f"Made on {here['cpu_model']} (portable numerics" in (run / "report.md").read_text()
+    report = (run / "report.md").read_text()
+    assert f"Made on {here['cpu_model']} (portable numerics" in report and describe(code) in report
 
 
 def test_results_and_report_carry_the_comfort_measures(finished_run):

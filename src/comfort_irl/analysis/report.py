@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..io import atomic_write_text, write_json
+from ..provenance import describe
 from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _measure_row, _median, _pct, _share, _table, _wd, render_html, render_md
 from .sections import controls_blocks, profiles_blocks, robustness_blocks, peers_blocks, reward_check_blocks, sweep_blocks, torcs_blocks, transfer_blocks
 from .paper import PAPER
@@ -96,7 +97,7 @@ def machines_line(machines: list[Mapping[str, Any]]) -> str:
         how = ("portable numerics: the same seeds give these bits on any x86-64-v3 CPU with the same library versions"
                if m["portable"] else f"{m['mode']} numerics: these bits are this CPU's")
         v = ", ".join(f"{k} {x}" for k, x in sorted(m.get("versions", {}).items()) if x)
-        parts.append(f"{m['cpu_model']} ({how}; {v or 'versions unknown'}) for {', '.join(m['stages'])}")
+        parts.append(f"{m['cpu_model']} ({how}; {v or 'versions unknown'}; {describe(m.get('code'))}) for {', '.join(m['stages'])}")
     return "Made on " + "; ".join(parts) + "."
 
 

@@ -19,6 +19,7 @@
     comfort-irl torcs build | export-track T | serve --track zcourse --port 3001   # real TORCS 1.3.7
     comfort-irl torcs compare --run RUN [--torcs-run TRUN] [--no-drive]            # built-in vs TORCS, for the report
     comfort-irl repair --run RUN                               # a corrupt manifest.json/config.json from its backup
+    comfort-irl docs --run RUN [--check]                       # the README's and docs/'s tables from runs
 
 Every stage command takes ``--set section.key=value`` overrides and ``--simulator
 scr://HOST:PORT`` to drive a TORCS (or any SCR server) instead of the built-in simulator, or
@@ -45,7 +46,7 @@ from __future__ import annotations
 import sys
 from typing import Sequence
 
-from . import config, judge, repair, robustness, simulator, stages, sweep, torcs, tracks, transfer
+from . import config, docs, judge, repair, robustness, simulator, stages, sweep, torcs, tracks, transfer
 from .command import PROG, add_debug_option, guarded
 from .options import Command, Parser, set_reexec
 
@@ -53,7 +54,7 @@ __all__ = ["main", "build_parser", "COMMANDS"]
 
 # the command table: name (and alias) -> Command, in the order of ``--help``
 COMMANDS: dict[str, Command] = {c.name: c for module in (stages, sweep, transfer, robustness, judge, simulator, tracks,
-                                                          torcs, config, repair) for c in module.COMMANDS}
+                                                          torcs, config, repair, docs) for c in module.COMMANDS}
 ALIASES: dict[str, str] = {alias: c.name for c in COMMANDS.values() for alias in c.aliases}
 
 

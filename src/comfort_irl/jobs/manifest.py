@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from .. import numerics
+from .. import numerics, provenance
 from ..config import config_hash
 from ..io import ArtifactError, read_json, write_json
 
@@ -250,6 +250,7 @@ class Manifest:
             "config": config,
             "started": _now(),
             "machine": numerics.machine(),  # which CPU, mode and library versions made its numbers
+            "code": provenance.code_version(),  # and which commit
         }
         self.save()
 

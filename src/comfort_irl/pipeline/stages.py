@@ -168,20 +168,21 @@ def _finite(x: Any) -> Any:
 
 
 def _machines(manifest: Manifest) -> list[dict[str, Any]]:
-    """The machines (CPU, numerics mode, library versions) the run's stages were made on, each
-    with its stages; this process's for the analyses. Stages recorded before machines were
+    """The machines (CPU, numerics mode, library versions) and commits the run's stages were made
+    on, each with its stages; this process's for the analyses. Stages recorded before machines were
     recorded count as "unknown"."""
-    from .. import numerics
+    from .. import numerics, provenance
 
     by: dict[str, dict[str, Any]] = {}
     for name in STAGE_NAMES:
         e = manifest.entry(name)
         if name == "analyse":
-            m = numerics.machine()
+            m = {**numerics.machine(), "code": provenance.code_version()}
         elif e is None or e.get("status") != "complete":
             continue
         else:
             m = e.get("machine") or {"cpu_model": "unknown", "mode": "unknown", "portable": False, "versions": {}}
+            m = {**m, "code": e.get("code")}  # None: recorded before stages recorded their commit
         key = json.dumps(m, sort_keys=True)
         by.setdefault(key, {**m, "stages": []})["stages"].append(name)
     return list(by.values())

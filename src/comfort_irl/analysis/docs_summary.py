@@ -1,0 +1,580 @@
+"""The numbers the README and docs/ quote, taken from runs and nowhere else.
+
+``summarise_run`` reads a finished run (``results.json``, ``peers/results.json``,
+``torcs/compare.json``) into a small entry; the entries, keyed by profile, form the committed
+``docs/results/summary.json``. ``render_blocks`` turns that summary into Markdown tables, each
+opening with a line that names the runs behind it (profile, commit, seeds, CPU). The pages hold
+the tables between markers::
+
+    <!-- generated: NAME -->
+    ...
+    <!-- end generated: NAME -->
+
+``apply_blocks`` rewrites what is between them; ``check_blocks`` says which differ from the
+summary, and ``stray_numbers`` finds run numbers written by hand outside them. ``comfort-irl docs``
+runs all of it; tests/test_docs_numbers.py fails when a page and the summary disagree.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from ..io import ArtifactError, read_json
+from ..provenance import describe
+from .stats import fisher_exact_greater
+
+__all__ = ["SCHEMA", "BLOCKS", "summarise_run", "merge_summary", "render_blocks", "apply_blocks", "check_blocks",
+           "stray_numbers", "load_summary", "DocsError"]
+
+SCHEMA = "comfort-irl docs summary 1"
+REWARDS = ("learned", "kai", "tutorial", "survival", "permuted")
+REWARD_LABELS = {"learned": "**learned (LogReg-IRL, eq. 24)**", "kai": "`kai`", "tutorial": "`tutorial`",
+                 "survival": "survival (+1 per step)", "permuted": "permuted labels"}
+PROFILE_LABELS = {"paper": "paper profile (one frame, white ±0.2 baselines)",
+                  "history": "history profile (two delta frames, ±0.05 held 0.5 s)"}
+MARKER = re.compile(r"<!-- generated: ([\w-]+) -->\n(.*?)<!-- end generated: ([\w-]+) -->", re.S)
+
+
+class DocsError(ValueError):
+    """A page or summary that cannot be written as asked: names the file and what was expected."""
+
+
+# ---------------------------------------------------------------------------------------------
+# from a run to its summary entry
+
+
+def _med(s: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """A metric summary cut to what a table prints: median and its 95 % interval."""
+    if not s or s.get("median") is None:
+        return None
+    return {"median": s["median"], "ci95": list(s["ci95"]) if s.get("ci95") else None, "n": s.get("n")}
+
+
+def _counts(seeds: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    return {"n": len(seeds), "comfortable": sum(bool(s.get("comfortable")) for s in seeds),
+            "finished": sum(bool(s.get("success")) for s in seeds)}
+
+
+def _condition(c: Mapping[str, Any]) -> dict[str, Any]:
+    sm = c["summary"]
+    ms = sm.get("measures") or {}
+    band = [s["measures"]["iso2631_band"] for s in c.get("seeds", []) if (s.get("measures") or {}).get("iso2631_band")]
+    return {**_counts(c.get("seeds", [])), "max_lat_acc_g": _med(sm.get("max_lat_acc_g")),
+            "max_lat_acc_proxy_g": _med(sm.get("max_lat_acc_proxy_g")),
+            "iso2631_wd_rms_m_s2": _med(ms.get("iso2631_wd_rms_m_s2")), "max_lat_jerk_g_s": _med(ms.get("max_lat_jerk_g_s")),
+            "not_uncomfortable": sum(b == "not uncomfortable" for b in band),
+            "selected_env_steps": _med(sm.get("selected_env_steps")),
+            "p_learned_better": c.get("comfort_p_learned_better")}
+
+
+def _rho(g: Mapping[str, Any], target: str) -> dict[str, Any] | None:
+    r = (g.get("cost") or {}).get(target)
+    return None if not r or r.get("rho") is None else {"rho": r["rho"], "ci95": list(r["ci95"]) if r.get("ci95") else None}
+
+
+def _peers(path: Path) -> dict[str, Any] | None:
+    if not path.exists():
+        return None
+    p = read_json(path)
+    rows = [{"method": r["method"], "key": r["key"], "n": r["n"], "finished": r["finished"], "comfortable": r["comfortable"],
+             "max_lat_acc_g": _med(r.get("max_lat_acc_g"))} for r in p["rows"]]
+    return {"seeds": p["seeds"], "trainers": p["trainers"], "versions": p.get("versions", {}), "rows": rows,
+            "wall_s": p.get("wall_s", {})}
+
+
+def _torcs(path: Path) -> dict[str, Any] | None:
+    if not path.exists():
+        return None
+    t = read_json(path)
+    drive = t.get("drive")
+    out: dict[str, Any] = {}
+    if drive:
+        out["drive"] = {"experts": drive.get("experts"), "noise": drive.get("noise"),
+                        "summary": {cls: {"n": s["n"], "finished": s["finished"],
+                                          "median_max_abs_ay_physical_g": s["median_max_abs_ay_physical_g"],
+                                          "median_rms_lateral_diff_m": s.get("median_rms_lateral_diff_m")}
+                                    for cls, s in drive["summary"].items()}}
+    if t.get("torcs_run"):
+        out["torcs_run"] = {"run": t["torcs_run"].get("run")}
+    return out or None
+
+
+def summarise_run(run_dir: str | Path, *, name: str | None = None) -> dict[str, Any]:
+    """The entry of one finished run: where it is, what made it (CPU, numerics, commit), its seeds,
+    and the numbers the docs quote. Raises ``DocsError`` naming the file when a part is missing."""
+    run = Path(run_dir)
+    path = run / "results.json"
+    if not path.exists():
+        raise DocsError(f"{path}: no results.json (run `comfort-irl analyse --run {run}` first)")
+    r = read_json(path)
+    for key in ("profile", "course", "shaped", "machines", "timings"):
+        if key not in r:
+            raise DocsError(f"{path}: field {key!r} is missing (a results.json of schema_version 1 from `comfort-irl analyse` was expected)")
+    entry: dict[str, Any] = {
+        "run": str(name or run), "profile": r["profile"], "created": r.get("created"), "config_hash": r.get("config_hash"),
+        "machines": [{"cpu_model": m["cpu_model"], "mode": m["mode"], "portable": m["portable"],
+                      "code": describe(m.get("code")), "stages": m["stages"]} for m in r["machines"]],
+        "course": {k: r["course"].get(k) for k in ("track", "length_m", "centripetal_floor_g", "comfort_threshold_g")},
+        "seeds": [s["seed"] for s in r["shaped"]["seeds"]],
+        "timings": r["timings"],
+        "shaped": {**_counts(r["shaped"]["seeds"]), "max_lat_acc_g": _med(r["shaped"]["summary"].get("max_lat_acc_g")),
+                   "max_lat_acc_proxy_g": _med(r["shaped"]["summary"].get("max_lat_acc_proxy_g"))},
+        "paper_comparison": [{k: row.get(k) for k in ("quantity", "paper", "ours")} for row in r.get("paper_comparison", [])],
+    }
+    if r.get("controls"):
+        entry["controls"] = {f"{c['reward']}/{c['trainer']}": _condition(c) for c in r["controls"]["conditions"]}
+        entry["verdict"] = list(r["controls"].get("verdict", []))
+    if r.get("reward_check"):
+        entry["reward_check"] = {g["name"]: {t: _rho(g, t) for t in ("lat_acc_g", "lat_acc_proxy_g")}
+                                 for g in r["reward_check"]["groups"]}
+    if r.get("robustness"):
+        rb = r["robustness"]
+        entry["robustness"] = {"seeds": rb.get("seeds"), "control": rb.get("control"),
+                               "rows": [{"bound": x["bound"], "stop": x["stop"], "reward": x["reward"], "n": x["n"],
+                                         "comfortable": x["comfortable"], "finished": x["finished"],
+                                         "max_lat_acc_g": _med(x["summary"].get("max_lat_acc_g"))} for x in rb["rows"]]}
+    if r.get("transfer"):
+        tr = r["transfer"]
+        entry["transfer"] = {"trainer": tr.get("trainer"), "seeds": tr.get("seeds"), "control": tr.get("control"),
+                             "courses": [{"track": c["track"], "floor_g": c.get("centripetal_floor_g"),
+                                          "conditions": {x["reward"]: {**_counts(x.get("seeds", [])),
+                                                                       "max_lat_acc_g": _med(x["summary"].get("max_lat_acc_g"))}
+                                                         for x in c["conditions"]}} for c in tr["courses"]]}
+    peers = _peers(run / "peers" / "results.json")
+    if peers:
+        entry["peers"] = peers
+    torcs = _torcs(run / "torcs" / "compare.json")
+    if torcs:
+        entry["torcs"] = torcs
+    return entry
+
+
+def merge_summary(previous: Mapping[str, Any] | None, entries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The summary with ``entries`` put in by profile (a run of a profile replaces that profile's)."""
+    runs = dict((previous or {}).get("runs", {}))
+    for e in entries:
+        runs[e["profile"]] = dict(e)
+    return {"schema": SCHEMA, "runs": {k: runs[k] for k in sorted(runs, key=lambda p: (p != "paper", p))}}
+
+
+# ---------------------------------------------------------------------------------------------
+# from the summary to the tables
+
+
+def _g(s: Mapping[str, Any] | None, ci: bool = True, digits: int = 3) -> str:
+    if not s:
+        return "–"
+    text = f"{s['median']:.{digits}f} g"
+    if ci and s.get("ci95"):
+        lo, hi = s["ci95"]
+        text += f" ({lo:.{digits}f}–{hi:.{digits}f})"
+    return text
+
+
+def _p(p: float | None) -> str:
+    """A p value as the docs print it: two significant digits, powers of ten below 0.001."""
+    if p is None:
+        return "–"
+    if p >= 0.001:
+        return f"{p:.2g}"
+    mant, exp = f"{p:.0e}".split("e")
+    sup = str(int(exp)).translate(str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹"))
+    return f"{mant}·10{sup}"
+
+
+def _rho_cell(r: Mapping[str, Any] | None) -> str:
+    if not r:
+        return "–"
+    lo, hi = r["ci95"] or (None, None)
+    return f"{r['rho']:+.2f}" + (f" [{lo:+.2f}, {hi:+.2f}]" if lo is not None else "")
+
+
+def _count(c: Mapping[str, Any]) -> str:
+    text = f"{c['comfortable']}/{c['n']}"
+    if c["finished"] == c["n"]:
+        return text
+    return f"{text} ({c['finished'] or 'none'} finished)"
+
+
+def _seeds(seeds: Sequence[int] | None) -> str:
+    if not seeds:
+        return "–"
+    s = sorted(seeds)
+    return f"{s[0]}–{s[-1]}" if s == list(range(s[0], s[-1] + 1)) and len(s) > 2 else ", ".join(map(str, s))
+
+
+def _cpu(entry: Mapping[str, Any]) -> str:
+    return "; ".join(f"{m['cpu_model']}, {m['mode']} numerics" for m in entry["machines"] if "analyse" not in m["stages"]
+                     or len(entry["machines"]) == 1) or entry["machines"][0]["cpu_model"]
+
+
+def _commits(entry: Mapping[str, Any]) -> str:
+    return ", ".join(dict.fromkeys(m["code"] for m in entry["machines"] if m["stages"] != ["analyse"])) or "commit not recorded"
+
+
+def _source(summary: Mapping[str, Any], profiles: Sequence[str], what: str = "seeds") -> str:
+    """The line each table opens with: which runs (profile), and the commit, seeds and CPU behind
+    them, said once when the runs share them."""
+    runs, facts = [], []
+    for p in profiles:
+        e = summary["runs"][p]
+        seeds = e.get(what, {}).get("seeds") if what != "seeds" else e["seeds"]
+        facts.append((_commits(e), f"seeds {_seeds(seeds)}", _cpu(e)))
+        runs.append(f"`{e['run']}` (profile {p})")
+    if len(set(facts)) == 1:
+        tail = ", ".join(facts[0])
+    else:
+        tail = "; ".join(f"{r}: {', '.join(f)}" for r, f in zip(runs, facts))
+    return (f"*Written by `comfort-irl docs` from `docs/results/summary.json`: run{'s' if len(runs) > 1 else ''} "
+            f"{' and '.join(runs)}; {tail}.*")
+
+
+def _escape(cell: str) -> str:
+    """A table cell's text with its pipes escaped outside `code` spans (where Markdown keeps them)."""
+    parts = str(cell).split("`")
+    return "`".join(x.replace("|", "\\|") if i % 2 == 0 else x for i, x in enumerate(parts))
+
+
+def _md_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    def line(cells: Sequence[str]) -> str:
+        return "| " + " | ".join(_escape(c) for c in cells) + " |"
+
+    return "\n".join([line(headers), "|" + "---|" * len(headers), *(line(r) for r in rows)])
+
+
+def _have(summary: Mapping[str, Any], key: str) -> list[str]:
+    return [p for p, e in summary["runs"].items() if e.get(key)]
+
+
+def _headline(s: Mapping[str, Any], trainer: str) -> str | None:
+    profiles = [p for p in _have(s, "controls") if f"learned/{trainer}" in s["runs"][p]["controls"]]
+    if not profiles:
+        return None
+    rows = []
+    for reward in REWARDS:
+        row = [REWARD_LABELS[reward]]
+        for p in profiles:
+            c = s["runs"][p]["controls"].get(f"{reward}/{trainer}")
+            if c is None:
+                row.append("–")
+                continue
+            cell = f"{_count(c)}, {_g(c['max_lat_acc_g'], ci=reward == 'learned')}"
+            if reward != "learned" and c.get("p_learned_better") is not None:
+                cell += f", p = {_p(c['p_learned_better'])}"
+            row.append(f"**{cell}**" if reward == "learned" else cell)
+        rows.append(row)
+    head = ["reward"] + [PROFILE_LABELS.get(p, f"{p} profile") for p in profiles]
+    return (_source(s, profiles) + f"\n\nComfortable policies (max |a_y| physical < threshold) of n seeds, {trainer} trainer, "
+            "median max |a_y| physical (95 % interval for the learned reward), one-sided Fisher p that the learned "
+            "reward is comfortable more often than the control.\n\n" + _md_table(head, rows))
+
+
+def _runs(s: Mapping[str, Any]) -> str:
+    rows = [[p, f"`{e['run']}`", _commits(e), _seeds(e["seeds"]), _cpu(e), e.get("created") or "–", e.get("config_hash") or "–"]
+            for p, e in s["runs"].items()]
+    return ("*Written by `comfort-irl docs` from `docs/results/summary.json`.*\n\n"
+            + _md_table(["profile", "run", "code", "reported seeds", "CPU", "analysed", "config hash"], rows))
+
+
+def _timings(s: Mapping[str, Any]) -> str:
+    profiles = list(s["runs"])
+    stages = list(dict.fromkeys(k for p in profiles for k in s["runs"][p]["timings"]))
+    rows = [[st] + [(f"{v:,.0f} s" if (v := s["runs"][p]["timings"].get(st)) is not None else "–") for p in profiles]
+            for st in stages]
+    rows.append(["**total**"] + [f"**{sum(v for v in s['runs'][p]['timings'].values() if v):,.0f} s**" for p in profiles])
+    return _source(s, profiles) + "\n\nWall time of each stage as the manifest recorded it.\n\n" + _md_table(
+        ["stage"] + [f"{p} profile" for p in profiles], rows)
+
+
+def _robustness(s: Mapping[str, Any]) -> str | None:
+    profiles = _have(s, "robustness")
+    if not profiles:
+        return None
+    out = []
+    for p in profiles:
+        rb = s["runs"][p]["robustness"]
+        control = rb.get("control") or "kai"
+        cells: dict[tuple[Any, str], dict[str, Any]] = {}
+        for x in rb["rows"]:
+            cells.setdefault((x["bound"], x["stop"]), {})[x["reward"]] = x
+        rows = []
+        for (bound, stop), by in cells.items():
+            lr, kr = by.get("learned"), by.get(control)
+            pv = fisher_exact_greater(lr["comfortable"], lr["n"], kr["comfortable"], kr["n"]) if lr and kr else None
+            rows.append([f"±{bound:g}", stop, f"**{_count(lr)}**" if lr else "–", _g(lr and lr["max_lat_acc_g"]),
+                         _count(kr) if kr else "–", _g(kr and kr["max_lat_acc_g"], ci=False), _p(pv)])
+        out.append(_source(s, [p], "robustness") + "\n\n" + _md_table(
+            ["bound", "stop", "learned: comfortable", "learned: max |a_y| physical", f"`{control}`: comfortable",
+             f"`{control}`: max |a_y| physical", "Fisher p"], rows))
+    return "\n\n".join(out)
+
+
+REWARD_CHECK_ROWS = (("expert, held out", "held-out expert episodes"), ("baseline, held out", "held-out baseline episodes"),
+                     ("plain × learned", "the plain learned-reward policies' states"))
+
+
+def _reward_check(s: Mapping[str, Any]) -> str | None:
+    profiles = _have(s, "reward_check")
+    if not profiles:
+        return None
+    rows = []
+    for key, label in REWARD_CHECK_ROWS:
+        row = [label]
+        for p in profiles:
+            g = s["runs"][p]["reward_check"].get(key)
+            row.append("–" if not g else f"{_rho_cell(g['lat_acc_g'])} (proxy {_rho_cell(g['lat_acc_proxy_g'])})")
+        rows.append(row)
+    return (_source(s, profiles) + "\n\nSpearman's ρ of the learned per-step cost −r(x, x′) with |a_y| physical (and with "
+            "the proxy) [95 % bootstrap interval].\n\n" + _md_table(["states"] + [PROFILE_LABELS.get(p, p) for p in profiles], rows))
+
+
+def _transfer(s: Mapping[str, Any]) -> str | None:
+    profiles = _have(s, "transfer")
+    if not profiles:
+        return None
+    out = []
+    for p in profiles:
+        tr = s["runs"][p]["transfer"]
+        control = tr.get("control") or "kai"
+        rows = []
+        for c in tr["courses"]:
+            lr, kr = c["conditions"].get("learned"), c["conditions"].get(control)
+            floor = f" ({c['floor_g']:.3f} g)" if c.get("floor_g") is not None else ""
+            rows.append([f"`{c['track']}`{floor}", f"{_count(lr)}, {_g(lr['max_lat_acc_g'], ci=False)}" if lr else "–",
+                         f"{_count(kr)}, {_g(kr['max_lat_acc_g'], ci=False)}" if kr else "–"])
+        out.append(_source(s, [p], "transfer") + f"\n\n{tr.get('trainer') or 'constrained'} trainer; comfortable of n, "
+                   "median max |a_y| physical.\n\n" + _md_table(["course (floor v²/R)", "learned reward", f"`{control}`"], rows))
+    return "\n\n".join(out)
+
+
+def _measures(s: Mapping[str, Any]) -> str | None:
+    profiles = _have(s, "controls")
+    if not profiles:
+        return None
+    rows = []
+    for reward in REWARDS:
+        row = [REWARD_LABELS[reward]]
+        for p in profiles:
+            c = s["runs"][p]["controls"].get(f"{reward}/plain")
+            row.append("–" if not c or not c["iso2631_wd_rms_m_s2"] else
+                       f"{c['iso2631_wd_rms_m_s2']['median']:.3f} m/s² ({c['not_uncomfortable']}/{c['n']} not uncomfortable), "
+                       f"{c['max_lat_jerk_g_s']['median']:.2f} g/s")
+        rows.append(row)
+    return (_source(s, profiles) + "\n\nPlain trainer, medians over the seeds: the ISO 2631-1 W_d-weighted RMS of a_y (and how "
+            "many seeds fall in its \"not uncomfortable\" band), and the max lateral jerk after a 0.1 s moving average.\n\n"
+            + _md_table(["reward"] + [PROFILE_LABELS.get(p, p) for p in profiles], rows))
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, int):
+        return f"{v:,}"
+    return str(v)
+
+
+def _paper(s: Mapping[str, Any]) -> str:
+    profiles = list(s["runs"])
+    quantities = list(dict.fromkeys(q["quantity"] for p in profiles for q in s["runs"][p]["paper_comparison"]))
+    by = {p: {q["quantity"]: q for q in s["runs"][p]["paper_comparison"]} for p in profiles}
+    rows = []
+    for q in quantities:
+        paper = next((by[p][q]["paper"] for p in profiles if q in by[p]), None)
+        rows.append([q, _cell(paper)] + [_cell(by[p].get(q, {}).get("ours")) for p in profiles])
+    return _source(s, profiles) + "\n\n" + _md_table(["quantity", "paper"] + [f"{p} profile" for p in profiles], rows)
+
+
+def _peers_table(s: Mapping[str, Any]) -> str | None:
+    profiles = _have(s, "peers")
+    if not profiles:
+        return None
+    methods = list(dict.fromkeys(_peer_method(r) for p in profiles for r in s["runs"][p]["peers"]["rows"]))
+    rows = []
+    for m in methods:
+        row = [m]
+        for p in profiles:
+            prs = s["runs"][p]["peers"]["rows"]
+            r = next((x for x in prs if _peer_method(x) == m), None)
+            learned = next((x for x in prs if x["key"].startswith("learned/")), None)
+            if r is None:
+                row.append("–")
+                continue
+            cell = f"{_count(r)}, {_g(r['max_lat_acc_g'])}"
+            if "[" in r["method"]:
+                cell += " " + r["method"][r["method"].index("["):]
+            elif r["method"].startswith("best hand reward"):
+                cell += " [" + r["method"].split("(")[1].split(")")[0] + "]"
+            if learned is not None and r is not learned:
+                cell += f", p = {_p(fisher_exact_greater(learned['comfortable'], learned['n'], r['comfortable'], r['n']))}"
+            row.append(cell)
+        rows.append(row)
+    src = _source(s, profiles, "peers")
+    vers = s["runs"][profiles[0]]["peers"].get("versions", {})
+    note = ", ".join(f"{k} {v}" for k, v in vers.items() if k != "torch")
+    return (src + f"\n\nComfortable of n seeds (finished, where not all), median max |a_y| physical (95 % interval), one-sided Fisher p "
+            f"that the learned reward is comfortable more often ({note}).\n\n"
+            + _md_table(["method"] + [PROFILE_LABELS.get(p, p) for p in profiles], rows))
+
+
+def _peer_method(r: Mapping[str, Any]) -> str:
+    m = r["method"]
+    if m.startswith("best hand reward"):
+        return "best hand reward + DDPG"
+    return m.split(" [")[0]
+
+
+def _torcs_table(s: Mapping[str, Any]) -> str | None:
+    profiles = [p for p in _have(s, "torcs") if s["runs"][p]["torcs"].get("drive")]
+    if not profiles:
+        return None
+    out = []
+    for p in profiles:
+        d = s["runs"][p]["torcs"]["drive"]
+        rows = []
+        for cls, x in d["summary"].items():
+            w = (d.get("noise") or {}).get(cls)
+            label = f"{cls} noise" + (f" ±{w:g}" if w is not None else "")
+            rows.append([label, f"{x['finished']['builtin']}/{x['n']}", f"{x['finished']['torcs']}/{x['n']}",
+                         _gv(x["median_max_abs_ay_physical_g"].get("builtin")), _gv(x["median_max_abs_ay_physical_g"].get("torcs")),
+                         "–" if x.get("median_rms_lateral_diff_m") is None else f"{x['median_rms_lateral_diff_m']:.2f} m"])
+        out.append(_source(s, [p]) + f"\n\nThe run's first {d.get('experts')} experts, each driven with the expert and the "
+                   "baseline steering noise, the same noise seed in both simulators: finished the course, median max |a_y| "
+                   "physical after the first second, and the median RMS difference of the lateral position.\n\n"
+                   + _md_table(["noise", "finished, built-in", "finished, TORCS 1.3.7", "max |a_y|, built-in",
+                                "max |a_y|, TORCS", "lateral position RMS difference"], rows))
+    return "\n\n".join(out)
+
+
+def _gv(v: float | None) -> str:
+    return "–" if v is None else f"{v:.3f} g"
+
+
+def _best_control(controls: Mapping[str, Any], trainer: str) -> tuple[str, Mapping[str, Any]] | None:
+    """The control with the most comfortable policies under ``trainer`` (ties: fewer g); for the
+    README's one line on the controls. It selects what a table shows, never what is trained."""
+    cands = [(k.split("/")[0], c) for k, c in controls.items() if k.endswith(f"/{trainer}") and not k.startswith("learned/")]
+    if not cands:
+        return None
+    return max(cands, key=lambda kc: (kc[1]["comfortable"], -(kc[1]["max_lat_acc_g"] or {"median": 9})["median"]))
+
+
+def _readme(s: Mapping[str, Any]) -> str:
+    profiles = list(s["runs"])
+    head = ["", "the paper"] + [PROFILE_LABELS.get(p, p) for p in profiles]
+    rows = []
+    for trainer, label in (("plain", "the paper's plain DDPG"), ("constrained", "the constrained DDPG")):
+        if not any(f"learned/{trainer}" in (s["runs"][p].get("controls") or {}) for p in profiles):
+            continue
+        learned, best = [], []
+        for p in profiles:
+            cs = s["runs"][p].get("controls") or {}
+            c = cs.get(f"learned/{trainer}")
+            learned.append("–" if c is None else f"**{_count(c)}**, {_g(c['max_lat_acc_g'], ci=False)}")
+            b = _best_control(cs, trainer) if c is not None else None
+            best.append("–" if b is None else f"`{b[0]}` {_count(b[1])}, p = {_p(b[1].get('p_learned_better'))}")
+        rows.append([f"learned reward, {label}: comfortable of n seeds, median max |a_y|", "1 of 1" if trainer == "plain" else "–", *learned])
+        rows.append([f"best control under the same trainer (p: learned better)", "–", *best])
+    proxy = []
+    for p in profiles:
+        c = (s["runs"][p].get("controls") or {}).get("learned/plain")
+        proxy.append("–" if not c else f"{c['max_lat_acc_proxy_g']['median']:.3f} g")
+    rows.append(["learned reward, plain DDPG: median max |a_y| proxy (the paper's measure)", "0.01 g", *proxy])
+    torcs = []
+    for p in profiles:
+        d = (s["runs"][p].get("torcs") or {}).get("drive")
+        x = d and d["summary"].get("expert")
+        torcs.append("–" if not x else f"{x['finished']['torcs']}/{x['n']} in TORCS ({x['finished']['builtin']}/{x['n']} built-in)")
+    if any(t != "–" for t in torcs):
+        rows.append(["the run's experts driven in TORCS 1.3.7: finished the course", "–", *torcs])
+    return _source(s, profiles) + "\n\n" + _md_table(head, rows)
+
+
+BLOCKS: dict[str, Callable[[Mapping[str, Any]], str | None]] = {
+    "readme-results": _readme, "runs": _runs, "timings": _timings, "headline": lambda s: _headline(s, "plain"),
+    "constrained": lambda s: _headline(s, "constrained"), "robustness": _robustness, "reward-check": _reward_check,
+    "transfer": _transfer, "measures": _measures, "paper": _paper, "peers": _peers_table, "torcs": _torcs_table,
+}
+
+
+def render_blocks(summary: Mapping[str, Any]) -> dict[str, str]:
+    """Every block's Markdown from the summary (a block the runs give nothing for says so)."""
+    if summary.get("schema") != SCHEMA or not summary.get("runs"):
+        raise DocsError(f"summary: schema {summary.get('schema')!r} with runs expected ({SCHEMA!r})")
+    out = {}
+    for name, fn in BLOCKS.items():
+        text = fn(summary)
+        out[name] = text if text else "*No run in `docs/results/summary.json` has this part yet.*"
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the pages
+
+
+def _blocks_in(text: str, path: str | Path) -> list[re.Match[str]]:
+    found = list(MARKER.finditer(text))
+    opened = re.findall(r"<!-- generated: ([\w-]+) -->", text)
+    for m in found:
+        if m.group(1) != m.group(3):
+            raise DocsError(f"{path}: block {m.group(1)!r} is closed by 'end generated: {m.group(3)}'")
+    if len(opened) != len(found):
+        raise DocsError(f"{path}: {len(opened)} '<!-- generated: NAME -->' markers but {len(found)} closed by "
+                        "'<!-- end generated: NAME -->'")
+    for m in found:
+        if m.group(1) not in BLOCKS:
+            raise DocsError(f"{path}: unknown block {m.group(1)!r} (expected one of {', '.join(BLOCKS)})")
+    return found
+
+
+def apply_blocks(text: str, blocks: Mapping[str, str], path: str | Path) -> str:
+    """``text`` with every generated block's content replaced by ``blocks[name]``."""
+    _blocks_in(text, path)
+    return MARKER.sub(lambda m: f"<!-- generated: {m.group(1)} -->\n{blocks[m.group(1)].rstrip()}\n"
+                                f"<!-- end generated: {m.group(1)} -->", text)
+
+
+def check_blocks(text: str, blocks: Mapping[str, str], path: str | Path) -> list[str]:
+    """One line per block of ``text`` that differs from the summary's, naming the first line that
+    differs; empty when the page agrees."""
+    problems = []
+    for m in _blocks_in(text, path):
+        want, have = blocks[m.group(1)].rstrip().splitlines(), m.group(2).rstrip().splitlines()
+        if want != have:
+            i = next((k for k, (a, b) in enumerate(zip(want, have)) if a != b), min(len(want), len(have)))
+            line = text[: m.start(2)].count("\n") + 1 + i
+            problems.append(f"{path}:{line}: block {m.group(1)!r} differs from docs/results/summary.json: "
+                            f"{(have[i] if i < len(have) else '(missing)')!r} where {(want[i] if i < len(want) else '(nothing)')!r} "
+                            "was expected (run `comfort-irl docs` to rewrite it)")
+    return problems
+
+
+# numbers only a run gives: counts of seeds, a_y to the thousandth, p values, correlations
+STRAY = re.compile(r"\b\d{1,2} ?(?:/|of) ?(?:5|8|9|10)\b(?! ?[kK×x])|\b\d\.\d{3} ?g\b|\bp [=<] ?\d|ρ [=≈] ?[−+-]?\d")
+
+
+def stray_numbers(text: str, path: str | Path) -> list[str]:
+    """Lines outside the generated blocks and code that carry a run's number written by hand."""
+    masked = MARKER.sub(lambda m: "\n" * m.group(0).count("\n"), text)
+    masked = re.sub(r"```.*?```", lambda m: "\n" * m.group(0).count("\n"), masked, flags=re.S)
+    out = []
+    for i, line in enumerate(masked.splitlines(), 1):
+        if line.startswith("    ") or not line.strip():
+            continue
+        hit = STRAY.search(line)
+        if hit:
+            out.append(f"{path}:{i}: {hit.group(0)!r} is a run's number outside a generated block: "
+                       "put it in a table `comfort-irl docs` writes, or say it without the number")
+    return out
+
+
+def load_summary(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        raise ArtifactError(f"{path}: no summary (write it with `comfort-irl docs --run RUN`)")
+    s = read_json(path)
+    if s.get("schema") != SCHEMA:
+        raise DocsError(f"{path}: schema {s.get('schema')!r}, expected {SCHEMA!r}")
+    return s
