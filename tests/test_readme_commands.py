@@ -1,6 +1,7 @@
-"""Every ``comfort-irl`` command the README shows is a command of the one table (``cli.COMMANDS``)
-and parses as written, its placeholders (RUN, [optional parts], a|b choices) filled in: a renamed
-command or flag fails here before a user meets it."""
+"""Every ``comfort-irl`` command the README and the pages of docs/ show (docs/decisions.md aside:
+it records the commands that made past measurements, as they were) is a command of the one table
+(``cli.COMMANDS``) and parses as written, its placeholders (RUN, [optional parts], a|b choices)
+filled in: a renamed command or flag fails here before a user meets it."""
 
 from __future__ import annotations
 
@@ -12,18 +13,30 @@ import pytest
 
 from comfort_irl.cli import COMMANDS, build_parser, command_of
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+# the lab notebook keeps the commands of past measurements as they were run
+NOT_CHECKED = {"decisions.md"}
+
+
+def pages() -> list[Path]:
+    """The README and every page of docs/ whose commands a user is meant to run."""
+    return [README] + sorted(p for p in (ROOT / "docs").glob("*.md") if p.name not in NOT_CHECKED)
+
+
+def _text() -> str:
+    return "\n".join(p.read_text(encoding="utf-8") for p in pages())
 
 
 def readme_commands() -> list[str]:
-    """The README's command lines: indented code lines starting with comfort-irl."""
-    found = re.findall(r"^ {4}(comfort-irl [^\n#]*)", README.read_text(encoding="utf-8"), flags=re.M)
+    """The pages' command lines: indented code lines starting with comfort-irl."""
+    found = re.findall(r"^ {4}(comfort-irl [^\n#]*)", _text(), flags=re.M)
     return list(dict.fromkeys(c.strip() for c in found if c.strip()))
 
 
 def readme_mentions() -> list[str]:
     """Inline code spans naming a command, often without its required options."""
-    found = re.findall(r"`(comfort-irl [^`]*)`", README.read_text(encoding="utf-8"))
+    found = re.findall(r"`(comfort-irl [^`]*)`", _text())
     return list(dict.fromkeys(" ".join(c.split()) for c in found))
 
 
@@ -52,7 +65,12 @@ def _argv(command: str, run: Path) -> list[str]:
 
 
 def test_the_readme_shows_commands():
-    assert len(readme_commands()) >= 8 and len(readme_mentions()) >= 15
+    names = {p.name for p in pages()}
+    assert {"README.md", "pipeline.md", "configuration.md", "torcs.md", "cluster.md", "extending.md", "results.md"} <= names
+    assert len(readme_commands()) >= 10 and len(readme_mentions()) >= 22
+    # the front door itself shows the profiles' commands
+    text = README.read_text(encoding="utf-8")
+    assert "    comfort-irl reproduce --profile paper --out runs/paper" in text
 
 
 def _options(parser, words):
