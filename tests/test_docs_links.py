@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Files the docs already show but that are added later. Remove an entry when its file lands.
 NOT_YET_IN_THE_REPOSITORY = {
-    "docs/figures/course_map.png",  # the README's figure, drawn by a command still being written
+    "docs/figures/course_map.png",  # the README's figure (rollout.figures.plot_course_map), committed later in issue 25
 }
 
 LINK = re.compile(r"!?\[(?:[^\]\[]|\[[^\]]*\])*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
