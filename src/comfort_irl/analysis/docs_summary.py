@@ -493,10 +493,18 @@ def _readme(s: Mapping[str, Any]) -> str:
     return _source(s, profiles) + "\n\n" + _md_table(head, rows)
 
 
+def _verdict(s: Mapping[str, Any]) -> str | None:
+    profiles = _have(s, "verdict")
+    if not profiles:
+        return None
+    lines = [f"- {PROFILE_LABELS.get(p, p)}, {v}" for p in profiles for v in s["runs"][p]["verdict"]]
+    return _source(s, profiles) + "\n\n" + "\n".join(lines)
+
+
 BLOCKS: dict[str, Callable[[Mapping[str, Any]], str | None]] = {
     "readme-results": _readme, "runs": _runs, "timings": _timings, "headline": lambda s: _headline(s, "plain"),
     "constrained": lambda s: _headline(s, "constrained"), "robustness": _robustness, "reward-check": _reward_check,
-    "transfer": _transfer, "measures": _measures, "paper": _paper, "peers": _peers_table, "torcs": _torcs_table,
+    "verdict": _verdict, "transfer": _transfer, "measures": _measures, "paper": _paper, "peers": _peers_table, "torcs": _torcs_table,
 }
 
 
