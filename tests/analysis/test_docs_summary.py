@@ -132,8 +132,8 @@ def test_the_command_writes_the_summary_and_pages_and_check_fails_on_a_planted_n
     (root / "docs" / "decisions.md").write_text("History: 7/10 then (the lab notebook is not checked).\n")
     assert main(["docs", "--root", str(root), "--run", str(run)]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["pages_written"] == ["README.md", "docs/results.md"] and out["runs"] == {"paper": "runs/tiny"}
-    assert json.loads((root / "docs/results/summary.json").read_text())["runs"]["paper"]["seeds"][0] == 100
+    assert out["pages_written"] == ["README.md", "docs/results.md"] and out["runs"] == {"runs/tiny": "paper"}
+    assert json.loads((root / "docs/results/summary.json").read_text())["runs"]["runs/tiny"]["seeds"][0] == 100
     assert main(["docs", "--root", str(root), "--check"]) == 0
     readme = (root / "README.md").read_text()
     (root / "README.md").write_text(readme.replace("**9/10, 0.200 g", "**8/10, 0.200 g"))
@@ -141,3 +141,21 @@ def test_the_command_writes_the_summary_and_pages_and_check_fails_on_a_planted_n
     assert main(["docs", "--root", str(root), "--check"]) == 1
     err = capsys.readouterr().err
     assert "README.md:" in err and "block 'headline' differs" in err
+
+
+def test_each_table_takes_the_newest_run_with_its_part_and_unused_runs_are_dropped(run: Path):
+    old = summarise_run(run, name="runs/old")
+    old["created"], old["machines"][0]["code"] = "2026-12-01T00:00:00+00:00", "commit not recorded"
+    old["peers"] = {"seeds": [100, 101], "trainers": ["plain"], "versions": {}, "wall_s": {},
+                    "rows": [{"method": "LogReg-IRL reward + DDPG", "key": "learned/plain", "n": 2, "finished": 2,
+                              "comfortable": 2, "max_lat_acc_g": None},
+                             {"method": "BC", "key": "bc", "n": 2, "finished": 2, "comfortable": 1, "max_lat_acc_g": None}]}
+    older = {**summarise_run(run, name="runs/older"), "created": "2026-11-01T00:00:00+00:00"}
+    new = summarise_run(run, name="runs/new")
+    summary = merge_summary(merge_summary(None, [older, old]), [new])
+    assert list(summary["runs"]) == ["runs/new", "runs/old"]  # older: every part of it is in a newer run
+    blocks = render_blocks(summary)
+    assert "`runs/new` (profile paper); commit 0123456" in blocks["headline"] and "runs/old" not in blocks["headline"]
+    assert "`runs/old` (profile paper); commit not recorded, seeds 100, 101" in blocks["peers"]
+    assert "| BC | 1/2, –, p = 0.5 |" in blocks["peers"]
+    assert "| paper | `runs/old` | commit not recorded |" in blocks["runs"] and "`peers`" in blocks["runs"]

@@ -28,7 +28,7 @@ from .stats import fisher_exact_greater
 __all__ = ["SCHEMA", "BLOCKS", "summarise_run", "merge_summary", "render_blocks", "apply_blocks", "check_blocks",
            "stray_numbers", "load_summary", "DocsError"]
 
-SCHEMA = "comfort-irl docs summary 1"
+SCHEMA = "comfort-irl docs summary 2"
 REWARDS = ("learned", "kai", "tutorial", "survival", "permuted")
 REWARD_LABELS = {"learned": "**learned (LogReg-IRL, eq. 24)**", "kai": "`kai`", "tutorial": "`tutorial`",
                  "survival": "survival (+1 per step)", "permuted": "permuted labels"}
@@ -152,11 +152,53 @@ def summarise_run(run_dir: str | Path, *, name: str | None = None) -> dict[str, 
 
 
 def merge_summary(previous: Mapping[str, Any] | None, entries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """The summary with ``entries`` put in by profile (a run of a profile replaces that profile's)."""
-    runs = dict((previous or {}).get("runs", {}))
-    for e in entries:
-        runs[e["profile"]] = dict(e)
-    return {"schema": SCHEMA, "runs": {k: runs[k] for k in sorted(runs, key=lambda p: (p != "paper", p))}}
+    """The summary with ``entries`` put in by run (a run given again replaces its entry). Each
+    table takes, per profile, the newest run that has its part; a run no table takes any more
+    (every part it has is in a newer run of its profile) is dropped."""
+    prev = dict((previous or {}).get("runs", {})) if (previous or {}).get("schema") == SCHEMA else {}
+    runs = {**prev, **{e["run"]: dict(e) for e in entries}}
+    summary = {"schema": SCHEMA, "runs": runs}
+    used = {src["run"] for name in BLOCKS for e in _view(summary, name)["runs"].values() for src in e["_sources"]}
+    return {"schema": SCHEMA, "runs": {k: runs[k] for k in sorted(runs, key=lambda r: (runs[r]["profile"] != "paper",
+                                                                                       runs[r]["profile"], r)) if k in used}}
+
+
+# which parts of a run each table reads; the first one decides whether a profile has a column
+PARTS: dict[str, tuple[str, ...]] = {
+    "readme-results": ("controls", "torcs"), "runs": ("seeds",), "timings": ("timings",), "headline": ("controls",),
+    "constrained": ("controls",), "verdict": ("verdict",), "robustness": ("robustness",), "reward-check": ("reward_check",),
+    "transfer": ("transfer",), "measures": ("controls",), "paper": ("paper_comparison",), "peers": ("peers",),
+    "torcs": ("torcs",),
+}
+PART_LABELS = {"torcs": "TORCS", "peers": "peers", "robustness": "robustness", "transfer": "transfer"}
+
+
+def _newest(summary: Mapping[str, Any], profile: str, part: str) -> Mapping[str, Any] | None:
+    have = [e for e in summary["runs"].values() if e["profile"] == profile and e.get(part)]
+    return max(have, key=lambda e: (e.get("created") or "", e["run"])) if have else None
+
+
+def _view(summary: Mapping[str, Any], block: str) -> dict[str, Any]:
+    """``{"runs": {profile: entry}}`` for one table: per profile the newest run with the table's
+    first part, the other parts from the newest run that has each, and ``_sources`` the runs used."""
+    parts = PARTS[block]
+    profiles = sorted({e["profile"] for e in summary["runs"].values()}, key=lambda p: (p != "paper", p))
+    runs = {}
+    for p in profiles:
+        first = _newest(summary, p, parts[0])
+        if first is None:
+            continue
+        e, sources = dict(first), [{"run": first["run"], "part": None}]
+        for part in parts[1:]:
+            other = _newest(summary, p, part)
+            e.pop(part, None)
+            if other is not None:
+                e[part] = other[part]
+                if other["run"] != first["run"]:
+                    sources.append({"run": other["run"], "part": part})
+        e["_sources"] = sources
+        runs[p] = e
+    return {"schema": summary["schema"], "runs": runs, "_all": summary["runs"]}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -219,10 +261,12 @@ def _source(summary: Mapping[str, Any], profiles: Sequence[str], what: str = "se
     them, said once when the runs share them."""
     runs, facts = [], []
     for p in profiles:
-        e = summary["runs"][p]
-        seeds = e.get(what, {}).get("seeds") if what != "seeds" else e["seeds"]
-        facts.append((_commits(e), f"seeds {_seeds(seeds)}", _cpu(e)))
-        runs.append(f"`{e['run']}` (profile {p})")
+        for src in summary["runs"][p]["_sources"]:
+            e = summary["_all"][src["run"]]
+            part = what if src["part"] is None else src["part"]
+            seeds = e["seeds"] if part == "seeds" else (e.get(part) or {}).get("seeds") or e["seeds"]
+            facts.append((_commits(e), f"seeds {_seeds(seeds)}", _cpu(e)))
+            runs.append(f"`{e['run']}` (profile {p}" + (f", {PART_LABELS.get(src['part'], src['part'])}" if src["part"] else "") + ")")
     if len(set(facts)) == 1:
         tail = ", ".join(facts[0])
     else:
@@ -272,10 +316,21 @@ def _headline(s: Mapping[str, Any], trainer: str) -> str | None:
 
 
 def _runs(s: Mapping[str, Any]) -> str:
-    rows = [[p, f"`{e['run']}`", _commits(e), _seeds(e["seeds"]), _cpu(e), e.get("created") or "–", e.get("config_hash") or "–"]
-            for p, e in s["runs"].items()]
+    used: dict[str, list[str]] = {}
+    whole = {"schema": s["schema"], "runs": s["_all"]}
+    for name in BLOCKS:
+        if name == "runs":
+            continue
+        view = _view(whole, name)
+        text = BLOCKS[name](view) or ""
+        for e in view["runs"].values():
+            for src in e["_sources"]:
+                if f"`{src['run']}`" in text:  # the table shows it (a profile without the part has no column)
+                    used.setdefault(src["run"], []).append(name)
+    rows = [[e["profile"], f"`{e['run']}`", _commits(e), _seeds(e["seeds"]), _cpu(e), e.get("created") or "–",
+             ", ".join(f"`{n}`" for n in used.get(e["run"], []))] for e in s["_all"].values()]
     return ("*Written by `comfort-irl docs` from `docs/results/summary.json`.*\n\n"
-            + _md_table(["profile", "run", "code", "reported seeds", "CPU", "analysed", "config hash"], rows))
+            + _md_table(["profile", "run", "code", "reported seeds", "CPU", "analysed", "tables"], rows))
 
 
 def _timings(s: Mapping[str, Any]) -> str:
@@ -514,7 +569,7 @@ def render_blocks(summary: Mapping[str, Any]) -> dict[str, str]:
         raise DocsError(f"summary: schema {summary.get('schema')!r} with runs expected ({SCHEMA!r})")
     out = {}
     for name, fn in BLOCKS.items():
-        text = fn(summary)
+        text = fn(_view(summary, name))
         out[name] = text if text else "*No run in `docs/results/summary.json` has this part yet.*"
     return out
 

@@ -35,7 +35,7 @@ def pages(root: Path) -> list[Path]:
 def _run(args: argparse.Namespace) -> int:
     from ..analysis.docs_summary import (apply_blocks, check_blocks, load_summary, merge_summary, render_blocks,
                                          stray_numbers, summarise_run)
-    from ..io import atomic_write_text, write_json
+    from ..io import atomic_write_text, read_json, write_json
 
     root = Path(os.path.abspath(args.root))
     if not (root / "README.md").is_file() or not (root / "docs").is_dir():
@@ -50,7 +50,8 @@ def _run(args: argparse.Namespace) -> int:
             run = Path(os.path.abspath(r))  # as the user names it (a link into the checkout stays inside)
             name = run.relative_to(root).as_posix() if run.is_relative_to(root) else str(run)
             entries.append(summarise_run(run, name=name))
-        summary = merge_summary(load_summary(summary_path) if summary_path.exists() else None, entries)
+        # a summary of an older schema is replaced: the runs given are all it then holds
+        summary = merge_summary(read_json(summary_path) if summary_path.exists() else None, entries)
         write_json(summary_path, summary)
         for r, e in zip(args.run, entries):
             for fig in FIGURES:
@@ -80,7 +81,7 @@ def _run(args: argparse.Namespace) -> int:
         problems += stray_numbers(text, rel)
     for line in problems:
         print(line, file=sys.stderr)
-    print(json.dumps({"summary": SUMMARY.as_posix(), "runs": {p: e["run"] for p, e in summary["runs"].items()},
+    print(json.dumps({"summary": SUMMARY.as_posix(), "runs": {r: e["profile"] for r, e in summary["runs"].items()},
                       "pages_written": written, "figures_copied": copied, "problems": len(problems)}, indent=2))
     return 1 if problems else 0
 
