@@ -34,7 +34,7 @@ REWARD_LABELS = {"learned": "**learned (LogReg-IRL, eq. 24)**", "kai": "`kai`", 
                  "survival": "survival (+1 per step)", "permuted": "permuted labels"}
 PROFILE_LABELS = {"paper": "paper profile (one frame, white ±0.2 baselines)",
                   "history": "history profile (two delta frames, ±0.05 held 0.5 s)"}
-MARKER = re.compile(r"<!-- generated: ([\w-]+) -->\n(.*?)<!-- end generated: ([\w-]+) -->", re.S)
+MARKER = re.compile(r"^<!-- generated: ([\w-]+) -->\n(.*?)^<!-- end generated: ([\w-]+) -->", re.S | re.M)  # on lines of their own
 
 
 class DocsError(ValueError):
@@ -580,7 +580,7 @@ def render_blocks(summary: Mapping[str, Any]) -> dict[str, str]:
 
 def _blocks_in(text: str, path: str | Path) -> list[re.Match[str]]:
     found = list(MARKER.finditer(text))
-    opened = re.findall(r"<!-- generated: ([\w-]+) -->", text)
+    opened = re.findall(r"^<!-- generated: ([\w-]+) -->", text, flags=re.M)
     for m in found:
         if m.group(1) != m.group(3):
             raise DocsError(f"{path}: block {m.group(1)!r} is closed by 'end generated: {m.group(3)}'")

@@ -70,10 +70,17 @@ def guarded(args: argparse.Namespace, argv: Sequence[str], body: Callable[[], in
     debug = debug_wanted(args)
     try:
         with run_lock(run_dir, shlex.join([PROG, *argv])) if run_dir is not None else nullcontext():
-            return body()
+            status = body()
+            sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+            return status
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; completed stages are kept, run the same command again to resume", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader closed stdout (`comfort-irl tracks | head`): stop quietly, as a Unix tool
+        # killed by SIGPIPE would (status 128 + 13), and keep the exit-time flush from failing again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except JobFailed as exc:
         if debug:
             traceback.print_exc()
