@@ -301,6 +301,8 @@ def test_fig5_shows_a_finished_expert_episode(tmp_path, monkeypatch):
     calls = []
     monkeypatch.setattr(figures, "plot_lateral_acceleration",
                         lambda trajs, path, **kw: calls.append((trajs, Path(path).name, kw)) or Path(path))
+    monkeypatch.setattr(figures, "plot_class_overlay",  # the overlay: experts in front of the baselines' band
+                        lambda front, band, path, **kw: calls.append((front + band, Path(path).name, kw)) or Path(path))
     ep = lambda ok, d: types.SimpleNamespace(success=ok, distance_m=d)  # noqa: E731
     cfg = generate.GenerateConfig()
     left, done = ep(False, 505.0), ep(True, 600.0)

@@ -20,7 +20,8 @@ Outputs (all written atomically; a re-run replaces them):
 - ``RUN/datasets/summary.json``: totals (transitions per class, comfort rates per class, per-class
   summaries of the comfort measures under ``"measures"``) and the table.
 - ``RUN/figures/fig5_expert_example.png``, ``fig6_baseline_example.png``,
-  ``trajectories_overlay.png``: lateral acceleration against distRaced (paper Figs. 5–6).
+  ``trajectories_overlay.png``: lateral acceleration against distRaced (paper Figs. 5–6; the
+  overlay draws the experts in front of the baselines' 5–95 % band).
 """
 
 from __future__ import annotations
@@ -252,7 +253,7 @@ def _process_label(config: GenerateConfig) -> str:
 
 
 def _figures(run_dir: Path, episodes, config, comfort: ComfortConfig) -> list[Path]:
-    from ..rollout.figures import plot_lateral_acceleration
+    from ..rollout.figures import plot_class_overlay, plot_lateral_acceleration
 
     fig_dir = run_dir / "figures"
     # Fig. 5 shows an expert episode that finished the course, as the paper's does; if none did, the title says so.
@@ -269,13 +270,12 @@ def _figures(run_dir: Path, episodes, config, comfort: ComfortConfig) -> list[Pa
                                   labels=[f"{ba_name}, w={config.baseline_noise:g}" + _process_label(config)],
                                   title="Baseline trajectory (paper Fig. 6)"),
     ]
-    all_t = [t for cls in CLASSES for (t, _, _) in episodes[cls]]
-    labels = [cls for cls in CLASSES for _ in episodes[cls]]
-    colors = ["tab:blue" if c == "expert" else "tab:orange" for c in labels]
-    paths.append(plot_lateral_acceleration(all_t, fig_dir / "trajectories_overlay.png", threshold_g=thr,
-                                           measure="both", labels=labels, colors=colors,
-                                           title=f"All trajectories ({len(episodes['expert'])} expert, "
-                                                 f"{len(episodes['baseline'])} baseline)"))
+    # the experts as lines in front of the baselines' percentile band: ten ±1 g baseline traces drawn
+    # as lines hid the experts behind them (issue 25)
+    paths.append(plot_class_overlay([t for t, _, _ in episodes["expert"]], [t for t, _, _ in episodes["baseline"]],
+                                    fig_dir / "trajectories_overlay.png", threshold_g=thr, measure="both",
+                                    title=f"All trajectories ({len(episodes['expert'])} expert, "
+                                          f"{len(episodes['baseline'])} baseline)"))
     return paths
 
 
