@@ -188,12 +188,13 @@ def test_tiny_run_end_to_end(tiny_run):
     from comfort_irl.analysis.reward_check import run_reward_check
     from comfort_irl.analysis.render import render_md
     from comfort_irl.data.loader import read_episodes
+    from comfort_irl.io import read_json
     from comfort_irl.irl import RewardModel
     from test_report import _results
 
     run, cfg = tiny_run
     model = RewardModel.load(run / "irl" / "reward_model")
-    entry, fig = run_reward_check(run, model, cfg)
+    entry, fig, kept = run_reward_check(run, model, cfg)
     assert (run / fig).stat().st_size > 0
     assert entry["split_source"].startswith("model.meta")  # the IRL stage's own held-out episodes
     held = model.meta["training_data"]["holdout_episodes"]
@@ -210,6 +211,11 @@ def test_tiny_run_end_to_end(tiny_run):
     assert groups["expert + baseline, held out"]["transitions"] == (groups["expert, held out"]["transitions"]
                                                                    + groups["baseline, held out"]["transitions"])
     assert groups["plain × kai"]["seeds"] == [5]
+    # the controls groups keep the runs they re-drove (the course map draws them): the judged run, bit for bit
+    runs = {g.name: g.trajectories for g in kept if g.source == "controls"}
+    assert [s for s, _ in runs["plain × kai"]] == [5] and all(not g.trajectories for g in kept if g.source == "dataset")
+    judged = read_json(run / "controls" / "kai_plain_seed005.json")["metrics"]["max_lat_acc_g"]
+    assert float(np.max(np.abs(runs["plain × kai"][0][1].lat_acc_g))) == judged
     assert entry["controls"].startswith("2 controls policies re-driven") and "2 of them reproduced" in entry["controls"]
     assert "survival_plain_seed006" in entry["controls"]  # no policy: said, and left out
     for g in entry["groups"]:

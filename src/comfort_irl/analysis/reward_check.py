@@ -178,7 +178,9 @@ class CheckGroup:
 
     name: how the report names the group; source: "dataset" or "controls"; cost (N,) −r(x, x′);
     state_cost (N,) q̃(x); targets: ``TARGETS`` key → (N,); episodes (N,) the episode (dataset
-    id, or the controls cell's seed) of each transition; info: JSON-ready extras for results.json.
+    id, or the controls cell's seed) of each transition; info: JSON-ready extras for results.json;
+    trajectories: a controls group's re-driven (seed, ``Trajectory``) runs, kept so that the course
+    map (``course_map.py``) draws their lines without driving the policies again.
     """
 
     name: str
@@ -188,6 +190,7 @@ class CheckGroup:
     targets: dict[str, np.ndarray]
     episodes: np.ndarray
     info: dict[str, Any] = dataclasses.field(default_factory=dict)
+    trajectories: tuple[tuple[int, Any], ...] = dataclasses.field(default=(), repr=False, compare=False)
 
     @property
     def num_episodes(self) -> int:
@@ -305,9 +308,10 @@ def controls_groups(run: str | Path, model: Any, env_config: Any, *, frames: int
             eps.append((s, traj))
             seeds.append(s)
         if eps:
-            groups.append(group_from_trajectories(f"{trainer} × {reward}", "controls", model, eps,
-                                                  control_dt=env_config.control_dt, frames=frames, encoding=encoding,
-                                                  info={"trainer": trainer, "reward": reward, "seeds": seeds}))
+            group = group_from_trajectories(f"{trainer} × {reward}", "controls", model, eps,
+                                            control_dt=env_config.control_dt, frames=frames, encoding=encoding,
+                                            info={"trainer": trainer, "reward": reward, "seeds": seeds})
+            groups.append(dataclasses.replace(group, trajectories=tuple(eps)))
     note = (f"{redriven} controls policies re-driven deterministically (one car, the cell's seed, no steering noise); "
             f"{reproduced} of them reproduced the judged run's max |a_y| exactly")
     if missing:
@@ -398,10 +402,11 @@ def plot_reward_check(groups: Sequence[CheckGroup], entry: Mapping[str, Any], pa
     return save_figure(fig, path, dpi=110)
 
 
-def run_reward_check(run: str | Path, model: Any, cfg: Any) -> tuple[dict[str, Any], str]:
-    """The analyse stage's call: the entry (``reward_check``) with a PipelineConfig's settings, and
-    the figure, written to ``RUN/figures/reward_check.png`` (returned relative to the run)."""
+def run_reward_check(run: str | Path, model: Any, cfg: Any) -> tuple[dict[str, Any], str, list[CheckGroup]]:
+    """The analyse stage's call: the entry (``reward_check``) with a PipelineConfig's settings, the
+    figure, written to ``RUN/figures/reward_check.png`` (returned relative to the run), and the
+    groups (the controls' with their re-driven runs, which the course map draws)."""
     entry, groups = reward_check(run, model, cfg.env, holdout_fraction=cfg.analysis.holdout_fraction,
                                  seed=cfg.analysis.seed)
     plot_reward_check(groups, entry, Path(run) / FIGURE, seed=cfg.analysis.seed)
-    return entry, FIGURE
+    return entry, FIGURE, groups
