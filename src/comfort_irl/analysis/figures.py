@@ -1,4 +1,5 @@
-"""Figures of the controls: lateral acceleration of every reward condition against distance raced.
+"""Figures of the report: the controls' lateral acceleration of every reward condition against
+distance raced, and the datasets' trajectories overlay.
 
 Written like the course figures of ``comfort_irl.rollout.figures`` (Agg backend, atomic writes).
 """
@@ -10,7 +11,24 @@ from typing import Any, Mapping
 
 from ..rollout.figures import pyplot, save_figure, trace_arrays
 
-__all__ = ["plot_controls_overlay"]
+__all__ = ["plot_controls_overlay", "OVERLAY_FIGURE", "plot_datasets_overlay"]
+
+# The analyse stage's own copy of the trajectories overlay, not generate's figures/trajectories_overlay.png:
+# a run made before issue 25 has the old one there, and rewriting another stage's recorded output
+# would make the manifest see it changed and rerun that stage and every one after it.
+OVERLAY_FIGURE = "figures/trajectories_band.png"
+
+
+def plot_datasets_overlay(run: str | Path, threshold_g: float) -> Path:
+    """The run's expert episodes as lines in front of its baseline episodes' 5–95 % band and median
+    along distance (``rollout.figures.plot_class_overlay``), from the datasets, to OVERLAY_FIGURE."""
+    from ..data.loader import read_episodes
+    from ..rollout.figures import plot_class_overlay
+
+    eps = {cls: [t for _, t in read_episodes(run, cls)] for cls in ("expert", "baseline")}
+    return plot_class_overlay(eps["expert"], eps["baseline"], Path(run) / OVERLAY_FIGURE, threshold_g=threshold_g,
+                              measure="both", title=f"All trajectories ({len(eps['expert'])} expert in front, "
+                                                    f"{len(eps['baseline'])} baseline as a band)")
 
 
 def plot_controls_overlay(traces: Mapping[str, Mapping[str, Mapping[str, Any]]], path: str | Path, *, threshold_g: float,

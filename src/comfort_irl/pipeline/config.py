@@ -28,6 +28,7 @@ from ..rollout.comfort import ComfortConfig  # re-exported: [comfort] is defined
 from ..sim.env import EnvConfig
 from .controls import ControlsConfig
 from .experts import COMFORT_COPIES as EXPERTS_COPIES, ExpertSearchConfig
+from .rewards import REWARDS
 from .shaped import COMFORT_COPIES as SHAPED_COPIES, ShapedConfig
 
 __all__ = ["pipeline_config_from_data", "PipelineConfig", "AnalysisConfig", "ComfortConfig", "NumericsConfig", "check_numerics", "COMFORT_COPIES", "DERIVED_COMFORT", "key_data", "load_pipeline_config", "save_run_config", "load_run_config", "read_run_config", "PROFILES"]
@@ -43,10 +44,16 @@ class AnalysisConfig:
     seed: int = field(0, "seed of that split")
     compare_run: str = field("", "another finished run (e.g. the paper profile's beside the history profile's): the "
                                  "report's first table puts its learned reward and controls beside this run's")
+    map_control: str = field("kai", "the control the course map (figures/course_map.png, on the report's first screen) "
+                                    "draws beside the learned reward, per trainer: one of the controls' rewards; kai, the "
+                                    "experts' hand reward, by default")
 
     def __post_init__(self) -> None:
         if not 0 < self.holdout_fraction < 1:
             raise ValueError(f"analysis.holdout_fraction must be in (0, 1), got {self.holdout_fraction}")
+        if self.map_control not in REWARDS or self.map_control == "learned":
+            raise ValueError(f"analysis.map_control = {self.map_control!r}: expected a control, one of "
+                             f"{[r for r in REWARDS if r != 'learned']}")
 
 
 @dataclasses.dataclass(frozen=True)

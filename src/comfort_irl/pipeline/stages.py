@@ -190,6 +190,8 @@ def _machines(manifest: Manifest) -> list[dict[str, Any]]:
 def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[list[str], dict[str, Any]]:
     """Stage 5: Tables II–III, Fig. 8, the report. Reads every earlier stage's outputs."""
     from ..analysis.classifier import PAPER_TABLE_II, classifier_indices, evaluate_density_ratio_classifier
+    from ..analysis.course_map import run_course_map
+    from ..analysis.figures import OVERLAY_FIGURE, plot_datasets_overlay
     from ..analysis.gradients import plot_gradient_histograms, state_cost_gradients
     from ..analysis.report import write_report
     from ..analysis.reward_check import run_reward_check
@@ -227,7 +229,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
                  "note": "∂q̃(s)/∂s with respect to the raw sensors of every frame of the state (networks in evaluation mode), over every state s of both "
                          "datasets; ranked by mean |gradient| × the sensor's standard deviation (its effect on q̃ over the data). "
                          + pc["summary"] + "."}
-    reward_check, reward_check_fig = run_reward_check(run, model, cfg)  # does the reward price comfort? (no RL)
+    reward_check, reward_check_fig, check_groups = run_reward_check(run, model, cfg)  # does the reward price comfort? (no RL)
 
     experts = read_json(run / "experts" / "summary.json")
     ds = read_json(run / "datasets" / "summary.json")["totals"]
@@ -239,6 +241,10 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     shaped = read_json(run / SHAPED_DIR / "summary.json")
     controls_path = run / CONTROLS_DIR / "summary.json"
     controls = read_json(controls_path) if controls_path.exists() else None
+    # the report's first figure: the controls' lines as the reward check re-drove them (no second drive)
+    course_map = run_course_map(run, cfg.env, check_groups, controls=controls, shaped_seeds=shaped["seeds"],
+                                threshold_g=cfg.comfort.threshold_g, control=cfg.analysis.map_control)
+    plot_datasets_overlay(run, cfg.comfort.threshold_g)  # experts in front of the baselines' band
     transfer_path = run / TRANSFER_DIR / "summary.json"
     transfer = read_json(transfer_path) if transfer_path.exists() else None
 
@@ -266,6 +272,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "classifier": classifier,
         "gradients": gradients,
         "reward_check": reward_check,
+        **({"course_map": course_map} if course_map else {}),
         "shaped": {"seeds": shaped["seeds"], "summary": shaped["summary"], "note": shaped.get("note", "")},
         **({"controls": _controls_entry(controls)} if controls else {}),
         **({"profiles": profiles_entry(run, cfg, controls)} if controls and cfg.analysis.compare_run else {}),
@@ -278,9 +285,10 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     results = _finite(results)
     figures = {}
     for name, rel in (("fig5_expert", "figures/fig5_expert_example.png"), ("fig6_baseline", "figures/fig6_baseline_example.png"),
-                      ("trajectories_overlay", "figures/trajectories_overlay.png"), ("fig8_gradients", "figures/fig8_gradients.png"),
-                      ("controls_overlay", "figures/controls_overlay.png"), ("reward_check", reward_check_fig)):
-        if (run / rel).exists():
+                      ("trajectories_overlay", OVERLAY_FIGURE), ("fig8_gradients", "figures/fig8_gradients.png"),
+                      ("controls_overlay", "figures/controls_overlay.png"), ("reward_check", reward_check_fig),
+                      ("course_map", course_map["figure"] if course_map else "")):
+        if rel and (run / rel).is_file():
             figures[name] = rel
     for axis, rel in (sweep or {}).get("figures", {}).items():
         if (run / rel).exists():
@@ -290,7 +298,8 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         if (run / rel).exists():
             figures[f"fig7_seed{s:03d}"] = rel
     write_report(run, results, figures)
-    return ["results.json", "report.md", "report.html", _rel(run, [fig8])[0], reward_check_fig], {"report": "report.md"}
+    outputs = ["results.json", "report.md", "report.html", _rel(run, [fig8])[0], reward_check_fig, OVERLAY_FIGURE]
+    return outputs + ([course_map["figure"]] if course_map else []), {"report": "report.md"}
 
 
 def profiles_entry(run: Path, cfg: PipelineConfig, controls: dict[str, Any]) -> list[dict[str, Any]]:
