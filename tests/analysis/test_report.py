@@ -135,3 +135,61 @@ def test_schema_checks_the_measures():
     del bad["shaped"]["seeds"][0]["measures"]["rms_steer_rate_deg_s"]
     with pytest.raises(jsonschema.ValidationError, match="rms_steer_rate_deg_s"):
         validate_results(bad)
+
+
+def _with_controls_and_map(tmp_path):
+    """_results() with a controls entry (its verdict) and a course map, and the map's PNG in tmp_path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r = _results()
+    sm = {"max_lat_acc_g": summarize([0.12, 0.13]), "max_lat_acc_proxy_g": summarize([0.01, 0.02]), "success_rate": 1.0,
+          "comfort_rate": 1.0, "train_wall_s": summarize([10.0, 11.0])}
+    r["controls"] = {"conditions": [{"trainer": "plain", "reward": rw, "n": 2, "reward_scale": 1.0, "summary": sm,
+                                     "seeds": [{"seed": 1}, {"seed": 2}]} for rw in ("learned", "kai")],
+                     "normalisation": "learned_rms", "stop_patience": 0, "comfort_threshold_g": 0.3, "measure": "physical",
+                     "verdict": ["**plain trainer**: VERDICT ONE.", "VERDICT TWO."]}
+    r["course_map"] = {"figure": "figures/course_map.png", "control": "kai", "source": "controls", "note": "MAP NOTE.",
+                       "panels": [{"trainer": "plain", "reward": rw, "comfortable": 2, "n": 2, "seeds": [1, 2]} for rw in ("learned", "kai")]}
+    (tmp_path / "figures").mkdir(exist_ok=True)
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    fig.savefig(tmp_path / "figures" / "course_map.png")
+    plt.close(fig)
+    return r
+
+
+def test_the_first_screen_is_the_verdict_and_the_course_map_before_any_table(tmp_path):
+    """report.md and report.html open with the controls' verdict sentences, then the course map,
+    and only then the course paragraph and the first long table; the verdict is not repeated."""
+    from comfort_irl.analysis.report import build_blocks
+
+    r = _with_controls_and_map(tmp_path)
+    blocks = build_blocks({**r, "paper_comparison": paper_comparison(r)}, {"course_map": "figures/course_map.png"})
+    kinds = [b[0] for b in blocks]
+    assert kinds[:4] == ["h1", "p", "p", "img"] and kinds.index("table") > 4
+    assert [b[1] for b in blocks[1:3]] == r["controls"]["verdict"] and blocks[3][1] == "figures/course_map.png"
+    assert "learned reward beside kai" in blocks[3][2] and "MAP NOTE." in blocks[3][2]
+    paths = write_report(tmp_path, r, {"course_map": "figures/course_map.png"})
+    for text, table, img in ((paths["report_md"].read_text(), "\n| ", "![The line each reported policy drove"),
+                             (paths["report_html"].read_text(), "<table>", "<img src='data:image/png;base64,")):
+        one, two, pic, course, first_table = (text.index(s) for s in ("VERDICT ONE.", "VERDICT TWO.", img,
+                                                                       "A car that follows the road needs", table))
+        assert one < two < pic < course < first_table
+        assert text.count("VERDICT ONE.") == 1  # the controls section no longer repeats it
+    assert "The verdict at the top of this report is read from the table below." in paths["report_md"].read_text()
+
+
+def test_without_controls_the_first_screen_is_the_shaped_stages_result(tmp_path):
+    r = _with_controls_and_map(tmp_path)
+    del r["controls"]
+    r["shaped"]["seeds"] = [{**s, "trainer": "plain", "comfortable": s["seed"] != 0} for s in r["shaped"]["seeds"]]
+    r["course_map"] = {**r["course_map"], "source": "shaped", "panels": r["course_map"]["panels"][:1]}
+    md = write_report(tmp_path, r, {"course_map": "figures/course_map.png"})["report_md"].read_text()
+    lines = [ln for ln in md.splitlines() if ln.strip()]
+    assert lines[0].startswith("# comfort-irl reproduction")
+    assert lines[1].startswith("**plain trainer**: the learned reward gave 2/3 comfortable policies (< 0.3 g), 3/3 finished")
+    assert "has no controls" in lines[1] and lines[2].startswith("![The line each reported policy drove") and "shaped stage's policies" in lines[2]
+    assert md.index(lines[2]) < md.index("\n| ")

@@ -200,6 +200,32 @@ def test_results_and_report_carry_the_reward_check(finished_run):
     assert "Does the learned reward price comfort?" in report and (run / "figures" / "reward_check.png").exists()
 
 
+def test_the_report_opens_with_the_verdict_and_the_course_map(finished_run):
+    """The analyse stage's course map: per trainer the learned reward beside kai, drawn from the
+    reward check's re-driven runs; the report's first screen is the verdict and that map; the
+    overlay in the report is the analyse stage's own (experts in front of the baselines' band)."""
+    run, _, _, _ = finished_run
+    res = json.loads((run / "results.json").read_text())
+    cm = res["course_map"]
+    assert cm["source"] == "controls" and cm["control"] == "kai" and (run / cm["figure"]).stat().st_size > 0
+    conds = {(c["trainer"], c["reward"]): c for c in res["controls"]["conditions"]}
+    assert [(p["trainer"], p["reward"]) for p in cm["panels"]] == [("constrained", "learned"), ("constrained", "kai"),
+                                                                    ("plain", "learned"), ("plain", "kai")]
+    for p in cm["panels"]:
+        c = conds[(p["trainer"], p["reward"])]
+        assert p["seeds"] == [5] and p["comfortable"] == round(c["summary"]["comfort_rate"] * c["n"])
+    assert "over 0.2 g" in cm["note"]  # the run's threshold, not the paper's
+    m = Manifest.open(run)
+    assert {"figures/course_map.png", "figures/trajectories_band.png"} <= set(m.entry("analyse")["outputs"])
+    md = (run / "report.md").read_text()
+    first_table = md.index("\n| ")
+    pic = md.index("![The line each reported policy drove")
+    assert md.index("](figures/course_map.png)") > pic
+    for v in res["controls"]["verdict"]:
+        assert md.index(v) < pic < first_table
+    assert "![All trajectories: the experts' lines in front of the baselines'" in md and "(figures/trajectories_band.png)" in md
+
+
 def test_results_and_report_name_the_machine_and_its_numerics(finished_run):
     """Each stage records the CPU, numerics mode and library versions it ran with; results.json
     groups the stages by machine and the report says which CPU made the numbers."""

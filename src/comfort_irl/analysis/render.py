@@ -152,6 +152,7 @@ def render_html(blocks: Sequence[Block], run_dir: Path) -> str:
                 parts.append(f"<figure><img src='data:image/png;base64,{data}' alt='{html.escape(blk[2])}'>"
                              f"<figcaption>{html.escape(blk[2])}</figcaption></figure>")
             else:
-                parts.append(f"<p><i>figure missing: {html.escape(blk[1])}</i></p>")
+                # a class of its own, so a check of the page (benchmarks/report_in_browser.py) finds it
+                parts.append(f"<p class='figure-missing'><i>figure missing: {html.escape(blk[1])}</i></p>")
     parts.append("</body></html>")
     return "\n".join(parts)

@@ -17,7 +17,8 @@ from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _measure_row, _median,
 from .sections import controls_blocks, profiles_blocks, robustness_blocks, peers_blocks, reward_check_blocks, sweep_blocks, torcs_blocks, transfer_blocks
 from .paper import PAPER
 
-__all__ = ["PAPER", "MEASURE_LABELS", "machines_line", "load_schema", "validate_results", "paper_comparison", "build_blocks", "peers_blocks",
+__all__ = ["PAPER", "MEASURE_LABELS", "machines_line", "load_schema", "validate_results", "paper_comparison", "shaped_verdict",
+           "first_screen", "build_blocks", "peers_blocks",
            "write_report"]
 
 def load_schema() -> dict[str, Any]:
@@ -100,11 +101,42 @@ def machines_line(machines: list[Mapping[str, Any]]) -> str:
     return "Made on " + "; ".join(parts) + "."
 
 
+def shaped_verdict(results: Mapping[str, Any]) -> str:
+    """The shaped stage's result in one sentence, the verdict of a run without controls."""
+    sh, course = results["shaped"], results["course"]
+    seeds, sm = sh["seeds"], sh["summary"]
+    n = len(seeds)
+    trainer = next((s["trainer"] for s in seeds if s.get("trainer")), None)
+    comfortable = sum(bool(s.get("comfortable")) for s in seeds)
+    finished = sum(bool(s.get("success")) for s in seeds)
+    return (f"**{trainer + ' trainer' if trainer else 'shaped stage'}**: the learned reward gave {comfortable}/{n} "
+            f"comfortable policies (< {course['comfort_threshold_g']:g} g), {finished}/{n} finished, median max |a_y| "
+            f"{sm['max_lat_acc_g']['median']:.3f} g physical, {sm['max_lat_acc_proxy_g']['median']:.4f} g proxy. This run "
+            f"has no controls, so whether the learned reward carries this result is not tested (`comfort-irl controls`).")
+
+
+def first_screen(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
+    """What the report opens with, before any long table: the verdict (the controls' sentences, or
+    the shaped stage's result without controls) and the course map."""
+    b: list[Block] = [("h1", f"comfort-irl reproduction — profile `{results['profile']}`")]
+    verdict = (results.get("controls") or {}).get("verdict")
+    if verdict:
+        b.extend(("p", v) for v in verdict)
+    else:
+        b.append(("p", shaped_verdict(results)))
+    cm = results.get("course_map")
+    if cm and "course_map" in figures:
+        beside = (f"per trainer, the learned reward beside {cm['control']}" if cm["source"] == "controls"
+                  else "the shaped stage's policies")
+        b.append(("img", figures["course_map"], f"The line each reported policy drove, coloured by |a_y| physical: {beside}. "
+                                                + cm.get("note", "")))
+    return b
+
+
 def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
     """The report's content. ``figures`` maps a figure name to its path relative to the run."""
-    b: list[Block] = []
+    b: list[Block] = first_screen(results, figures)
     course = results["course"]
-    b.append(("h1", f"comfort-irl reproduction — profile `{results['profile']}`"))
     b.append(("p", (
         f"Course `{course['track']}` ({_course_geometry(course)}) at a target speed of {course['target_speed_kmh']:.0f} km/h. "
         f"A car that follows the road needs at least **{course['centripetal_floor_g']:.3f} g** of centripetal (physical) lateral "
@@ -116,7 +148,7 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
     if results.get("profiles"):
         b.extend(profiles_blocks(results["profiles"]))
     if results.get("controls"):
-        b.extend(controls_blocks(results["controls"], course, figures))
+        b.extend(controls_blocks(results["controls"], course, figures, verdict=False))  # the verdict opens the report
     if results.get("robustness"):
         b.extend(robustness_blocks(results["robustness"]))
     b.append(("h2", "The paper's numbers beside ours"))
@@ -148,7 +180,8 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
                         + [["ISO 2631-1 comfort band of the median", me.get("iso2631_band_of_median"), mb.get("iso2631_band_of_median")]]))
     for name, cap in (("fig5_expert", "Fig. 5 — lateral acceleration in an expert trajectory"),
                       ("fig6_baseline", "Fig. 6 — lateral acceleration in a baseline trajectory"),
-                      ("trajectories_overlay", "All trajectories")):
+                      ("trajectories_overlay", "All trajectories: the experts' lines in front of the baselines' "
+                                               "5–95 % band and median along distance")):
         if name in figures:
             b.append(("img", figures[name], cap))
 

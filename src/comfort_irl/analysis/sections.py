@@ -63,10 +63,15 @@ def robustness_blocks(rb: Mapping[str, Any]) -> list[Block]:
     return b
 
 
-def controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
-    """The first section: what the controls say about whether the learned reward carries the result."""
+def controls_blocks(c: Mapping[str, Any], course: Mapping[str, Any], figures: Mapping[str, str], *,
+                    verdict: bool = True) -> list[Block]:
+    """The first section: what the controls say about whether the learned reward carries the result
+    (``verdict=False``: without the verdict's sentences, when the report opens with them)."""
     b: list[Block] = [("h2", "Is it the learned reward? What the controls show")]
-    b.extend(("p", v) for v in c.get("verdict", []))
+    if verdict:
+        b.extend(("p", v) for v in c.get("verdict", []))
+    else:
+        b.append(("p", "The verdict at the top of this report is read from the table below."))
     stop = ("the whole step budget" if c["stop_patience"] < 0 else "the first evaluation that finishes the course"
             if c["stop_patience"] == 0 else f"{c['stop_patience']} evaluations after the first that finishes")
     b.append(("p", f"Every condition is trained with the same seeds, settings and oracle-free stop ({stop}; the policy "
