@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # tests/scr/conftest.py reads it from there and pins it by SHA-256.
 GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
-.PHONY: setup quick test test-slow ray-env test-ray test-torcs bench clean peers-env test-peers test-wheel
+.PHONY: setup quick test test-slow ray-env test-ray test-torcs bench clean peers-env test-peers test-wheel test-browser
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
@@ -52,6 +52,13 @@ test-ray: ray-env
 ## package cannot be had (under CI that fails).
 test-torcs: $(STAMP)
 	BIN=$(BIN) .ci/torcs.sh
+
+## The report in headless Chromium (Debian's chromium, apt-get install when root and missing):
+## benchmarks/report_in_browser.py on a tiny report with a planted broken image (must fail, naming it)
+## and a good one (must pass); says SKIPPED where chromium cannot be had (under CI that fails).
+## On a run: python benchmarks/report_in_browser.py --report RUN/report.html --screenshot OUT.png
+test-browser: $(STAMP)
+	BIN=$(BIN) .ci/browser.sh
 
 ## The speed and reproduction benchmarks (the research scripts controls_grid, reward_extrapolation and
 ## last_steer need a run directory: see docs/decisions.md).

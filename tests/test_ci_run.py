@@ -37,3 +37,26 @@ def test_the_make_targets_alone_still_skip_with_the_reason(tmp_path):
     out = subprocess.run(["bash", "-c", f'. {ROOT / ".ci" / "skip.sh"}; ci_skip torcs "no torcs here"'],
                          capture_output=True, text=True, env=env, timeout=30)
     assert out.returncode == 0 and out.stdout.strip() == "SKIPPED: torcs step: no torcs here"
+
+
+def test_the_browser_step_without_chromium_or_apt_skips_alone_and_fails_under_ci(tmp_path):
+    """.ci/browser.sh (make test-browser, CI's browser step) where neither chromium nor apt-get can
+    be found: SKIPPED with the reason when run alone, FAILED under CI (.ci/skip.sh's ci_skip)."""
+    import shutil
+
+    bin_dir = tmp_path / "bin"  # a PATH with only what the script needs before it looks for chromium
+    bin_dir.mkdir()
+    for tool in ("bash", "dirname", "id", "tr"):
+        (bin_dir / tool).symlink_to(shutil.which(tool))
+    for ci, rc, stream, line in ((None, 0, "stdout", "SKIPPED: browser step: no chromium on PATH and no apt-get"),
+                                 ("true", 1, "stderr", "FAILED: browser step: no chromium on PATH and no apt-get")):
+        env = {"PATH": str(bin_dir), "HOME": str(tmp_path), **({"CI": ci} if ci else {})}
+        out = subprocess.run([str(bin_dir / "bash"), str(ROOT / ".ci" / "browser.sh")], capture_output=True, text=True,
+                             env=env, timeout=30)
+        assert out.returncode == rc, (ci, out.stdout, out.stderr)
+        assert getattr(out, stream).startswith(line), (ci, out.stdout, out.stderr)
+
+
+def test_ci_runs_the_browser_step():
+    text = (ROOT / ".ci" / "run").read_text()
+    assert 'echo "== step: the report in headless Chromium (make test-browser) =="\nmake test-browser\n' in text
