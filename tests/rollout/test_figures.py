@@ -93,7 +93,7 @@ def test_the_experts_are_drawn_in_front_of_the_baselines_band():
         assert len(expert_lines) == 2 and ax.lines[-2:] == expert_lines  # drawn last
         assert min(ln.get_zorder() for ln in expert_lines) > max(a.get_zorder() for a in [band, *ax.lines[:-2]])
         assert band.get_zorder() < min(ln.get_zorder() for ln in ax.lines[:-2])  # the band at the very back
-        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        labels = ax.get_legend_handles_labels()[1]
         assert labels[0].startswith("baseline: 5–95 %") and labels[-1] == "expert (2 episodes)"
     plt.close(fig)
 

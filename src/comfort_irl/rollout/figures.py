@@ -179,7 +179,6 @@ def draw_class_overlay(axes: Sequence[Any], front: Sequence[Trajectory | Mapping
                     label=f"{front_label} ({len(front)} episodes)" if i == 0 else None)
         ax.set_ylabel(f"{_MEASURE_LABEL['physical' if key == 'lat_acc_g' else 'proxy']} [g]")
         ax.grid(True, lw=0.3, alpha=0.5)
-        ax.legend(fontsize=7, loc="upper right")
 
 
 def plot_class_overlay(front: Sequence[Trajectory | Mapping[str, Any]], band: Sequence[Trajectory | Mapping[str, Any]],
@@ -199,7 +198,9 @@ def plot_class_overlay(front: Sequence[Trajectory | Mapping[str, Any]], band: Se
     axes[-1, 0].set_xlabel("distRaced [m]")
     if title:
         axes[0, 0].set_title(title)
-    fig.tight_layout()
+    # one legend under the panels: inside them it covers the traces wherever it is put
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.09 / len(keys), 1.0, 1.0))
     return save_figure(fig, out_path, dpi=120)
 
 
