@@ -120,4 +120,4 @@ def run_course_map(run: str | Path, env_config: Any, groups: Sequence[Any], *, c
                           f"panel), coloured by |a_y| physical; red: the {threshold_g:g} g comfort threshold")
     return {"figure": MAP_FIGURE, "control": control, "source": source, "panels": rows,
             "note": f"Lines {how}; the lateral offset is the recorded trackPos × the road's half width; a red x marks "
-                    f"where a run over {threshold_g:g} g peaks."}
+                    f"where a run over {threshold_g:g} g peaks, a black square where a run that did not finish ended."}
