@@ -13,9 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 # Files the docs already show but that are added later. Remove an entry when its file lands.
-NOT_YET_IN_THE_REPOSITORY = {
-    "docs/figures/course_map.png",  # the README's figure (rollout.figures.plot_course_map), committed later in issue 25
-}
+NOT_YET_IN_THE_REPOSITORY: set[str] = set()  # a path a page may name before its file lands (none now)
 
 LINK = re.compile(r"!?\[(?:[^\]\[]|\[[^\]]*\])*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 
@@ -64,7 +62,7 @@ def links() -> list[tuple[str, str]]:
 def test_the_pages_have_links():
     found = links()
     assert len(found) >= 30
-    assert ("README.md", "docs/figures/course_map.png") in found
+    assert ("README.md", "docs/figures/course_map_paper.png") in found
 
 
 @pytest.mark.parametrize("page,target", links(), ids=lambda v: v)

@@ -17,7 +17,7 @@ from pathlib import Path
 from .options import Command
 
 SUMMARY = Path("docs/results/summary.json")
-FIGURES = ("course_map", "trajectories_overlay")  # RUN/figures/NAME.png -> docs/figures/NAME_PROFILE.png
+FIGURES = ("course_map", "trajectories_band")  # RUN/figures/NAME.png -> docs/figures/NAME_PROFILE.png (analyse draws both)
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
