@@ -148,7 +148,19 @@ def summarise_run(run_dir: str | Path, *, name: str | None = None) -> dict[str, 
     torcs = _torcs(run / "torcs" / "compare.json")
     if torcs:
         entry["torcs"] = torcs
-    return entry
+    return _rounded(entry)
+
+
+def _rounded(x: Any, digits: int = 6) -> Any:
+    """``x`` with every float to ``digits`` significant digits: more than any table prints, and a
+    summary whose diff a person can read."""
+    if isinstance(x, float):
+        return float(f"{x:.{digits}g}")
+    if isinstance(x, dict):
+        return {k: _rounded(v, digits) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_rounded(v, digits) for v in x]
+    return x
 
 
 def merge_summary(previous: Mapping[str, Any] | None, entries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
