@@ -170,9 +170,17 @@ def merge_summary(previous: Mapping[str, Any] | None, entries: Sequence[Mapping[
     prev = dict((previous or {}).get("runs", {})) if (previous or {}).get("schema") == SCHEMA else {}
     runs = {**prev, **{e["run"]: dict(e) for e in entries}}
     summary = {"schema": SCHEMA, "runs": runs}
-    used = {src["run"] for name in BLOCKS for e in _view(summary, name)["runs"].values() for src in e["_sources"]}
-    return {"schema": SCHEMA, "runs": {k: runs[k] for k in sorted(runs, key=lambda r: (runs[r]["profile"] != "paper",
-                                                                                       runs[r]["profile"], r)) if k in used}}
+    used: dict[str, set[str]] = {}  # run -> the parts a table takes from it
+    for name in BLOCKS:
+        for e in _view(summary, name)["runs"].values():
+            for src in e["_sources"]:
+                used.setdefault(src["run"], set()).add(src["part"] or PARTS[name][0])
+    order = sorted((r for r in runs if r in used), key=lambda r: (runs[r]["profile"] != "paper", runs[r]["profile"], r))
+    # each run keeps what names it and the parts tables take from it, nothing superseded
+    return {"schema": SCHEMA, "runs": {r: {k: v for k, v in runs[r].items() if k in IDENTITY or k in used[r]} for r in order}}
+
+
+IDENTITY = ("run", "profile", "created", "config_hash", "machines", "course", "seeds")
 
 
 # which parts of a run each table reads; the first one decides whether a profile has a column
