@@ -5,7 +5,7 @@ run (experts, datasets, LogReg-IRL), then the learned reward under the plain tra
 oracle-free first-finish stop on the tuning seeds (default 900-909, which no reported table uses),
 and the reward check (Spearman ρ of the learned cost with |a_y|, no RL). Prints JSON: per
 candidate the comfort count, medians, the held-out ρ and the wall time. What was chosen and why:
-docs/decisions.md, "The history profile".
+docs/decisions.md, "Choosing the history profile on tuning seeds (900–909)".
 
     python benchmarks/history_tuning.py --out runs/tune [--only NAME,NAME] [--seeds 900,...]
 """
