@@ -60,3 +60,21 @@ def test_the_browser_step_without_chromium_or_apt_skips_alone_and_fails_under_ci
 def test_ci_runs_the_browser_step():
     text = (ROOT / ".ci" / "run").read_text()
     assert 'echo "== step: the report in headless Chromium (make test-browser) =="\nmake test-browser\n' in text
+
+
+def test_the_torcs_step_that_cannot_get_torcs_skips_alone_and_fails_under_ci(tmp_path):
+    """.ci/torcs.sh (make test-torcs, CI's TORCS step) on a PATH without apt-get and no TORCS
+    sources: SKIPPED with the reason when run alone, FAILED under CI, whether or not torcs-bin is
+    installed (without it the script stops at apt-get, with it at `apt-get source`)."""
+    import shutil
+
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for tool in ("bash", "dirname", "id", "tr", "ls", "head", "tail", "mkdir"):
+        (bin_dir / tool).symlink_to(shutil.which(tool))
+    for ci, rc, stream, line in ((None, 0, "stdout", "SKIPPED: torcs step: "), ("true", 1, "stderr", "FAILED: torcs step: ")):
+        env = {"PATH": str(bin_dir), "HOME": str(tmp_path), "TORCS_CI_DIR": str(tmp_path / "work"), **({"CI": ci} if ci else {})}
+        out = subprocess.run([str(bin_dir / "bash"), str(ROOT / ".ci" / "torcs.sh")], capture_output=True, text=True,
+                             env=env, timeout=30)
+        assert out.returncode == rc, (ci, out.stdout, out.stderr)
+        assert getattr(out, stream).startswith(line) and "apt-get" in getattr(out, stream), (ci, out.stdout, out.stderr)
