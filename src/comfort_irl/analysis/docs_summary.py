@@ -29,7 +29,6 @@ __all__ = ["SCHEMA", "BLOCKS", "summarise_run", "merge_summary", "render_blocks"
            "stray_numbers", "load_summary", "DocsError"]
 
 SCHEMA = "comfort-irl docs summary 2"
-REWARDS = ("learned", "kai", "tutorial", "survival", "permuted")
 REWARD_LABELS = {"learned": "**learned (LogReg-IRL, eq. 24)**", "kai": "`kai`", "tutorial": "`tutorial`",
                  "survival": "survival (+1 per step)", "permuted": "permuted labels"}
 PROFILE_LABELS = {"paper": "paper profile (one frame, white ±0.2 baselines)",
@@ -312,43 +311,36 @@ def _have(summary: Mapping[str, Any], key: str) -> list[str]:
     return [p for p, e in summary["runs"].items() if e.get(key)]
 
 
+def _by_profile(labels: Sequence[tuple[Any, str]], profiles: Sequence[str],
+                cell: Callable[[str, Any], str]) -> list[list[str]]:
+    """Rows ``[label, cell(profile, key) per profile]`` for each ``(key, label)``."""
+    return [[label] + [cell(p, key) for p in profiles] for key, label in labels]
+
+
 def _headline(s: Mapping[str, Any], trainer: str) -> str | None:
     profiles = [p for p in _have(s, "controls") if f"learned/{trainer}" in s["runs"][p]["controls"]]
     if not profiles:
         return None
-    rows = []
-    for reward in REWARDS:
-        row = [REWARD_LABELS[reward]]
-        for p in profiles:
-            c = s["runs"][p]["controls"].get(f"{reward}/{trainer}")
-            if c is None:
-                row.append("–")
-                continue
-            cell = f"{_count(c)}, {_g(c['max_lat_acc_g'], ci=reward == 'learned')}"
-            if reward != "learned" and c.get("p_learned_better") is not None:
-                cell += f", p = {_p(c['p_learned_better'])}"
-            row.append(f"**{cell}**" if reward == "learned" else cell)
-        rows.append(row)
+    def cell(p: str, reward: str) -> str:
+        c = s["runs"][p]["controls"].get(f"{reward}/{trainer}")
+        if c is None:
+            return "–"
+        text = f"{_count(c)}, {_g(c['max_lat_acc_g'], ci=reward == 'learned')}"
+        if reward != "learned" and c.get("p_learned_better") is not None:
+            text += f", p = {_p(c['p_learned_better'])}"
+        return f"**{text}**" if reward == "learned" else text
+
+    rows = _by_profile(REWARD_LABELS.items(), profiles, cell)
     head = ["reward"] + [PROFILE_LABELS.get(p, f"{p} profile") for p in profiles]
     return (_source(s, profiles) + f"\n\nComfortable policies (max |a_y| physical < threshold) of n seeds, {trainer} trainer, "
             "median max |a_y| physical (95 % interval for the learned reward), one-sided Fisher p that the learned "
             "reward is comfortable more often than the control.\n\n" + _md_table(head, rows))
 
 
-def _runs(s: Mapping[str, Any]) -> str:
-    used: dict[str, list[str]] = {}
-    whole = {"schema": s["schema"], "runs": s["_all"]}
-    for name in BLOCKS:
-        if name == "runs":
-            continue
-        view = _view(whole, name)
-        text = BLOCKS[name](view) or ""
-        for e in view["runs"].values():
-            for src in e["_sources"]:
-                if f"`{src['run']}`" in text:  # the table shows it (a profile without the part has no column)
-                    used.setdefault(src["run"], []).append(name)
+def _runs(s: Mapping[str, Any], texts: Mapping[str, str]) -> str:
+    """Every run of the summary and the tables (of ``texts``, the other blocks rendered) that show it."""
     rows = [[e["profile"], f"`{e['run']}`", _commits(e), _seeds(e["seeds"]), _cpu(e), e.get("created") or "–",
-             ", ".join(f"`{n}`" for n in used.get(e["run"], []))] for e in s["_all"].values()]
+             ", ".join(f"`{n}`" for n, text in texts.items() if f"`{e['run']}`" in text)] for e in s["runs"].values()]
     return ("*Written by `comfort-irl docs` from `docs/results/summary.json`.*\n\n"
             + _md_table(["profile", "run", "code", "reported seeds", "CPU", "analysed", "tables"], rows))
 
@@ -394,13 +386,11 @@ def _reward_check(s: Mapping[str, Any]) -> str | None:
     profiles = _have(s, "reward_check")
     if not profiles:
         return None
-    rows = []
-    for key, label in REWARD_CHECK_ROWS:
-        row = [label]
-        for p in profiles:
-            g = s["runs"][p]["reward_check"].get(key)
-            row.append("–" if not g else f"{_rho_cell(g['lat_acc_g'])} (proxy {_rho_cell(g['lat_acc_proxy_g'])})")
-        rows.append(row)
+    def cell(p: str, key: str) -> str:
+        g = s["runs"][p]["reward_check"].get(key)
+        return "–" if not g else f"{_rho_cell(g['lat_acc_g'])} (proxy {_rho_cell(g['lat_acc_proxy_g'])})"
+
+    rows = _by_profile(REWARD_CHECK_ROWS, profiles, cell)
     return (_source(s, profiles) + "\n\nSpearman's ρ of the learned per-step cost −r(x, x′) with |a_y| physical (and with "
             "the proxy) [95 % bootstrap interval].\n\n" + _md_table(["states"] + [PROFILE_LABELS.get(p, p) for p in profiles], rows))
 
@@ -428,15 +418,13 @@ def _measures(s: Mapping[str, Any]) -> str | None:
     profiles = _have(s, "controls")
     if not profiles:
         return None
-    rows = []
-    for reward in REWARDS:
-        row = [REWARD_LABELS[reward]]
-        for p in profiles:
-            c = s["runs"][p]["controls"].get(f"{reward}/plain")
-            row.append("–" if not c or not c["iso2631_wd_rms_m_s2"] else
-                       f"{c['iso2631_wd_rms_m_s2']['median']:.3f} m/s² ({c['not_uncomfortable']}/{c['n']} not uncomfortable), "
-                       f"{c['max_lat_jerk_g_s']['median']:.2f} g/s")
-        rows.append(row)
+    def cell(p: str, reward: str) -> str:
+        c = s["runs"][p]["controls"].get(f"{reward}/plain")
+        return ("–" if not c or not c["iso2631_wd_rms_m_s2"] else
+                f"{c['iso2631_wd_rms_m_s2']['median']:.3f} m/s² ({c['not_uncomfortable']}/{c['n']} not uncomfortable), "
+                f"{c['max_lat_jerk_g_s']['median']:.2f} g/s")
+
+    rows = _by_profile(REWARD_LABELS.items(), profiles, cell)
     return (_source(s, profiles) + "\n\nPlain trainer, medians over the seeds: the ISO 2631-1 W_d-weighted RMS of a_y (and how "
             "many seeds fall in its \"not uncomfortable\" band), and the max lateral jerk after a 0.1 s moving average.\n\n"
             + _md_table(["reward"] + [PROFILE_LABELS.get(p, p) for p in profiles], rows))
@@ -552,7 +540,7 @@ def _readme(s: Mapping[str, Any]) -> str:
             b = _best_control(cs, trainer) if c is not None else None
             best.append("–" if b is None else f"`{b[0]}` {_count(b[1])}, p = {_p(b[1].get('p_learned_better'))}")
         rows.append([f"learned reward, {label}: comfortable of n seeds, median max |a_y|", "1 of 1" if trainer == "plain" else "–", *learned])
-        rows.append([f"best control under the same trainer (p: learned better)", "–", *best])
+        rows.append(["best control under the same trainer (p: learned better)", "–", *best])
     proxy = []
     for p in profiles:
         c = (s["runs"][p].get("controls") or {}).get("learned/plain")
@@ -577,7 +565,8 @@ def _verdict(s: Mapping[str, Any]) -> str | None:
 
 
 BLOCKS: dict[str, Callable[[Mapping[str, Any]], str | None]] = {
-    "readme-results": _readme, "runs": _runs, "timings": _timings, "headline": lambda s: _headline(s, "plain"),
+    "readme-results": _readme, "runs": lambda s: "",  # runs: written last, from the other tables (render_blocks)
+    "timings": _timings, "headline": lambda s: _headline(s, "plain"),
     "constrained": lambda s: _headline(s, "constrained"), "robustness": _robustness, "reward-check": _reward_check,
     "verdict": _verdict, "transfer": _transfer, "measures": _measures, "paper": _paper, "peers": _peers_table, "torcs": _torcs_table,
 }
@@ -587,10 +576,9 @@ def render_blocks(summary: Mapping[str, Any]) -> dict[str, str]:
     """Every block's Markdown from the summary (a block the runs give nothing for says so)."""
     if summary.get("schema") != SCHEMA or not summary.get("runs"):
         raise DocsError(f"summary: schema {summary.get('schema')!r} with runs expected ({SCHEMA!r})")
-    out = {}
-    for name, fn in BLOCKS.items():
-        text = fn(_view(summary, name))
-        out[name] = text if text else "*No run in `docs/results/summary.json` has this part yet.*"
+    out = {name: fn(_view(summary, name)) or "*No run in `docs/results/summary.json` has this part yet.*"
+           for name, fn in BLOCKS.items()}
+    out["runs"] = _runs(summary, {k: v for k, v in out.items() if k != "runs"})
     return out
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import sys
 from pathlib import Path
 
@@ -35,7 +34,7 @@ def pages(root: Path) -> list[Path]:
 def _run(args: argparse.Namespace) -> int:
     from ..analysis.docs_summary import (apply_blocks, check_blocks, load_summary, merge_summary, render_blocks,
                                          stray_numbers, summarise_run)
-    from ..io import atomic_write_text, read_json, write_json
+    from ..io import atomic_write_bytes, atomic_write_text, read_json, write_json
 
     root = Path(os.path.abspath(args.root))
     if not (root / "README.md").is_file() or not (root / "docs").is_dir():
@@ -58,10 +57,7 @@ def _run(args: argparse.Namespace) -> int:
                 src = Path(r) / "figures" / f"{fig}.png"
                 if src.exists():
                     dst = root / "docs" / "figures" / f"{fig}_{e['profile']}.png"
-                    dst.parent.mkdir(parents=True, exist_ok=True)
-                    tmp = dst.with_suffix(".png.tmp")
-                    shutil.copyfile(src, tmp)
-                    tmp.replace(dst)
+                    atomic_write_bytes(dst, src.read_bytes())
                     copied.append(dst.relative_to(root).as_posix())
     else:
         summary = load_summary(summary_path)
