@@ -339,3 +339,27 @@ def test_a_cell_written_before_the_measures_gets_them_from_its_trajectory(tmp_pa
     assert done["c1"]["measures"] == want
     assert done["c1"]["measures"]["time_above_0p1g_frac"] == 0.25
     assert read_json(tmp_path / "c1.json")["metrics"]["measures"] == want  # written back
+
+
+def test_a_whole_budget_run_gives_the_first_finish_stop_too(tmp_path):
+    """Training up to the first finished evaluation is the same whatever comes after it, so the
+    whole-budget run's first finished policy is the policy a patience-0 run reports, bit for bit."""
+    import torch
+
+    track = tmp_path / "short.toml"
+    track.write_text('name = "short"\ndescription = "60 m straight"\nwidth_m = 12.0\n\n'
+                     '[[segments]]\ntype = "straight"\nlength_m = 60.0\n')
+    env = EnvConfig(track=str(track), reward="oracle")
+    reward = R.build_reward("oracle", tmp_path, 0.99)
+    cfg = _tiny_ddpg(total_env_steps=2400, mirror_actor=False, smooth_temporal=0.0, smooth_spatial=0.0, smooth_sigma_range=0.0)
+    first, rec0 = S.train_and_select(env, cfg, reward, seed=3, patience=0, checkpoint=tmp_path / "first")
+    whole, rec1 = S.train_and_select(env, cfg, reward, seed=3, patience=-1, checkpoint=tmp_path / "whole", keep_first=True)
+    assert rec0["stop_reason"] == "finished the course" and rec1["stop_reason"] == "total_env_steps"
+    assert rec1["first_finish_env_steps"] == rec0["selected_env_steps"] < rec1["env_steps"]
+    kept = rec1["first_finish_policy"]
+    # the kept policies' snapshots do not overwrite the training checkpoint (a resume reads it)
+    from comfort_irl.io import read_json
+
+    assert read_json(tmp_path / "whole.json")["format"] == "comfort_irl.ddpg_checkpoint/1"
+    assert read_json(tmp_path / "whole_selected_first.json")["evaluation"] == 1
+    assert all(torch.equal(a, b) for a, b in zip(first.actor.state_dict().values(), kept.actor.state_dict().values()))

@@ -81,7 +81,9 @@ class DDPGConfig:
     updates_per_step: float = field(1.0, "gradient updates per vector step (fractions accumulate)")
     warmup_steps: int = field(1_000, "env steps collected before the first update")
     warmup_random: bool = field(False, "uniform random actions during warm-up (else policy + noise)")
-    noise: Literal["ou", "gaussian"] = field("gaussian", "exploration noise: Ornstein-Uhlenbeck or Gaussian")
+    noise: Literal["ou", "gaussian", "pink"] = field(
+        "gaussian", "exploration noise: Ornstein-Uhlenbeck, Gaussian (white), or pink (power spectrum 1/f, drawn per "
+                    "episode: Eberhard et al., ICLR 2023); σ is its standard deviation")
     noise_sigma: float = field(0.2, "noise σ (OU: diffusion per √step; Gaussian: standard deviation)")
     noise_theta: float = field(0.15, "OU mean reversion θ per step")
     noise_sigma_final: float = field(-1.0, "σ at the end of the decay (< 0: no decay)")
@@ -126,7 +128,7 @@ class DDPGConfig:
         need(self.num_envs >= 1, "num_envs", ">= 1")
         need(self.updates_per_step >= 0 and math.isfinite(self.updates_per_step), "updates_per_step", ">= 0")
         need(self.warmup_steps >= 0, "warmup_steps", ">= 0")
-        need(self.noise in ("ou", "gaussian"), "noise", "'ou' or 'gaussian'")
+        need(self.noise in ("ou", "gaussian", "pink"), "noise", "'ou', 'gaussian' or 'pink'")
         need(self.noise_sigma >= 0, "noise_sigma", ">= 0")
         need(0 <= self.noise_theta <= 1, "noise_theta", "0 <= θ <= 1")
         need(self.noise_decay_steps >= 1, "noise_decay_steps", ">= 1")
@@ -338,7 +340,9 @@ class _Run:
         self.buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim)
         self.sample_gen = torch.Generator().manual_seed(seed + 1)
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0xD06]))
-        self.noise = ExplorationNoise(cfg.noise, n, act_dim, cfg.noise_sigma, cfg.noise_theta)
+        spec = env_spec if env_spec is not None else getattr(venv, "cfg", None)
+        self.noise = ExplorationNoise(cfg.noise, n, act_dim, cfg.noise_sigma, cfg.noise_theta,
+                                      horizon=int(getattr(spec, "max_episode_steps", 2500)))
         self.history = TrainingHistory()
         self.counters = Counters(next_eval=cfg.eval_interval, num_envs=n)
         self.ckpt_stem = Path(checkpoint) if checkpoint is not None else None

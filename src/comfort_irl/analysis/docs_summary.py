@@ -30,7 +30,8 @@ __all__ = ["SCHEMA", "BLOCKS", "summarise_run", "merge_summary", "render_blocks"
 
 SCHEMA = "comfort-irl docs summary 2"
 REWARD_LABELS = {"learned": "**learned (LogReg-IRL, eq. 24)**", "kai": "`kai`", "tutorial": "`tutorial`",
-                 "survival": "survival (+1 per step)", "permuted": "permuted labels"}
+                 "survival": "survival (+1 per step)", "permuted": "permuted labels",
+                 "oracle": "oracle (reads physical a_y: upper bound)"}
 PROFILE_LABELS = {"paper": "paper profile (one frame, white ±0.2 baselines)",
                   "history": "history profile (two delta frames, ±0.05 held 0.5 s)"}
 MARKER = re.compile(r"^<!-- generated: ([\w-]+) -->\n(.*?)^<!-- end generated: ([\w-]+) -->", re.S | re.M)  # on lines of their own
@@ -126,7 +127,8 @@ def summarise_run(run_dir: str | Path, *, name: str | None = None) -> dict[str, 
         entry["controls"] = {f"{c['reward']}/{c['trainer']}": _condition(c) for c in r["controls"]["conditions"]}
         entry["verdict"] = list(r["controls"].get("verdict", []))
     if r.get("reward_check"):
-        entry["reward_check"] = {g["name"]: {t: _rho(g, t) for t in ("lat_acc_g", "lat_acc_proxy_g")}
+        entry["reward_check"] = {g["name"]: {t: _rho(g, t) for t in ("lat_acc_g", "lat_acc_proxy_g", "oracle_cost")
+                                             if t in g.get("cost", {})}
                                  for g in r["reward_check"]["groups"]}
     if r.get("robustness"):
         rb = r["robustness"]
@@ -317,6 +319,13 @@ def _by_profile(labels: Sequence[tuple[Any, str]], profiles: Sequence[str],
     return [[label] + [cell(p, key) for p in profiles] for key, label in labels]
 
 
+def _present(s: Mapping[str, Any], profiles: Sequence[str], trainer: str) -> list[tuple[str, str]]:
+    """(reward, label) of the conditions some run of ``profiles`` has under ``trainer``: one no run
+    has (the oracle, before runs made with it) gets no row of dashes."""
+    return [(r, label) for r, label in REWARD_LABELS.items()
+            if any(f"{r}/{trainer}" in s["runs"][p]["controls"] for p in profiles)]
+
+
 def _headline(s: Mapping[str, Any], trainer: str) -> str | None:
     profiles = [p for p in _have(s, "controls") if f"learned/{trainer}" in s["runs"][p]["controls"]]
     if not profiles:
@@ -330,7 +339,7 @@ def _headline(s: Mapping[str, Any], trainer: str) -> str | None:
             text += f", p = {_p(c['p_learned_better'])}"
         return f"**{text}**" if reward == "learned" else text
 
-    rows = _by_profile(REWARD_LABELS.items(), profiles, cell)
+    rows = _by_profile(_present(s, profiles, trainer), profiles, cell)
     head = ["reward"] + [PROFILE_LABELS.get(p, f"{p} profile") for p in profiles]
     return (_source(s, profiles) + f"\n\nComfortable policies (max |a_y| physical < threshold) of n seeds, {trainer} trainer, "
             "median max |a_y| physical (95 % interval for the learned reward), one-sided Fisher p that the learned "
@@ -388,11 +397,14 @@ def _reward_check(s: Mapping[str, Any]) -> str | None:
         return None
     def cell(p: str, key: str) -> str:
         g = s["runs"][p]["reward_check"].get(key)
-        return "–" if not g else f"{_rho_cell(g['lat_acc_g'])} (proxy {_rho_cell(g['lat_acc_proxy_g'])})"
+        if not g:
+            return "–"
+        oracle = f"; the oracle's cost {_rho_cell(g['oracle_cost'])}" if g.get("oracle_cost") else ""
+        return f"{_rho_cell(g['lat_acc_g'])} (proxy {_rho_cell(g['lat_acc_proxy_g'])}{oracle})"
 
     rows = _by_profile(REWARD_CHECK_ROWS, profiles, cell)
     return (_source(s, profiles) + "\n\nSpearman's ρ of the learned per-step cost −r(x, x′) with |a_y| physical (and with "
-            "the proxy) [95 % bootstrap interval].\n\n" + _md_table(["states"] + [PROFILE_LABELS.get(p, p) for p in profiles], rows))
+            "the proxy, and with the oracle control's per-step cost where the run has it) [95 % bootstrap interval].\n\n" + _md_table(["states"] + [PROFILE_LABELS.get(p, p) for p in profiles], rows))
 
 
 def _transfer(s: Mapping[str, Any]) -> str | None:
@@ -424,7 +436,7 @@ def _measures(s: Mapping[str, Any]) -> str | None:
                 f"{c['iso2631_wd_rms_m_s2']['median']:.3f} m/s² ({c['not_uncomfortable']}/{c['n']} not uncomfortable), "
                 f"{c['max_lat_jerk_g_s']['median']:.2f} g/s")
 
-    rows = _by_profile(REWARD_LABELS.items(), profiles, cell)
+    rows = _by_profile(_present(s, profiles, "plain"), profiles, cell)
     return (_source(s, profiles) + "\n\nPlain trainer, medians over the seeds: the ISO 2631-1 W_d-weighted RMS of a_y (and how "
             "many seeds fall in its \"not uncomfortable\" band), and the max lateral jerk after a 0.1 s moving average.\n\n"
             + _md_table(["reward"] + [PROFILE_LABELS.get(p, p) for p in profiles], rows))

@@ -8,7 +8,10 @@ ties) that cost, and the state cost q̃(x) alone, with three per-transition targ
 * ``lat_acc_g``: |a_y| physical after the step [g];
 * ``lat_acc_proxy_g``: |a_y| proxy Δ speedY/Δt after the step [g];
 * ``steer_rate_s``: |a_t − a_{t−1}| / control_dt of the applied steering [lock fraction / s]; the
-  first transition of an episode has no previous steering and is left out of this target.
+  first transition of an episode has no previous steering and is left out of this target;
+* ``oracle_cost``: the oracle control's per-step cost −r_oracle (``sim.episode.oracle_scalar``:
+  its price on the physical |a_y| less its progress term): does the learned cost order the
+  transitions as a reward that asks for comfort does?
 
 Transition t is the step from observation t to t+1 (``Trajectory``). Terminal transitions are left
 out everywhere: their pricing is a separate term (``TerminalPricing``), not what q̃ and Ṽ learned.
@@ -40,7 +43,8 @@ __all__ = ["TARGETS", "COSTS", "N_BOOT", "BLOCK", "MIN_EPISODES", "CheckGroup", 
            "spearman_check", "transition_targets", "group_from_trajectories", "dataset_groups", "controls_groups",
            "reward_check", "plot_reward_check", "run_reward_check"]
 
-TARGETS = {"lat_acc_g": "|a_y| physical", "lat_acc_proxy_g": "|a_y| proxy", "steer_rate_s": "steering rate"}
+TARGETS = {"lat_acc_g": "|a_y| physical", "lat_acc_proxy_g": "|a_y| proxy", "steer_rate_s": "steering rate",
+           "oracle_cost": "the oracle's cost"}
 COSTS = {"cost": "−r(x, x′)", "state_cost": "q̃(x)"}
 N_BOOT = 1000
 BLOCK = 50  # transitions per resampling block when a group has too few episodes (1 s at 20 ms)
@@ -198,12 +202,18 @@ class CheckGroup:
 
 
 def transition_targets(traj: Any, control_dt: float) -> dict[str, np.ndarray]:
-    """The three targets of each of a trajectory's T transitions, (T,) float64; the steering
+    """The targets (``TARGETS``) of each of a trajectory's T transitions, (T,) float64; the steering
     rate of the first transition is NaN (no steering before it is recorded)."""
+    from ..sim.episode import oracle_reward
+    from ..sim.frames import current_frame
+
     steer = np.asarray(traj.actions, dtype=np.float64)[:, 0]
     rate = np.r_[np.nan, np.abs(np.diff(steer)) / float(control_dt)]
-    return {"lat_acc_g": np.abs(np.asarray(traj.lat_acc_g, dtype=np.float64)),
-            "lat_acc_proxy_g": np.abs(np.asarray(traj.lat_acc_proxy_g, dtype=np.float64)), "steer_rate_s": rate}
+    lat = np.asarray(traj.lat_acc_g, dtype=np.float64)
+    # the oracle reads the sensors after the step (speedX, angle) and the step's physical a_y
+    oracle = -oracle_reward(current_frame(np.asarray(traj.observations)[1:]), lat)[0]
+    return {"lat_acc_g": np.abs(lat), "lat_acc_proxy_g": np.abs(np.asarray(traj.lat_acc_proxy_g, dtype=np.float64)),
+            "steer_rate_s": rate, "oracle_cost": oracle}
 
 
 def _states(observations: np.ndarray, model: Any, frames: int, encoding: str) -> np.ndarray:

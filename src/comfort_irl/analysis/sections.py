@@ -123,7 +123,7 @@ def _rho(d: Mapping[str, Any] | None) -> str:
 def reward_check_blocks(rc: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
     """The reward check that needs no RL (``analysis/reward_check.py``): one row per group and cost."""
     targets = rc.get("targets") or {"lat_acc_g": "|a_y| physical", "lat_acc_proxy_g": "|a_y| proxy",
-                                    "steer_rate_s": "steering rate"}
+                                    "steer_rate_s": "steering rate"}  # a run written before the oracle's target
     costs = rc.get("costs") or {"cost": "−r(x, x′)", "state_cost": "q̃(x)"}
     b: list[Block] = [("h2", "Does the learned reward price comfort? A check without RL")]
     if rc.get("note"):

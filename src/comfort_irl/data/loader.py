@@ -38,6 +38,8 @@ class IRLArrays:
       expert_episode, baseline_episode (N*,), (N̄,) int64  Minari episode id of each transition
       expert_model, baseline_model     (N*,), (N̄,) int64  expert model index (into ``models``)
       expert_terminated, baseline_terminated  (N*,), (N̄,) bool  s′ ends a terminated episode
+      expert_lat_acc_g, baseline_lat_acc_g    (N*,), (N̄,) float64  physical a_y of the step s → s′ [g]
+                                                        (what the oracle control prices; no state holds it)
       labels                           (N* + N̄,) int8   η: +1 for expert rows then −1 for
                                                         baseline rows, the order of ``s``/``s_next``
       models                           tuple[str]        model names
@@ -60,6 +62,8 @@ class IRLArrays:
     source: str = ""
     frames: int = 1
     frame_encoding: str = "stack"
+    expert_lat_acc_g: np.ndarray | None = None
+    baseline_lat_acc_g: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         dim = self.frames * OBS_DIM
@@ -213,7 +217,7 @@ def load_irl_arrays(path: str | Path, frames: int = 1, frame_encoding: str = "st
     for cls in ("expert", "baseline"):
         ds, sidecar, name = _open(root, cls)
         models = tuple(sidecar.get("models", models))
-        acc: dict[str, list[np.ndarray]] = {k: [] for k in ("s", "s_next", "episode", "model", "terminated")}
+        acc: dict[str, list[np.ndarray]] = {k: [] for k in ("s", "s_next", "episode", "model", "terminated", "lat_acc_g")}
         seen = []
         for eid, ep in _iter_episodes(ds, name):
             d = _check_episode(ep, eid, name, CLASS_LABELS[cls])
@@ -224,6 +228,7 @@ def load_irl_arrays(path: str | Path, frames: int = 1, frame_encoding: str = "st
             acc["episode"].append(np.full(T, eid, dtype=np.int64))
             acc["model"].append(d["model_index"][:-1].astype(np.int64))
             acc["terminated"].append(np.asarray(d["terminations"], dtype=bool))
+            acc["lat_acc_g"].append(d["lat_acc_g"][1:].astype(np.float64))  # row t+1: a_y over step t
             seen.append(eid)
         if not seen:
             raise DatasetError(f"dataset {name}: holds no episodes")
@@ -247,6 +252,8 @@ def load_irl_arrays(path: str | Path, frames: int = 1, frame_encoding: str = "st
         baseline_model=cat["baseline"]["model"],
         expert_terminated=cat["expert"]["terminated"],
         baseline_terminated=cat["baseline"]["terminated"],
+        expert_lat_acc_g=cat["expert"]["lat_acc_g"],
+        baseline_lat_acc_g=cat["baseline"]["lat_acc_g"],
         labels=np.concatenate([np.ones(n_e, np.int8), -np.ones(n_b, np.int8)]),
         models=models,
         source=str(root),

@@ -10,6 +10,10 @@ Conditions (``REWARDS``):
 * ``kai``: the env's hand-written reward that trained the experts (gym_torcs_kai; it includes a
   term on Yac, the proxy lateral acceleration), with the env's −10 / +10 episode ends.
 * ``tutorial``: the TORCS DDPG tutorials' speed-along-the-road reward, with the env's −1 on failure.
+* ``oracle``: an upper-bound control, never the method: the env's reward that reads the
+  simulator's physical a_y (``sim.episode.oracle_scalar``: progress along the road minus a price
+  on |a_y|), which no state and no learned reward sees. It shows what a trainer reaches when the
+  reward asks for comfort.
 * ``survival``: +1 per step; a failure step earns nothing and ends the returns; a finished course
   is priced as if the car drove on (γ/(1−γ)), so finishing is never worse than surviving.
 
@@ -46,7 +50,9 @@ __all__ = [
     "build_reward",
 ]
 
-REWARDS = ("learned", "kai", "tutorial", "survival", "permuted")
+REWARDS = ("learned", "kai", "tutorial", "survival", "permuted", "oracle")
+# the hand rewards the env computes in its fused step (EnvConfig.reward)
+ENV_REWARDS = ("kai", "tutorial", "oracle")
 NORMALISATIONS = ("learned_rms", "unit_rms", "none")
 KMH = 3.6
 
@@ -111,23 +117,29 @@ class TrainingReward:
 
 def dataset_transitions(run_dir: str | Path, frames: int = 1, frame_encoding: str = "stack") -> dict[str, np.ndarray]:
     """The non-terminal (s, s′) transitions of both datasets of a run, pooled (the normalisation's
-    reference set), as K-frame states (``sim.frames``)."""
+    reference set), as K-frame states (``sim.frames``), with each step's physical a_y [g]."""
     from ..data.loader import load_irl_arrays
 
     a = load_irl_arrays(run_dir, frames, frame_encoding)
     keep_e, keep_b = ~a.expert_terminated, ~a.baseline_terminated
     return {"s": np.concatenate([a.expert_s[keep_e], a.baseline_s[keep_b]]),
-            "s_next": np.concatenate([a.expert_s_next[keep_e], a.baseline_s_next[keep_b]])}
+            "s_next": np.concatenate([a.expert_s_next[keep_e], a.baseline_s_next[keep_b]]),
+            "lat_acc_g": np.concatenate([a.expert_lat_acc_g[keep_e], a.baseline_lat_acc_g[keep_b]])}
 
 
-def _per_step_values(name: str, fn: Callable | None, s: np.ndarray, s_next: np.ndarray, control_dt: float) -> np.ndarray:
-    from ..sim.episode import kai_reward, tutorial_reward
+def _per_step_values(name: str, fn: Callable | None, s: np.ndarray, s_next: np.ndarray, control_dt: float,
+                     lat_acc_g: np.ndarray | None = None) -> np.ndarray:
+    from ..sim.episode import kai_reward, oracle_reward, tutorial_reward
     from ..sim.frames import current_frame
     from ..sim.observation import IDX_SPEED_Y
 
     term = np.zeros(s.shape[0], dtype=bool)
-    if name in ("kai", "tutorial"):  # the env's rewards read the present sensors
+    if name in ENV_REWARDS:  # the env's rewards read the present sensors
         s, s_next = current_frame(s), current_frame(s_next)
+    if name == "oracle":
+        if lat_acc_g is None:
+            raise ValueError("the oracle's per-step values need each transition's physical a_y (lat_acc_g)")
+        return oracle_reward(s_next, lat_acc_g)[0]
     if name == "kai":  # kai's Yac is Δ speedY / Δt [km/h/s], as gym_torcs_kai computes it from the sensors
         yac = (s_next[:, IDX_SPEED_Y].astype(np.float64) - s[:, IDX_SPEED_Y]) / control_dt
         return kai_reward(s_next, yac)[0]
@@ -230,7 +242,7 @@ def build_reward(name: str, run_dir: str | Path, gamma: float, scale: float = 1.
         return TrainingReward(name, "kai", model.transition_reward, scale, frames, frame_encoding)
     if name == "survival":
         return TrainingReward(name, "kai", SurvivalReward(gamma), scale, frames, frame_encoding)
-    return TrainingReward(name, name, None, scale, frames, frame_encoding)
+    return TrainingReward(name, name, None, scale, frames, frame_encoding)  # kai, tutorial, oracle: the env's own
 
 
 def scales_for_run(run_dir: str | Path, names: tuple[str, ...], normalisation: str, gamma: float,
@@ -241,5 +253,5 @@ def scales_for_run(run_dir: str | Path, names: tuple[str, ...], normalisation: s
     values = {}
     for name in [n for n in REWARDS if n in needed]:
         fn = build_reward(name, run_dir, gamma, frames=frames, frame_encoding=frame_encoding).fn
-        values[name] = _per_step_values(name, fn, ref["s"], ref["s_next"], control_dt)
+        values[name] = _per_step_values(name, fn, ref["s"], ref["s_next"], control_dt, ref["lat_acc_g"])
     return reward_scales(values, normalisation)

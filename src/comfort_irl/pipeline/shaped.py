@@ -112,6 +112,9 @@ class _Selector:
         self.best_return = max(returns) if returns else None
         self.best_policy = None
         self.last_policy = None
+        # the policy of the first evaluation that finished: what a stop at the first finish reports
+        # (a whole-budget run is that run continued, so one training gives both stops)
+        self.first_policy = None
 
     def __call__(self, policy) -> dict[str, Any]:
         from ..rollout import rollout_course
@@ -124,13 +127,33 @@ class _Selector:
              "steps": int(traj.num_steps)}
         if traj.success:
             if self.first_finish is None:
-                self.first_finish = self.count
+                self.first_finish, self.first_policy = self.count, policy
+                if self.snapshot is not None:
+                    policy.save(self.first_snapshot, extra_meta={"course_return": ret, "evaluation": self.count})
             if self.best_return is None or ret > self.best_return:
                 self.best_return, self.best_policy = ret, policy
                 if self.snapshot is not None:
                     policy.save(self.snapshot, extra_meta={"course_return": ret})
         m["passed"] = self.patience >= 0 and self.first_finish is not None and self.count - self.first_finish >= self.patience
         return m
+
+    @property
+    def first_snapshot(self) -> Path | None:
+        return None if self.snapshot is None else self.snapshot.with_name(self.snapshot.name + "_first")
+
+    def first_finished(self):
+        """The first finished evaluation's policy (None if none finished), from memory or, after a
+        resume, from its snapshot."""
+        from ..agents.policy import Policy
+
+        if self.first_finish is None:
+            return None
+        if self.first_policy is None:
+            if self.first_snapshot is None or not self.first_snapshot.with_suffix(".json").exists():
+                raise ArtifactError(f"the first finished evaluation ({self.first_finish}) was found before a resume and "
+                                    f"its snapshot {self.first_snapshot} is missing; delete the checkpoint to retrain")
+            self.first_policy = Policy.load(self.first_snapshot)
+        return self.first_policy
 
     def selected(self, final_policy, diverged: bool = False):
         """(policy, how): the best finished evaluation's policy, or the final one if none finished
@@ -153,10 +176,13 @@ class _Selector:
 
 
 def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: int, patience: int,
-                     checkpoint: str | Path | None = None, progress: bool = False, callback=None):
+                     checkpoint: str | Path | None = None, progress: bool = False, callback=None, keep_first: bool = False):
     """Train on ``reward`` (a ``rewards.TrainingReward``) and select a policy with no comfort
     measure: returns (policy, record with the selected evaluation, env steps and wall time).
-    ``callback`` sees ``train_ddpg``'s events (the learning curves); its answer is ignored."""
+    ``callback`` sees ``train_ddpg``'s events (the learning curves); its answer is ignored.
+    ``keep_first``: the record's ``first_finish_policy`` is the first finished evaluation's policy
+    (None if none finished), which a stop at the first finish (patience 0) would have reported:
+    training up to that evaluation is the same, so a whole-budget run gives both stops."""
     from ..agents.ddpg import train_ddpg
 
     env = dataclasses.replace(env_config, reward=reward.env_reward)
@@ -164,7 +190,9 @@ def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: i
     earlier: list[dict[str, Any]] = []
     if ckpt is not None and ckpt.with_suffix(".json").exists():
         earlier = list(((read_json(ckpt.with_suffix(".json")).get("history") or {}).get("evals")) or [])
-    snapshot = ckpt.with_name(ckpt.name + ".selected") if ckpt is not None else None
+    # no dot in the name: a model's files are STEM.json and STEM.safetensors (with_suffix), and
+    # "checkpoint_T.selected" wrote them over the training checkpoint's, so a resume failed
+    snapshot = ckpt.with_name(ckpt.name + "_selected") if ckpt is not None else None
     from ..agents.ddpg import evaluation_env_config
 
     ddpg_cfg = reward.ddpg_config(ddpg)
@@ -188,6 +216,11 @@ def train_and_select(env_config: EnvConfig, ddpg: DDPGConfig, reward, *, seed: i
               "evaluations": len(evals), "finished_evaluations": len(finished),
               # train_ddpg says "passed" for an evaluator's stop signal; here that is the course finished, not comfort
               "stop_reason": "finished the course" if stop == "passed" else stop, "train_wall_s": wall}
+    if keep_first:
+        first = next((e for e in evals if e.get("success")), None)
+        record["first_finish_policy"] = selector.first_finished()
+        record["first_finish_env_steps"] = None if first is None else int(first["env_steps"])
+        record["first_finish_wall_s"] = None if first is None else float(first["wall_s"])
     return policy, record
 
 
@@ -225,13 +258,19 @@ def train_cell(job: TrainJob) -> dict[str, Any]:
     reward = build_reward(job.reward, Path(job.run), job.ddpg.gamma, job.scale, job.env.frames, job.env.frame_encoding)
     tb = CurveWriter(out / "tb" / tag)  # TensorBoard curves when tensorboard is installed
     try:
+        # a whole-budget cell also judges its first finished evaluation: the first-finish stop's result
         policy, rec = train_and_select(job.env, job.ddpg, reward, seed=seed, patience=job.patience,
-                                       checkpoint=RunLayout.checkpoint(out, tag), progress=job.progress, callback=tb.ddpg_event)
+                                       checkpoint=RunLayout.checkpoint(out, tag), progress=job.progress, callback=tb.ddpg_event,
+                                       keep_first=job.patience < 0)
     finally:
         tb.close()
+    first = rec.pop("first_finish_policy", None)
+    first_steps, first_wall = rec.pop("first_finish_env_steps", None), rec.pop("first_finish_wall_s", None)
     metrics, traj = judge(policy, job.env, seed, job.threshold_g, job.measure, {"id": tag, "seed": seed})
     metrics.update(reward=job.reward, trainer=job.trainer, reward_scale=job.scale,
                    train_wall_s=round(rec["train_wall_s"], 2), **{k: v for k, v in rec.items() if k != "train_wall_s"})
+    if job.patience < 0:
+        metrics["at_first_finish"] = first_finish_metrics(job, first, first_steps, first_wall, metrics)
     if job.figure_title:
         plot_lateral_acceleration([traj], out / f"fig7_{tag}.png", threshold_g=job.threshold_g, measure="both",
                                   title=job.figure_title)
@@ -240,6 +279,28 @@ def train_cell(job: TrainJob) -> dict[str, Any]:
         "dist_raced": traj.dist_raced, "lat_acc_g": traj.lat_acc_g, "lat_acc_proxy_g": traj.lat_acc_proxy_g,
         "steer": traj.actions[:, 0]}})
     return metrics
+
+
+def first_finish_metrics(job: TrainJob, policy, env_steps: int | None, wall_s: float | None,
+                         final: dict[str, Any]) -> dict[str, Any]:
+    """The metrics a stop at the first finish (patience 0) gives, from a whole-budget cell: its
+    first finished evaluation's policy judged; with none finished, the whole budget's own policy
+    (a patience-0 run that never finishes trains the whole budget too)."""
+    if policy is None:
+        return dict(final)
+    m, _ = judge(policy, job.env, job.seed, job.threshold_g, job.measure, {"id": f"{job.tag}@first", "seed": job.seed})
+    m.update(reward=job.reward, trainer=job.trainer, reward_scale=job.scale, selected="first finished evaluation",
+             selected_env_steps=env_steps, env_steps=env_steps, train_wall_s=round(float(wall_s), 2),
+             stop_reason="finished the course")
+    return m
+
+
+def stop_metrics(cell: dict[str, Any], stop: str) -> dict[str, Any]:
+    """One stop's metrics of a cell: ``whole`` (its own) or ``first`` (``at_first_finish`` of a
+    whole-budget cell; a first-finish cell's own)."""
+    if stop == "whole" or "at_first_finish" not in cell:
+        return cell
+    return cell["at_first_finish"]
 
 
 def run_cells(jobs: list[TrainJob], workers: int, **kwargs: Any) -> dict[str, dict[str, Any]]:

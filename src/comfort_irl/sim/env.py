@@ -31,7 +31,8 @@ from ..config import field
 from .controller import ControllerParams, speed_gear_scalar
 from .frames import FrameHistory, check_frames
 from .episode import (
-    FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, KAI_TERMS, REWARD_KINDS, TUTORIAL_TERMS, end_reward, kai_scalar, state_episode_ends,
+    FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, KAI_TERMS, ORACLE_TERMS, REWARD_KINDS, TUTORIAL_TERMS, end_reward, kai_scalar,
+    oracle_scalar, state_episode_ends,
     tutorial_scalar,
 )
 from .jit import jit, jit_par
@@ -61,7 +62,9 @@ class EnvConfig:
     """Configuration of the driving task (the paper's §IV: a straight course with a Z bend at 80 km/h)."""
 
     track: str = field("zcourse", "track name (sim/tracks/NAME.toml) or path to a track TOML file")
-    reward: Literal["kai", "tutorial"] = field("kai", "hand-written expert reward: kai (gym_torcs_kai) or tutorial")
+    reward: Literal["kai", "tutorial", "oracle"] = field(
+        "kai", "the env's hand-written reward: kai (gym_torcs_kai, the experts'), tutorial, or oracle (a control that "
+               "reads the physical a_y no policy sees: sim/episode.py oracle_scalar; built-in simulator only)")
     target_speed_kmh: float = field(80.0, "target speed of the built-in speed/gear controller [km/h]")
     control_dt: float = field(DEFAULT_CONTROL_DT, "control step [s] (stock TORCS 0.02; vtorcs-RL 0.2)")
     physics_dt: float = field(DEFAULT_PHYSICS_DT, "physics substep [s]; control_dt must be a whole multiple")
@@ -83,8 +86,11 @@ class EnvConfig:
     def __post_init__(self) -> None:
         # one parsed form (sim/address.py): scr://HOST is written with its port, 3001
         object.__setattr__(self, "simulator", str(SimulatorAddress.parse(self.simulator)))
-        if self.reward not in ("kai", "tutorial"):
-            raise ValueError(f"reward must be 'kai' or 'tutorial', got {self.reward!r}")
+        if self.reward not in REWARD_KINDS:
+            raise ValueError(f"reward must be one of {list(REWARD_KINDS)}, got {self.reward!r}")
+        if self.reward == "oracle" and self.simulator != "builtin":
+            raise ValueError(f"reward 'oracle' reads the built-in simulator's physical a_y, which an SCR server does not "
+                             f"send: it cannot drive {self.simulator}")
         if self.target_speed_kmh <= 0:
             raise ValueError("target_speed_kmh must be > 0")
         if self.max_episode_steps < 1:
@@ -132,7 +138,7 @@ class Outcome(NamedTuple):
     reward: np.ndarray  # (N,) float64
     terminated: np.ndarray  # (N,) bool, failed or succeeded
     success: np.ndarray  # (N,) bool
-    terms: np.ndarray  # (terms, N) float64, the reward's terms (KAI_TERMS or TUTORIAL_TERMS)
+    terms: np.ndarray  # (terms, N) float64, the reward's terms (KAI_TERMS, TUTORIAL_TERMS or ORACLE_TERMS)
 
 
 @jit
@@ -160,8 +166,10 @@ def _env_block(cars, course, controls, task, out, b0, b1):
         if task.kind == 0:
             yac = cars.state[PROXY, i] * GRAVITY * KMH  # km/h/s, gym_torcs_kai's Yac
             r, terms[0, i], terms[1, i], terms[2, i], terms[3, i] = kai_scalar(angle, pos, speed, yac)
-        else:
+        elif task.kind == 1:
             r, terms[0, i], terms[1, i], terms[2, i] = tutorial_scalar(angle, pos, speed)
+        else:
+            r, terms[0, i], terms[1, i], terms[2, i] = oracle_scalar(angle, speed, cars.state[LATACC, i])
         out.reward[i] = end_reward(r, failed, done_ok, task.fail_reward, task.finish_reward, task.finish_bonus)
         terminated[i] = failed or done_ok
 
@@ -240,7 +248,7 @@ class _EnvCore:
         kind = REWARD_KINDS.index(cfg.reward)
         self._task = Task(np.array(self.controller.as_tuple()), float(cfg.target_speed_kmh), int(cfg.no_progress_steps),
                           float(cfg.no_progress_kmh), kind, FAIL_REWARD[kind], FINISH_REWARD[kind], FINISH_BONUS[kind])
-        self._term_names = KAI_TERMS if cfg.reward == "kai" else TUTORIAL_TERMS
+        self._term_names = (KAI_TERMS, TUTORIAL_TERMS, ORACLE_TERMS)[kind]
         self.steps = np.zeros(num_cars, dtype=np.int64)
         self._out = Outcome(self.steps, np.zeros(num_cars), np.zeros(num_cars, dtype=np.bool_),
                             np.zeros(num_cars, dtype=np.bool_), np.zeros((len(self._term_names), num_cars)))

@@ -23,16 +23,25 @@ from .observation import IDX_ANGLE, IDX_SPEED_X, IDX_TRACK_POS, OBS_DIM
 from .sensors import _wrap
 
 __all__ = [
-    "REWARD_KINDS", "KAI_TERMS", "TUTORIAL_TERMS", "FAIL_REWARD", "FINISH_REWARD", "FINISH_BONUS",
-    "kai_scalar", "tutorial_scalar", "kai_reward", "tutorial_reward",
+    "REWARD_KINDS", "KAI_TERMS", "TUTORIAL_TERMS", "ORACLE_TERMS", "ORACLE_REF_G", "ORACLE_LAT_WEIGHT",
+    "ORACLE_EXCESS_G", "ORACLE_EXCESS_WEIGHT", "FAIL_REWARD", "FINISH_REWARD", "FINISH_BONUS",
+    "kai_scalar", "tutorial_scalar", "oracle_scalar", "kai_reward", "tutorial_reward", "oracle_reward",
     "off_track", "backwards", "stalled", "episode_end", "end_reward", "state_episode_ends", "end_flags",
 ]
 
-REWARD_KINDS = ("kai", "tutorial")
+REWARD_KINDS = ("kai", "tutorial", "oracle")
 KAI_TERMS = ("angle", "trackPos", "speed", "yac")
 TUTORIAL_TERMS = ("progress", "lateral", "off_centre")
-FAIL_REWARD = (-10.0, -1.0)  # kai, tutorial: off track, backwards, no progress
-FINISH_REWARD = (10.0, np.nan)  # kai: +10 at the course end; tutorial: the step's own reward
+ORACLE_TERMS = ("progress", "lat_acc", "excess")
+# The oracle (an upper-bound control, never the method): it reads the simulator's physical a_y,
+# which no policy state and no learned reward sees. Its form and weights were chosen on tuning
+# seeds 900-909 (docs/decisions.md, "The oracle and the discriminating trainer (issue 31)").
+ORACLE_REF_G = 0.3  # the paper's comfort threshold: the quadratic price is ORACLE_LAT_WEIGHT there
+ORACLE_LAT_WEIGHT = 1.0
+ORACLE_EXCESS_G = 0.25  # above this |a_y| a linear price per 0.01 g is added: the peak is what the test judges
+ORACLE_EXCESS_WEIGHT = 0.5
+FAIL_REWARD = (-10.0, -1.0, -10.0)  # kai, tutorial, oracle: off track, backwards, no progress
+FINISH_REWARD = (10.0, np.nan, 10.0)  # kai, oracle: +10 at the course end; tutorial: the step's own reward
 # whether FINISH_REWARD replaces the step's reward; decided here in Python, because compiled code
 # runs with fastmath "nnan", which folds isnan(x) to False
 FINISH_BONUS = tuple(not math.isnan(r) for r in FINISH_REWARD)
@@ -59,6 +68,25 @@ def tutorial_scalar(angle, pos, speed):
     lateral = -abs(speed * math.sin(angle))
     off_centre = -speed * abs(pos)
     return progress + lateral + off_centre, progress, lateral, off_centre
+
+
+@jit_inline
+def oracle_scalar(angle, speed, lat_acc_g):
+    """The oracle control: (reward, progress, lat_acc, excess). progress = speedX cos(angle) / 100
+    km/h (0.8 per step at 80 km/h); lat_acc = ORACLE_LAT_WEIGHT (a_y / ORACLE_REF_G)^2; excess =
+    ORACLE_EXCESS_WEIGHT per 0.01 g of |a_y| above ORACLE_EXCESS_G; reward = progress - lat_acc - excess.
+    lat_acc_g: the physical lateral acceleration over the step [g]."""
+    progress = speed * math.cos(angle) / 100.0
+    a = abs(lat_acc_g)
+    lat = ORACLE_LAT_WEIGHT * (a / ORACLE_REF_G) ** 2
+    excess = ORACLE_EXCESS_WEIGHT * max(a - ORACLE_EXCESS_G, 0.0) / 0.01
+    return progress - lat - excess, progress, lat, excess
+
+
+@jit
+def _oracle_loop(angle, speed, lat, out):
+    for i in range(angle.shape[0]):
+        out[0, i], out[1, i], out[2, i], out[3, i] = oracle_scalar(angle[i], speed[i], lat[i])
 
 
 @jit
@@ -102,6 +130,17 @@ def tutorial_reward(obs: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]
     out = np.empty((4, angle.shape[0]))
     _tutorial_loop(angle, pos, speed, out)
     return out[0].reshape(shape), {k: out[j + 1].reshape(shape) for j, k in enumerate(TUTORIAL_TERMS)}
+
+
+def oracle_reward(obs: np.ndarray, lat_acc_g: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The oracle control's per-step reward (:func:`oracle_scalar`) from the sensors (speedX,
+    angle) and the physical lateral acceleration [g] of each step, broadcastable to obs[..., 0].
+    Episode ends (-10 failed, +10 at the course end) are applied by :func:`end_reward`."""
+    angle, _, speed, shape = _obs_columns(obs)
+    lat = np.ascontiguousarray(np.broadcast_to(np.asarray(lat_acc_g, dtype=np.float64), shape).reshape(-1))
+    out = np.empty((4, angle.shape[0]))
+    _oracle_loop(angle, speed, lat, out)
+    return out[0].reshape(shape), {k: out[j + 1].reshape(shape) for j, k in enumerate(ORACLE_TERMS)}
 
 
 # --- the episode-end rule ----------------------------------------------------------------------
