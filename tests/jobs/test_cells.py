@@ -86,11 +86,14 @@ def test_shaped_controls_transfer_and_robustness_build_the_same_cell(tmp_path, m
              if j.reward == "learned")
     d = next(j for j in robustness.robustness_jobs(run, shaped, ctrl_cfg, env, (shaped.plain_action_scale,), "kai", False,
                                                    comfort=comfort)[0]
-             if j.reward == "learned" and j.label("stop") == "first finish")
-    assert a.key == b.key == c.key == d.key
+             if j.reward == "learned")
+    assert a.key == b.key == c.key
+    # the grid trains the whole budget once for both stops: the shaped cell with the whole-budget stop
+    whole = shaped_jobs(run, dataclasses.replace(shaped, stop_patience=-1), env, progress=False, comfort=comfort)[0]
+    assert d.key == whole.key != a.key and d.patience == -1
     assert (a.threshold_g, a.measure) == (d.threshold_g, d.measure) == (0.25, "proxy")
     assert (a.tag, b.tag, c.tag) == ("seed100", "learned_plain_seed100", "zcourse_learned_plain_seed100")
-    assert b.reuse_tag == "seed100" and c.reuse_tag == "seed100" and d.reuse_tag == "learned_plain_seed100"
+    assert b.reuse_tag == "seed100" and c.reuse_tag == "seed100"
     assert a.ddpg == trainer_config("plain", shaped.ddpg, shaped.plain_action_scale)
     # the control, through the same door: its scale and no model file
     k = next(j for j in controls_jobs(run, ctrl_cfg, shaped, env, None, comfort=comfort)[0] if j.reward == "kai")

@@ -378,9 +378,10 @@ def test_torcs_compare_refreshes_the_report(finished_run, tmp_path, capsys):
     assert "## Built-in vs TORCS" in md and "| TORCS, training data, paper's convention | 87.50 % |" in md
 
 
-def test_robustness_grid_reuses_the_controls_corner(finished_run, tmp_path, capsys):
-    """`comfort-irl robustness`: the (run's bound, first finish) corner is the controls' plain
-    cells, copied bit for bit; the other three corners are trained; the report shows the grid."""
+def test_robustness_grid_gives_both_stops_from_one_training(finished_run, tmp_path, capsys):
+    """`comfort-irl robustness`: each (bound, reward, seed) trains the whole budget once; its first
+    finished evaluation, judged, is the first-finish stop, and at the run's own bound that equals
+    the controls' plain cells (trained separately with the first-finish stop) bit for bit."""
     import shutil
 
     from comfort_irl.cli import main
@@ -388,7 +389,7 @@ def test_robustness_grid_reuses_the_controls_corner(finished_run, tmp_path, caps
     src, cfg, _, _ = finished_run
     run = tmp_path / "run"
     shutil.copytree(src, run)
-    assert main(["robustness", "--run", str(run), "--workers", "1", "--no-progress"]) == 0
+    assert main(["robustness", "--run", str(run), "--workers", "1", "--no-progress", "--controls", "kai"]) == 0
     out = json.loads(capsys.readouterr().out)
     grid = {(r["bound"], r["stop"], r["reward"]) for r in out["robustness"]}
     assert grid == {(b, s, r) for b in (cfg.shaped.plain_action_scale, 0.25) for s in ("first finish", "whole budget")
@@ -398,7 +399,9 @@ def test_robustness_grid_reuses_the_controls_corner(finished_run, tmp_path, caps
     for reward in ("learned", "kai"):
         ctl = json.loads((run / "controls" / f"{reward}_plain_seed005.json").read_text())["metrics"]
         assert corner[reward]["summary"]["max_lat_acc_g"]["median"] == ctl["max_lat_acc_g"]
-    whole = json.loads((run / "robustness" / "learned_plain_b025_budget_seed005.json").read_text())["metrics"]
+        assert corner[reward]["finished"] == int(ctl["success"])
+    whole = json.loads((run / "robustness" / "learned_plain_b025_stops_seed005.json").read_text())["metrics"]
     assert whole["env_steps"] == cfg.shaped.ddpg.total_env_steps  # the whole budget was trained
-    assert "kai" in rb["control"] and "comfort_p_learned_better" in corner["kai"]
+    assert "at_first_finish" in whole
+    assert rb["controls"] == ["kai"] and "comfort_p_learned_better" in corner["kai"]
     assert "Robust or tuned?" in (run / "report.md").read_text()

@@ -371,19 +371,25 @@ def _robustness(s: Mapping[str, Any]) -> str | None:
     out = []
     for p in profiles:
         rb = s["runs"][p]["robustness"]
-        control = rb.get("control") or "kai"
         cells: dict[tuple[Any, str], dict[str, Any]] = {}
         for x in rb["rows"]:
             cells.setdefault((x["bound"], x["stop"]), {})[x["reward"]] = x
+        # every control the grid ran (an older grid ran one, ``control``), in the conditions' order
+        have = {r for by in cells.values() for r in by}
+        controls = [r for r in REWARD_LABELS if r in have and r != "learned"]
         rows = []
         for (bound, stop), by in cells.items():
-            lr, kr = by.get("learned"), by.get(control)
-            pv = fisher_exact_greater(lr["comfortable"], lr["n"], kr["comfortable"], kr["n"]) if lr and kr else None
-            rows.append([f"±{bound:g}", stop, f"**{_count(lr)}**" if lr else "–", _g(lr and lr["max_lat_acc_g"]),
-                         _count(kr) if kr else "–", _g(kr and kr["max_lat_acc_g"], ci=False), _p(pv)])
-        out.append(_source(s, [p], "robustness") + "\n\n" + _md_table(
-            ["bound", "stop", "learned: comfortable", "learned: max |a_y| physical", f"`{control}`: comfortable",
-             f"`{control}`: max |a_y| physical", "Fisher p"], rows))
+            lr = by.get("learned")
+            row = [f"±{bound:g}", stop, f"**{_count(lr)}**" if lr else "–", _g(lr and lr["max_lat_acc_g"])]
+            for c in controls:
+                kr = by.get(c)
+                pv = fisher_exact_greater(lr["comfortable"], lr["n"], kr["comfortable"], kr["n"]) if lr and kr else None
+                row.append("–" if not kr else f"{_count(kr)}, {_g(kr['max_lat_acc_g'], ci=False)}, p = {_p(pv)}")
+            rows.append(row)
+        out.append(_source(s, [p], "robustness") + "\n\nComfortable of n, median max |a_y| physical; p: one-sided "
+                   "Fisher, the learned reward comfortable more often than the control.\n\n" + _md_table(
+            ["bound", "stop", "learned: comfortable", "learned: max |a_y| physical"]
+            + [REWARD_LABELS[c] for c in controls], rows))
     return "\n\n".join(out)
 
 

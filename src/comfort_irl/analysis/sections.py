@@ -47,10 +47,12 @@ def profiles_blocks(profiles: list[Mapping[str, Any]]) -> list[Block]:
 def robustness_blocks(rb: Mapping[str, Any]) -> list[Block]:
     """The 2 x 2 grid (actor bound x stop rule) of the learned reward and its control, plain trainer."""
     b: list[Block] = [("h2", "Robust or tuned? The plain trainer's bound and stop rule")]
-    b.append(("p", f"The learned reward and `{rb['control']}` under the plain trainer, seeds {rb['seeds'][0]}–{rb['seeds'][-1]} "
-                   f"({len(rb['seeds'])}), at each actor bound (fraction of the steering lock) with the oracle-free "
-                   "first-finish stop and with the whole step budget (the best finished evaluation by the training "
-                   "reward's return). Fisher p: one-sided, the learned reward comfortable more often than the control."))
+    controls = ", ".join(f"`{c}`" for c in rb.get("controls") or [rb["control"]])
+    b.append(("p", f"The learned reward and its controls ({controls}) under the plain trainer, seeds "
+                   f"{rb['seeds'][0]}–{rb['seeds'][-1]} ({len(rb['seeds'])}), at each actor bound (fraction of the steering "
+                   "lock) with the oracle-free first-finish stop and with the whole step budget (the best finished "
+                   "evaluation by the training reward's return). Fisher p: one-sided, the learned reward comfortable more "
+                   "often than the control." + (f" {rb['note'][0].upper()}{rb['note'][1:]}." if rb.get("note") else "")))
     rows = []
     for r in rb["rows"]:
         sm = r["summary"]
