@@ -44,6 +44,50 @@ def profiles_blocks(profiles: list[Mapping[str, Any]]) -> list[Block]:
     return b
 
 
+LOWER_BOUNDS = ("survival", "permuted")  # conditions that carry no comfort information
+HAND_CONTROLS = ("kai", "tutorial")
+
+
+def grid_verdict(rb: Mapping[str, Any]) -> list[str]:
+    """The 2 x 2 grid's verdict for the report's first screen: one sentence per (bound, stop) cell
+    with every condition's count, then how many of the cells meet each part of the research goal
+    (learned ≥ 9/10; survival and permuted ≤ 3/10 with p < 0.01; learned at least as often as kai
+    and tutorial) and the share of the survival-to-oracle gap in median max |a_y| the learned
+    reward closes."""
+    cells: dict[tuple[float, str], dict[str, Mapping[str, Any]]] = {}
+    for r in rb["rows"]:
+        cells.setdefault((r["bound"], r["stop"]), {})[r["reward"]] = r
+    out, met = [], {"learned": 0, "lower": 0, "hand": 0}
+
+    def med(r):
+        return r["summary"]["max_lat_acc_g"]["median"]
+
+    for (bound, stop), by in cells.items():
+        lr = by.get("learned")
+        if lr is None:
+            continue
+        parts = [f"{name} {by[name]['comfortable']}/{by[name]['n']} ({med(by[name]):.3f} g"
+                 + (f", p = {by[name]['comfort_p_learned_better']:.2g}" if by[name].get("comfort_p_learned_better") is not None
+                    else "") + ")" for name in by if name != "learned"]
+        text = (f"**±{bound:g}, {stop}**: learned {lr['comfortable']}/{lr['n']} comfortable ({med(lr):.3f} g); "
+                + "; ".join(parts) + ".")
+        low = [by[n] for n in LOWER_BOUNDS if n in by]
+        hand = [by[n] for n in HAND_CONTROLS if n in by]
+        met["learned"] += lr["comfortable"] >= 0.9 * lr["n"]
+        met["lower"] += bool(low) and all(r["comfortable"] <= 0.3 * r["n"] and r["comfort_p_learned_better"] < 0.01 for r in low)
+        met["hand"] += bool(hand) and all(lr["comfortable"] >= r["comfortable"] for r in hand)
+        if "oracle" in by and "survival" in by and med(by["survival"]) != med(by["oracle"]):
+            share = (med(by["survival"]) - med(lr)) / (med(by["survival"]) - med(by["oracle"]))
+            text += f" The learned reward closes {share:.0%} of the survival-to-oracle gap in median max |a_y|."
+        out.append(text)
+    n = len(out)
+    if n:
+        out.append(f"Of the {n} cells, the learned reward is comfortable in ≥ 9 of 10 seeds in {met['learned']}; the "
+                   f"rewards without comfort information (survival, permuted) stay at ≤ 3 of 10 with p < 0.01 in "
+                   f"{met['lower']}; the learned reward is comfortable at least as often as kai and tutorial in {met['hand']}.")
+    return out
+
+
 def robustness_blocks(rb: Mapping[str, Any]) -> list[Block]:
     """The 2 x 2 grid (actor bound x stop rule) of the learned reward and its control, plain trainer."""
     b: list[Block] = [("h2", "Robust or tuned? The plain trainer's bound and stop rule")]

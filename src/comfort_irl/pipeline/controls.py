@@ -37,6 +37,7 @@ from .shaped import TRAINERS, ShapedConfig, cell_job, model_digest, run_cells, t
 __all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "controls_jobs", "controls_tag", "run_controls"]
 
 MIN_SEEDS_FOR_VERDICT = 5  # fewer seeds per condition give counts, not a verdict
+UPPER_BOUNDS = ("oracle",)  # conditions that read what no policy state holds: bounds, not controls
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,15 +191,20 @@ def verdict(rows: list[dict[str, Any]], threshold_g: float) -> list[str]:
         text = (f"**{trainer} trainer**: the learned reward gave {count(learned, 'comfort_rate')} comfortable policies "
                 f"(< {threshold_g} g), median max |a_y| {sm['max_lat_acc_g']['median']:.3f} g physical, "
                 f"{sm['max_lat_acc_proxy_g']['median']:.4f} g proxy. ")
+        # the oracle reads the physical a_y: an upper bound to reach, not a control to beat
+        bound = [r for r in others if r["reward"] in UPPER_BOUNDS]
+        others = [r for r in others if r["reward"] not in UPPER_BOUNDS]
         worse = [r for r in others if clearly_worse(r)]
         not_worse = [r for r in others if not clearly_worse(r)]
         desc = lambda r: (f"{r['reward']} ({count(r, 'comfort_rate')} comfortable, {count(r, 'success_rate')} finished, "  # noqa: E731
                           f"{r['summary']['max_lat_acc_g']['median']:.3f} g)")
+        if bound:
+            text += ("Upper bound, a reward that reads the physical a_y: " + ", ".join(desc(r) for r in bound) + ". ")
         if not others:
             text += "No control was run."
         elif min(r["n"] for r in rs) < MIN_SEEDS_FOR_VERDICT:
             text += (f"Controls: {', '.join(desc(r) for r in others)}. With {min(r['n'] for r in rs)} seed(s) per condition "
-                     f"this is no verdict (at least {MIN_SEEDS_FOR_VERDICT} are needed; the paper profile runs 5).")
+                     f"this is no verdict (at least {MIN_SEEDS_FOR_VERDICT} are needed; the paper and history profiles run 10).")
         else:
             if worse:
                 text += "Clearly worse: " + ", ".join(desc(r) for r in worse) + ". "
