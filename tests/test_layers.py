@@ -1,7 +1,8 @@
 """The package's layers only point down: every import of every module under src/comfort_irl
 (top level and inside functions, relative and absolute) stays in its own layer or below.
 
-    base      io, config, vector, numerics, layout (the run directory's file names), provenance (the commit), and the package root (it registers sim's envs)
+    base      io, config, vector, numerics, layout (the run directory's file names), provenance (the commit),
+              progress (a bar on a terminal, plain lines in a log), and the package root (it registers sim's envs)
     sim       tracks, vehicle, kernel, sensors, rewards and episode ends
     scr       the SCR protocol, beside sim: may import sim, sim never imports scr
     torcs     TORCS 1.3.7 with this project's SCR robot, beside scr: may import sim and scr
@@ -29,7 +30,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "comfort_irl"
-BASE = {"io", "config", "vector", "numerics", "layout", "provenance"}  # numerics: the code-path pins, applied before any layer loads; layout: the run's file names; provenance: the commit
+BASE = {"io", "config", "vector", "numerics", "layout", "provenance", "progress"}  # numerics: the code-path pins, applied before any layer loads; layout: the run's file names; progress: every stage's bar or log lines; provenance: the commit
 
 # unit -> the units it may import besides itself and the base layer
 ALLOWED: dict[str, set[str]] = {

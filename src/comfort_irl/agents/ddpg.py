@@ -36,9 +36,9 @@ from typing import Any, Callable, Literal, Mapping
 import gymnasium as gym
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
+from ..progress import Progress
 from ..rollout.normalization import ObsNormalizer
 from ..vector import info_array, true_next_obs
 from .checkpoint import learning_part, load_checkpoint, save_checkpoint
@@ -395,8 +395,8 @@ class _Run:
         cfg = self.cfg
         self.callback = callback
         self._reset_env()
-        self.bar = tqdm(total=cfg.total_env_steps, initial=min(self.counters.env_steps, cfg.total_env_steps),
-                        disable=not progress, unit="step", desc=f"ddpg seed {self.seed}", dynamic_ncols=True, leave=False)
+        self.bar = Progress(cfg.total_env_steps, f"ddpg seed {self.seed}", "step", enabled=progress, leave=False,
+                            initial=min(self.counters.env_steps, cfg.total_env_steps), early_stop=True)
         try:
             while True:
                 stop = self._budget_spent()
@@ -507,8 +507,9 @@ class _Run:
         if self.buffer.size:  # the losses on the newest replay rows (no random draw: training is unchanged)
             row.update(self.learner.losses(self.buffer.split(self.buffer.latest_rows(cfg.batch_size))))
         self.history.evals.append(row)
-        self.bar.set_postfix(eval_ok=int(bool(metrics.get("passed"))),
-                             eval_ay=f"{metrics.get('max_abs_lat_acc_g', float('nan')):.2f}g", refresh=False)
+        ay = metrics.get("max_abs_lat_acc_g")  # an oracle-free evaluator measures none: no "eval_ay=nang"
+        self.bar.set_postfix(eval_ok=int(bool(metrics.get("passed"))), refresh=False,
+                             **({} if ay is None else {"eval_ay": f"{ay:.2f}g"}))
         if self._tell("eval", row):
             return "callback"
         return "passed" if cfg.stop_on_pass and metrics.get("passed") else None

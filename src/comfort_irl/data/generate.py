@@ -306,7 +306,7 @@ def generate_trajectories(
     trajectory, ``TABLE_COLUMNS`` and its ``"measures"``),
     ``"outputs"`` (written paths relative to ``run_dir``, for the manifest) and ``"timings"``.
     """
-    from tqdm.auto import tqdm
+    from ..progress import Progress
 
     run_dir = Path(run_dir)
     track = track if track is not None else getattr(env_config, "track", None)
@@ -319,7 +319,7 @@ def generate_trajectories(
     if not policies:
         raise ValueError("generate_trajectories: no policies to roll out")
     names = list(policies)
-    bar = tqdm(total=len(CLASSES) + 2, desc="generate", disable=not progress, leave=False)
+    bar = Progress(len(CLASSES) + 2, "generate", "part", enabled=progress, leave=False)
     timings: dict[str, float] = {}
     episodes: dict[str, list[tuple[Trajectory, str, int]]] = {}
     try:

@@ -186,9 +186,9 @@ def _train_stage(
     t0, c0 = time.perf_counter(), time.process_time()
     bar = None
     if progress:
-        from tqdm.auto import tqdm
+        from ..progress import Progress
 
-        bar = tqdm(total=cfg.max_epochs, desc=desc, unit="epoch", leave=False)
+        bar = Progress(cfg.max_epochs, desc, "epoch", leave=False, early_stop=True)
     epoch = 0
     for epoch in range(1, cfg.max_epochs + 1):
         te = time.perf_counter()
@@ -223,8 +223,8 @@ def _train_stage(
             best, best_epoch = val, epoch
             best_state = [copy.deepcopy(net.state_dict()) for net in nets]
         if bar is not None:
-            bar.update(1)
             bar.set_postfix(train=f"{tot / m:.4f}", val=f"{val:.4f}", best=best_epoch)
+            bar.update(1)
         if epoch - best_epoch >= cfg.patience:
             break
     if bar is not None:
@@ -445,7 +445,7 @@ def train_logreg_irl(
       normalizer: input normalisation; default per ``config.normalizer`` ("fit": standardise
         on the pooled training states s of both classes with ``ObsNormalizer.fit``; chosen because
         the algorithm must work on any state vector and SELU expects unit-scale inputs).
-      progress: tqdm bars per stage.
+      progress: a bar per stage on a terminal, plain lines in a log (comfort_irl.progress).
       expert_groups, baseline_groups: optional (N,) episode ids; the held-out split then takes
         whole episodes (consecutive 20 ms states are nearly equal, so a random split leaks).
 

@@ -23,6 +23,7 @@ from ..agents.ddpg import DDPGConfig
 from ..config import config_hash, to_dict
 from ..io import read_json, write_json
 from ..layout import RunLayout
+from ..progress import Progress, duration as _duration
 from ..sim.env import EnvConfig
 
 __all__ = ["TrainJob", "run_jobs", "cell_workers", "worker_count", "CellProgress"]
@@ -138,24 +139,16 @@ def _cell_line(job: TrainJob, m: dict[str, Any]) -> str:
             f"(proxy {m['max_lat_acc_proxy_g']:.4f} g) after {m['selected_env_steps']} env steps, {m['train_wall_s']:.0f} s")
 
 
-def _duration(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s} s" if s < 60 else f"{s // 60} min {s % 60:02d} s" if s < 3600 else f"{s // 3600} h {s % 3600 // 60:02d} min"
-
-
 class CellProgress:
     """Cells done of the total, with the time left estimated from this call's pace (cells finished
     per second so far, parallel slots included): a bar on a terminal, and the same count and
-    estimate at the end of each cell's log line (one line per cell, for logs and ``--no-progress``)."""
+    estimate at the end of each cell's log line (one line per cell, for logs and ``--no-progress``;
+    never a carriage return there, see ``comfort_irl.progress``)."""
 
     def __init__(self, total: int, done: int, stage: str, bar: bool, clock: Callable[[], float] = time.monotonic):
         self.total, self.done, self.start_done, self.clock = total, done, done, clock
         self.t0 = clock()
-        self.bar = None
-        if bar:
-            from tqdm.auto import tqdm
-
-            self.bar = tqdm(total=total, initial=done, desc=stage or "cells", unit="cell", dynamic_ncols=True)
+        self.bar = Progress(total, stage or "cells", "cell", initial=done, bar=True) if bar else None
 
     def left_s(self) -> float | None:
         """Estimated seconds until every cell is done (None before the first finishes here)."""

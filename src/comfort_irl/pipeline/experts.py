@@ -33,11 +33,10 @@ import time
 from pathlib import Path
 from typing import Any, Literal
 
-from tqdm.auto import tqdm
-
 from ..agents.ddpg import DDPGConfig, TrainingEvent, train_ddpg
 from ..agents.policy import Policy
 from ..config import ConfigError, config_hash, field, from_dict, to_dict
+from ..progress import Progress
 from .. import numerics
 from ..io import ArtifactError, read_json, write_json
 from ..rollout.comfort import ComfortConfig, ComfortCopies
@@ -299,7 +298,7 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, comfort: C
     workers = ex.slots(config.ddpg.torch_threads)
     running: set[int] = set()
     cancelled: set[int] = set()
-    bar = tqdm(total=config.k, disable=not progress, desc="experts", unit="expert", dynamic_ncols=True)
+    bar = Progress(config.k, "experts", "expert", enabled=progress)
 
     def write_attempts() -> list[dict[str, Any]]:
         experts = _settle(out_dir, config, results)
@@ -309,8 +308,8 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, comfort: C
         running_rows = [{"seed": s, "status": "running"} for s in sorted(running)]
         write_json(out_dir / "experts" / "attempts.json", {"attempts": rows + running_rows,
                                                               "experts": [e["seed"] for e in experts]})
-        bar.n = len(experts)
-        bar.set_postfix(tried=len(results), running=len(running), refresh=True)
+        bar.set_postfix(tried=len(results), running=len(running))
+        bar.set(len(experts))
         return experts
 
     def pending():
@@ -342,6 +341,7 @@ def train_experts(out_dir: str | Path, config: ExpertSearchConfig, *, comfort: C
                         _stop_file(out_dir, r).parent.mkdir(parents=True, exist_ok=True)
                         _stop_file(out_dir, r).touch()
             write_attempts()
+            bar.line()  # in a log, a line per finished attempt (the bar's count is the experts found)
     finally:
         for r in running:  # an error or an interrupt: the attempts still running stop at their next episode end
             _stop_file(out_dir, r).parent.mkdir(parents=True, exist_ok=True)
