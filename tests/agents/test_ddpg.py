@@ -177,7 +177,7 @@ def test_config_rejects_unknown_keys_and_bad_values():
     with pytest.raises(ConfigError, match="tau"):
         from_dict(DDPGConfig, {"tau": 0.0})
     with pytest.raises(ConfigError, match="noise"):
-        from_dict(DDPGConfig, {"noise": "pink"})
+        from_dict(DDPGConfig, {"noise": "brown"})
     assert DDPGConfig().gamma == 0.99
     assert from_dict(DDPGConfig, {"hidden_sizes": [16, 8]}).hidden_sizes == (16, 8)
 

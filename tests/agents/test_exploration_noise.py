@@ -18,7 +18,9 @@ def _slope(x: np.ndarray) -> float:
 def test_coloured_sequence_has_the_asked_spectrum_and_unit_std(beta):
     x = coloured_sequence(np.random.default_rng(0), 2048, beta, (64,))
     assert x.shape == (64, 2048)
+    # tol: rounding: each sequence is divided by its own std, so it is 1 to a few ulps
     np.testing.assert_allclose(x.std(axis=-1), 1.0, rtol=1e-12)
+    # tol: statistics: 64 periodograms of 2048 points, the fitted slope's spread measured 0.02-0.05 over seeds
     assert _slope(x) == pytest.approx(-beta, abs=0.15)
 
 
@@ -26,7 +28,8 @@ def test_pink_noise_is_correlated_in_time_and_resumes_from_the_generator():
     a = ExplorationNoise("pink", 3, 1, sigma=0.2, horizon=500)
     rng = np.random.default_rng(5)
     xs = np.stack([a.sample(rng) for _ in range(500)])[:, :, 0]
-    assert xs.shape == (500, 3) and xs.std(axis=0) == pytest.approx(0.2, rel=1e-9)  # one whole sequence per car
+    # tol: rounding: one whole unit-std sequence per car, times σ
+    assert xs.shape == (500, 3) and xs.std(axis=0) == pytest.approx(0.2, rel=1e-9)
     # consecutive values are close (long excursions), unlike white noise
     assert np.corrcoef(xs[:-1, 0], xs[1:, 0])[0, 1] > 0.5
     # a checkpoint is written after a reset of every car: the generator alone resumes the noise

@@ -14,6 +14,7 @@ import pytest
 from comfort_irl.scr.client_env import SCRClientEnv
 from comfort_irl.scr.server import SCRServer, ServerConfig
 from comfort_irl.sim import EnvConfig, ZCourseEnv
+from comfort_irl.scr.client_env import SCR_REWARDS
 from comfort_irl.sim.episode import FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, REWARD_KINDS
 from comfort_irl.sim.track import load_track
 
@@ -46,7 +47,7 @@ def _put(sim, pose) -> None:
         sim.reset(np.array([0]), **pose)
 
 
-@pytest.mark.parametrize("reward", REWARD_KINDS)
+@pytest.mark.parametrize("reward", SCR_REWARDS)  # the oracle reads the physical a_y: built-in only
 @pytest.mark.parametrize("case", list(CASES))
 def test_the_three_faces_agree(server, case, reward):
     overrides, pose, expected = CASES[case]
@@ -82,3 +83,9 @@ def test_the_three_faces_agree(server, case, reward):
         # digits) against the built-in one: the kai terms' slopes reach 13 per rad or trackPos unit,
         # and its Yac is a difference of two printed speedY over 20 ms
         assert np.isfinite(r_env) and r_scr == pytest.approx(r_env, rel=1e-4, abs=1e-4)
+
+
+def test_the_scr_client_refuses_the_oracle():
+    """No SCR server sends the physical a_y, so a client cannot pay the oracle's reward."""
+    with pytest.raises(ValueError, match="physical a_y"):
+        SCRClientEnv("127.0.0.1", 1, EnvConfig(reward="oracle"))

@@ -62,6 +62,7 @@ def test_fused_env_step_pays_the_oracle_from_the_physical_a_y():
     assert set(info["rewards"]) == {"progress", "lat_acc", "excess"}
     o = np.array([r[0] for r in rows])
     expected, _ = oracle_reward(o, np.array([r[1] for r in rows]))
+    # tol: rounding: the fused step reads float32 sensors, this recomputation the same float32 observation
     np.testing.assert_allclose([r[2] for r in rows], expected, rtol=1e-6)
     assert max(abs(r[1]) for r in rows) > 0.09  # the arcs were priced
 

@@ -78,6 +78,8 @@ from ..sim.controller import ControllerParams, speed_gear_control
 from ..sim.env import EnvConfig, observation_space
 # the built-in env's rewards and episode-end rule itself, so both faces cannot drift apart
 from ..sim.episode import FAIL_REWARD, FINISH_BONUS, FINISH_REWARD, REWARD_KINDS, end_reward, episode_end, kai_reward, tutorial_reward
+
+SCR_REWARDS = ("kai", "tutorial")  # the rewards the sensors a client receives are enough for
 from ..sim.layout import KMH
 from ..sim.track import RUNOFF_M
 from ..sim.frames import FrameHistory
@@ -132,6 +134,9 @@ class SCRClientEnv(gym.Env):
                  restart_timeout_s: float = 5.0, finish_wait_s: float = 0.02, retry_s: float = 0.1,
                  max_reconnects: int = 3) -> None:
         self.cfg = cfg or EnvConfig()
+        if self.cfg.reward not in SCR_REWARDS:
+            raise ValueError(f"SCRClientEnv: reward {self.cfg.reward!r} reads the built-in simulator's physical a_y, which "
+                             f"an SCR server does not send; expected one of {list(SCR_REWARDS)}")
         self.controller = controller or ControllerParams()
         self.observation_space = observation_space(self.cfg.frames, self.cfg.frame_encoding)
         # the env steps on one 31-sensor frame; what it returns is the K-frame state of EnvConfig.frames
