@@ -116,6 +116,24 @@ def test_an_older_config_json_with_the_stage_copies_still_loads(tmp_path):
     assert "set comfort.threshold_g instead" in str(err.value) and "\n" not in str(err.value)
 
 
+def test_a_config_json_written_before_noisy_runs_is_the_search_without_them(tmp_path):
+    """experts.noisy_runs came after runs had been made: a config.json whose experts section has no
+    noisy_runs is such a run (0: the noise-free acceptance alone), not the new default, so it keeps
+    its stage keys and resumes; a saved config with the default round-trips."""
+    from comfort_irl.config import to_dict
+
+    cfg = load_pipeline_config("paper")
+    assert cfg.experts.noisy_runs == 30
+    old = to_dict(cfg)
+    del old["experts"]["noisy_runs"]
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    loaded = load_run_config(tmp_path)
+    assert loaded.experts.noisy_runs == 0 and loaded == load_pipeline_config("paper", overrides=["experts.noisy_runs=0"])
+    assert "noisy_runs" not in key_data(loaded)["experts"] and key_data(cfg)["experts"]["noisy_runs"] == 30
+    save_run_config(tmp_path, cfg)
+    assert load_run_config(tmp_path) == cfg
+
+
 def test_saved_config_with_a_changed_threshold_round_trips(tmp_path):
     cfg = load_pipeline_config("quick", overrides=["comfort.threshold_g=0.25"])
     save_run_config(tmp_path, cfg)

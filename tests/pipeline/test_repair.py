@@ -139,3 +139,22 @@ def test_no_good_copy_is_one_line_saying_so(run, capsys):
     assert main(["repair", "--run", str(run)]) == 2
     assert "its backup manifest.json.bak: expected a JSON object" in _error_line(capsys)
     assert (run / "manifest.json").read_text() == "{bad"  # repair changed nothing it could not restore
+
+
+def test_a_search_without_noisy_runs_is_rebuilt_as_one(tmp_path):
+    """experts.noisy_runs = 0 (the search before the setting) is left out of the experts' stage key,
+    so the manifest records no noisy_runs: a config.json rebuilt from it is that search again (0,
+    not the default), with the same stage keys, and nothing reruns."""
+    from comfort_irl.jobs.manifest import stage_key
+    from comfort_irl.pipeline.repair import config_from_manifest
+
+    run = tmp_path / "run"
+    cfg = load_pipeline_config("quick", overrides=["experts.noisy_runs=0"])
+    save_run_config(run, cfg)
+    stages = pipeline_stages(cfg, progress=False, run_dir=run)
+    assert "noisy_runs" not in stages[0].config["experts"] and "expert_noise" not in stages[0].config
+    run_stages(run, [Stage(s.name, s.config, _writer(s.name), s.depends) for s in stages], log=lambda line: None)
+    rebuilt, _ = config_from_manifest(run)
+    assert rebuilt.experts.noisy_runs == 0
+    assert [stage_key(s.config, []) for s in pipeline_stages(rebuilt, progress=False)] == \
+        [stage_key(s.config, []) for s in pipeline_stages(cfg, progress=False)]

@@ -70,15 +70,16 @@ def _threshold_values(obj, path=""):
 def test_stage_keys_are_those_of_runs_made_when_each_stage_held_a_copy_of_comfort():
     """Until [comfort] was passed down, experts, generate and shaped each held a copy of it, and
     the stage keys hashed those sections: the keys built the old way, by hand (each section's
-    to_dict plus its copy fields), equal today's, so such runs resume without retraining."""
+    to_dict plus its copy fields), equal today's, so such runs resume without retraining. Those runs
+    searched without noisy runs: experts.noisy_runs = 0 is that search, and leaves the field out."""
     from comfort_irl.config import config_hash, to_dict
     from comfort_irl.jobs.manifest import stage_key
     from comfort_irl.pipeline.config import key_data
 
-    cfg = load_pipeline_config("quick", overrides=["comfort.threshold_g=0.25", "comfort.measure=proxy"])
+    cfg = load_pipeline_config("quick", overrides=["comfort.threshold_g=0.25", "comfort.measure=proxy", "experts.noisy_runs=0"])
     t, m = 0.25, "proxy"
     common = {"env": to_dict(cfg.env), "numerics": to_dict(cfg.numerics)}
-    experts = {**to_dict(cfg.experts), "threshold_g": t, "measure": m}
+    experts = {**{k: v for k, v in to_dict(cfg.experts).items() if k != "noisy_runs"}, "threshold_g": t, "measure": m}
     generate = {**to_dict(cfg.generate), "comfort_threshold_g": t, "comfort_measure": m}
     shaped = {**to_dict(cfg.shaped), "comfort_threshold_g": t, "measure": m}
     old = {"train-experts": {"experts": experts, **common},
@@ -97,7 +98,8 @@ def test_stage_keys_are_those_of_runs_made_when_each_stage_held_a_copy_of_comfor
     whole = {**to_dict(cfg), "experts": experts, "generate": generate, "shaped": shaped}
     assert config_hash(key_data(cfg)) == config_hash(whole)
     # another criterion is another key for the stages that apply it, and the same for irl
-    other = pipeline_stages(load_pipeline_config("quick", overrides=["comfort.threshold_g=0.2"]), progress=False)
+    other = pipeline_stages(load_pipeline_config("quick", overrides=["comfort.threshold_g=0.2", "experts.noisy_runs=0"]),
+                            progress=False)
     changed = {a.name for a, b in zip(stages, other) if stage_key(a.config, []) != stage_key(b.config, [])}
     assert changed == {"train-experts", "generate", "train-shaped", "controls"}
 

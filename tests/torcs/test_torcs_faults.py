@@ -30,6 +30,7 @@ KILL_CARS = (1, 2)  # training cars (car 4 is the evaluations')
 def _argv(run, port, install):
     return ["train-experts", "--profile", "quick", "--simulator", f"torcs:{port}", "--torcs-dir", str(install.root),
             "--set", "experts.k=1", "--set", "experts.max_attempts=1", "--set", "experts.first_seed=1",
+            "--set", "experts.noisy_runs=0",  # the plumbing, not the acceptance: 4 training cars and one evaluation car
             "--no-progress", "--out", str(run)]
 
 

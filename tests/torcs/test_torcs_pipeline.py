@@ -23,6 +23,7 @@ def test_train_experts_in_torcs_started_by_the_command(torcs_install, tmp_path, 
     run = tmp_path / "run"
     argv = ["train-experts", "--profile", "quick", "--simulator", "torcs:3470", "--torcs-dir", str(torcs_install.root),
             "--set", "experts.k=1", "--set", "experts.max_attempts=1", "--set", "experts.first_seed=1",
+            "--set", "experts.noisy_runs=0",  # the plumbing, not the acceptance: 4 training cars and one evaluation car
             "--no-progress", "--out", str(run)]
     assert main(argv) == 0
     assert not _torcs_processes(run)  # stopped with the command

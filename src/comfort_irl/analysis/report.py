@@ -134,6 +134,31 @@ def first_screen(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
     return b
 
 
+def acceptance_sentence(ex: Mapping[str, Any], course: Mapping[str, Any]) -> str:
+    """How the expert search accepted a policy: with its noisy runs, or on the noise-free run alone."""
+    thr = course.get("comfort_threshold_g")
+    n = ex.get("noisy_runs") or 0
+    if not n:
+        return (f"An attempt was accepted at its first noise-free course run that finished under {thr} g "
+                "(experts.noisy_runs = 0: its noisy trajectories were not tested).")
+    noise = ex.get("noise") or {}
+    w = noise.get("width")
+    what = f"±{w:g} {noise.get('distribution', '')}".rstrip() if isinstance(w, (int, float)) else "the expert noise"
+    return (f"An attempt was accepted only when its noise-free course run and {n} runs with the expert trajectories' "
+            f"steering noise ({what}, experts.noisy_runs = {n}) all finished under {thr} g.")
+
+
+def premise_sentence(ds: Mapping[str, Any], course: Mapping[str, Any]) -> str:
+    """The experts' trajectories against the premise, their median max |a_y| beside the course's floor."""
+    e = ds.get("expert") or {}
+    med, floor = e.get("max_lat_acc_g_median"), course.get("centripetal_floor_g")
+    if not isinstance(med, (int, float)) or not isinstance(floor, (int, float)):
+        return ""
+    return (f"The expert trajectories: {_pct(e.get('comfort_rate'))} satisfy it; their median max |a_y| physical is "
+            f"{med:.3f} g, beside the course's centripetal floor of {floor:.3f} g (v²/R of the tightest arc at the target "
+            f"speed: no car that follows the road stays below it) and the threshold of {course.get('comfort_threshold_g')} g.")
+
+
 def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[Block]:
     """The report's content. ``figures`` maps a figure name to its path relative to the run."""
     b: list[Block] = first_screen(results, figures)
@@ -159,7 +184,9 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
     ex = results["experts"]
     b.append(("h2", "1. Expert policies (DDPG, hand-written reward)"))
     b.append(("p", f"{ex['count']} of {ex['k_target']} wanted experts accepted after {ex['attempts']} attempts"
-               + (" (attempt cap reached)." if ex.get("cap_hit") else ".")))
+               + (" (attempt cap reached)" if ex.get("cap_hit") else "")
+               + (f" in {ex['wall_s']:.0f} s" if isinstance(ex.get("wall_s"), (int, float)) else "") + ". "
+               + acceptance_sentence(ex, course)))
     if ex["accepted"]:
         b.append(_table(["expert", "seed", "max |a_y| physical [g]", "max |a_y| proxy [g]", "ISO 2631-1 W_d RMS [m/s²]",
                          "RMS lateral jerk [g/s]", "distance [m]", "time [s]"],
@@ -169,10 +196,12 @@ def build_blocks(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
 
     ds = results["datasets"]
     b.append(("h2", "2. Expert and baseline trajectories (Minari datasets)"))
-    b.append(_table(["class", "episodes", "transitions", "share satisfying the comfort condition"],
-                    [[c, ds[c]["episodes"], ds[c]["transitions"], _pct(ds[c].get("comfort_rate"))] for c in ("expert", "baseline")]))
+    b.append(_table(["class", "episodes", "transitions", "share satisfying the comfort condition",
+                     "median max |a_y| physical [g]"],
+                    [[c, ds[c]["episodes"], ds[c]["transitions"], _pct(ds[c].get("comfort_rate")), ds[c].get("max_lat_acc_g_median")]
+                     for c in ("expert", "baseline")]))
     b.append(("p", "The paper's premise is that expert trajectories satisfy the comfort condition and baseline ones do not; "
-                   "the last column says how often that holds here."))
+                   "the share column says how often that holds here. " + premise_sentence(ds, course)))
     if all(ds[c].get("measures") for c in ("expert", "baseline")):
         me, mb = ds["expert"]["measures"], ds["baseline"]["measures"]
         b.append(("p", "**Comfort measures per class** (median over the class's episodes)"))

@@ -27,7 +27,7 @@ from ..irl.trainer import IRLConfig
 from ..rollout.comfort import ComfortConfig  # re-exported: [comfort] is defined where comfort is judged
 from ..sim.env import EnvConfig
 from .controls import ControlsConfig
-from .experts import COMFORT_COPIES as EXPERTS_COPIES, ExpertSearchConfig
+from .experts import COMFORT_COPIES as EXPERTS_COPIES, NOISY_RUNS_BEFORE, ExpertSearchConfig, saved_section
 from .rewards import REWARDS
 from .shaped import COMFORT_COPIES as SHAPED_COPIES, ShapedConfig
 
@@ -121,10 +121,13 @@ def key_data(cfg: PipelineConfig) -> dict[str, Any]:
     """``to_dict(cfg)`` with each stage section's former copy of [comfort] put back in its place
     (``COMFORT_COPIES``): the keys of runs made when each stage held a copy of [comfort]. What is
     hashed from the configuration (stage keys, results.json's config_hash) is hashed from this,
-    so a run made then hashes the same for the same settings and resumes without retraining."""
+    so a run made then hashes the same for the same settings and resumes without retraining.
+    Likewise experts.noisy_runs at 0, the search before it, is left out (``experts.search_key``)."""
     data = to_dict(cfg)
     for section, copies in COMFORT_COPIES.items():
         data[section] = copies.insert(data[section], cfg.comfort)
+    if cfg.experts.noisy_runs == NOISY_RUNS_BEFORE:
+        data["experts"].pop("noisy_runs", None)
     return data
 
 
@@ -243,6 +246,8 @@ def read_run_config(path: str | Path) -> PipelineConfig:
     for name, section in data.items():
         if name in _SECTIONS and not isinstance(section, dict):
             raise ConfigError(f"{path}: {name} = {section!r:.60}: expected an object (the [{name}] section)")
+    if "experts" in data:  # written before experts.noisy_runs: that search, not the new default
+        data["experts"] = saved_section(data["experts"])
     return from_dict(PipelineConfig, _check_sections(data, str(path)), source=str(path))
 
 

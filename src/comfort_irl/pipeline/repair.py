@@ -85,6 +85,10 @@ def config_from_manifest(run: Path) -> tuple[Any, list[str]]:
             data["comfort"] = {ckey: data[section][key] for key, ckey in keys.items()}
             given.add("comfort")
             break
+    if "experts" in given:  # a section recorded before experts.noisy_runs (or at 0, left out of the key): 0
+        from .experts import saved_section
+
+        data["experts"] = saved_section(data["experts"])
     data["profile"] = "rebuilt from manifest.json"
     cfg = pipeline_config_from_data(data, source=f"{run / MANIFEST_NAME} (stage configurations)")
     return cfg, sorted(set(data) - given - {"profile"})

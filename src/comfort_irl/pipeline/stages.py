@@ -31,7 +31,7 @@ from typing import Any, Callable
 
 
 from ..analysis.sections import PEERS_RESULTS, TORCS_COMPARE
-from ..config import config_hash
+from ..config import config_hash, to_dict
 from ..io import ArtifactError, read_json, write_json
 from ..layout import CONTROLS_DIR, REWARD_MODEL, SHAPED_DIR, TRANSFER_DIR, RunLayout
 from ..sim.track import centripetal_floor_g, load_track  # re-exported: the one implementation is sim.track's
@@ -67,13 +67,14 @@ def _rel(run: Path, paths) -> list[str]:
 
 
 def run_experts(run_dir: Path, cfg: PipelineConfig, progress: bool = True, executor: Any = None) -> tuple[list[str], dict[str, Any]]:
-    from .experts import train_experts
+    from .experts import ExpertNoise, train_experts
 
-    summary = train_experts(run_dir, cfg.experts, comfort=cfg.comfort, progress=progress, executor=executor)
+    summary = train_experts(run_dir, cfg.experts, comfort=cfg.comfort, progress=progress, executor=executor,
+                            noise=ExpertNoise.of(cfg.generate))  # the noisy runs drive with the datasets' expert noise
     # each expert's JSON sidecar too: generate reads it (acceptance flag, normalisation)
     outputs = [f"experts/expert_{m['index']:02d}.{ext}" for m in summary["accepted"] for ext in ("safetensors", "json")]
     outputs.append("experts/summary.json")
-    return outputs, {k: summary[k] for k in ("count", "attempts", "k_target", "cap_hit") if k in summary}
+    return outputs, {k: summary[k] for k in ("count", "attempts", "k_target", "cap_hit", "wall_s", "acceptance") if k in summary}
 
 
 def run_generate(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tuple[list[str], dict[str, Any]]:
@@ -236,6 +237,7 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
     ds = read_json(run / "datasets" / "summary.json")["totals"]
     datasets = {c: {"episodes": ds["episodes"][c], "transitions": ds["transitions"][c],
                     "comfort_rate": ds["comfort_satisfied_rate"][c], "success_rate": ds["success_rate"][c],
+                    **({"max_lat_acc_g_median": ds[f"max_abs_lat_acc_g_{c}"]["median"]} if f"max_abs_lat_acc_g_{c}" in ds else {}),
                     **({"measures": ds["measures"][c]} if ds.get("measures", {}).get(c) else {})}
                 for c in ("expert", "baseline")}
     datasets["premise"] = ds.get("premise")
@@ -264,7 +266,10 @@ def run_analyse(run_dir: Path, cfg: PipelineConfig, progress: bool = True) -> tu
         "config_hash": config_hash(key_data(cfg)),  # with the stages' former comfort copies, as before
         "course": course_entry(cfg),
         "experts": {"k_target": experts["k_target"], "count": experts["count"], "attempts": experts["attempts"],
-                    "cap_hit": experts.get("cap_hit", False),
+                    "cap_hit": experts.get("cap_hit", False), "wall_s": experts.get("wall_s"),
+                    # how the experts were accepted: noisy runs with the expert noise (0: the noise-free run alone)
+                    "noisy_runs": (experts.get("acceptance") or {}).get("noisy_runs", 0),
+                    **({"noise": experts["acceptance"]["noise"]} if experts.get("acceptance") else {}),
                     "accepted": [{"id": f"expert_{m['index']:02d}", "seed": m.get("seed"), "max_lat_acc_g": m["max_abs_lat_acc_g"],
                                   "max_lat_acc_proxy_g": m["max_abs_lat_acc_proxy_g"], "distance_m": m.get("distance_m"),
                                   "time_s": m.get("time_s"), **({"measures": m["measures"]} if m.get("measures") else {})}
@@ -375,10 +380,14 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
     processes); where they ran is in no key, so a run started on one executor finishes on another.
     [comfort] is in the keys of the stages that apply it through ``key_data``, under the field
     names of the stage copies it once had, so the keys of older runs stay as they were."""
+    from .experts import ExpertNoise
+
     data = key_data(cfg)
     common = {"env": data["env"], "numerics": data["numerics"]}  # numerics: other code paths, other bits
+    # the noisy runs' noise is the generate stage's expert noise: in the experts' key when they drive with it
+    noisy = {"expert_noise": to_dict(ExpertNoise.of(cfg.generate))} if cfg.experts.noisy_runs else {}
     sections = {
-        "train-experts": {"experts": data["experts"], **common},
+        "train-experts": {"experts": data["experts"], **noisy, **common},
         "generate": {"generate": data["generate"], **common},
         "irl": {"irl": data["irl"], "numerics": common["numerics"]},
         "train-shaped": {"shaped": data["shaped"], **common},
