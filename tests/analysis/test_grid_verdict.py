@@ -46,3 +46,17 @@ def test_the_oracle_is_an_upper_bound_not_a_control_the_learned_reward_must_beat
     text = verdict(rows, 0.3)[0]
     assert "Upper bound, a reward that reads the physical a_y: oracle (10/10 comfortable" in text
     assert "Every control is clearly worse" in text  # the oracle, not clearly worse, does not count against it
+
+
+def test_the_reports_first_screen_gives_every_cell_of_the_grid():
+    from comfort_irl.analysis.report import first_screen
+
+    rows = [_row(0.1, "first finish", "learned", 10, 0.2), _row(0.1, "first finish", "survival", 1, 0.6, 0.0001),
+            _row(0.25, "whole budget", "learned", 0, 0.8), _row(0.25, "whole budget", "survival", 0, 1.2, 1.0)]
+    results = {"profile": "history", "controls": {"verdict": ["**discriminating trainer**: the learned reward gave 10/10"]},
+               "robustness": {"rows": rows, "seeds": list(range(100, 110)), "trainer": "discriminating"}}
+    texts = [b[1] for b in first_screen(results, {}) if b[0] == "p"]
+    assert texts[0].startswith("**discriminating trainer**")
+    assert texts[1].startswith("**Every cell of the 2 × 2 grid** (discriminating trainer")
+    assert texts[2].startswith("**±0.1, first finish**: learned 10/10") and texts[3].startswith("**±0.25, whole budget**: learned 0/10")
+    assert texts[4].startswith("Of the 2 cells, the learned reward is comfortable in ≥ 9 of 10 seeds in 1;")

@@ -70,7 +70,8 @@ def _fake_run(tmp_path):
 def test_shaped_controls_transfer_and_robustness_build_the_same_cell(tmp_path, monkeypatch):
     """The learned reward, plain trainer, seed 100 on the run's own course: one key from each
     place that trains it, so each finds the one already trained."""
-    from comfort_irl.experiments import robustness, transfer
+    from comfort_irl.experiments import transfer
+    from comfort_irl.pipeline import grid as robustness
     from comfort_irl.pipeline import controls
 
     run = _fake_run(tmp_path)

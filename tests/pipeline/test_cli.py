@@ -22,17 +22,21 @@ def test_profiles_resolve_and_differ():
     assert quick.irl.hidden == (24, 12, 6)
     # the task is configured once; the expert search drives the same env
     assert quick.experts.env == quick.env
-    # issue 22: both reported profiles run seeds 100-109 on the paper's plain trainer; the paper
+    # issue 22: both reported profiles run seeds 100-109; issue 31: on the discriminating trainer, with the
+    # paper's plain one (and, on one frame, the constrained one) as columns and the 2 x 2 grid; the paper
     # profile keeps the paper's state and white noise, the history profile changes exactly those
     history = load_pipeline_config("history")
     reported = tuple(range(100, 110))
     for cfg in (paper, history):
-        assert cfg.shaped.seeds == reported and cfg.controls.seeds == reported and cfg.shaped.trainer == "plain"
+        assert cfg.shaped.seeds == reported and cfg.controls.seeds == reported and cfg.shaped.trainer == "discriminating"
+        assert cfg.grid.bounds == (0.1, 0.25) and "oracle" in cfg.grid.controls and "oracle" in cfg.controls.rewards
     assert (paper.env.frames, paper.generate.baseline_noise_process) == (1, "white")
     assert (history.env.frames, history.env.frame_encoding) == (2, "delta")
     assert (history.generate.baseline_noise, history.generate.baseline_noise_process,
             history.generate.baseline_noise_time_s) == (0.05, "hold", 0.5)
-    assert history.controls.trainers == ("plain",) and paper.controls.trainers == ("constrained", "plain")
+    assert history.controls.trainers == ("discriminating", "plain")
+    assert paper.controls.trainers == ("constrained", "plain", "discriminating")
+    assert quick.grid.bounds == ()  # the quick profile stays quick
     assert history.irl == paper.irl and history.experts.k == paper.experts.k
 
 

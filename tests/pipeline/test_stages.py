@@ -27,6 +27,7 @@ OVERRIDES = [
     "shaped.ddpg.checkpoint_interval=100",
     "controls.seeds=[5]",
     "controls.workers=1",
+    'controls.trainers=["constrained", "plain"]',  # the two the tests below look at (the default adds discriminating)
     # not the paper's 0.3 g: test_one_comfort_threshold_reaches_every_stage looks for stray 0.3s
     "comfort.threshold_g=0.2",
 ]
@@ -87,6 +88,9 @@ def test_stage_keys_are_those_of_runs_made_when_each_stage_held_a_copy_of_comfor
            "irl": {"irl": to_dict(cfg.irl), "numerics": common["numerics"]},
            "train-shaped": {"shaped": shaped, **common},
            "controls": {"controls": to_dict(cfg.controls), "shaped": shaped, "irl": to_dict(cfg.irl), **common},
+           # the grid stage came later (issue 31): analyse depends on it, so an older run's analyse
+           # (minutes, no training) runs again once the grid has; every training stage keeps its key
+           "grid": {"grid": to_dict(cfg.grid), "controls": to_dict(cfg.controls), "shaped": shaped, **common},
            "analyse": {"analysis": to_dict(cfg.analysis), "numerics": common["numerics"]}}
     stages = pipeline_stages(cfg, progress=False)
     assert [s.name for s in stages] == list(old)
@@ -94,6 +98,7 @@ def test_stage_keys_are_those_of_runs_made_when_each_stage_held_a_copy_of_comfor
     for s in stages:  # each key as the manifest computes it: the section and the upstream keys
         upstream[s.name] = stage_key(s.config, [upstream[d] for d in s.depends])
         assert upstream[s.name] == stage_key(old[s.name], [upstream[d] for d in s.depends]), s.name
+    assert [s.depends for s in stages if s.name == "grid"] == [("controls",)]
     # results.json's config_hash likewise
     whole = {**to_dict(cfg), "experts": experts, "generate": generate, "shaped": shaped}
     assert config_hash(key_data(cfg)) == config_hash(whole)
@@ -101,7 +106,7 @@ def test_stage_keys_are_those_of_runs_made_when_each_stage_held_a_copy_of_comfor
     other = pipeline_stages(load_pipeline_config("quick", overrides=["comfort.threshold_g=0.2", "experts.noisy_runs=0"]),
                             progress=False)
     changed = {a.name for a, b in zip(stages, other) if stage_key(a.config, []) != stage_key(b.config, [])}
-    assert changed == {"train-experts", "generate", "train-shaped", "controls"}
+    assert changed == {"train-experts", "generate", "train-shaped", "controls", "grid"}
 
 
 def test_sensor_coverage_against_a_hand_made_reference(finished_run):
@@ -140,7 +145,7 @@ def test_one_comfort_threshold_reaches_every_stage(finished_run):
     assert HLINES and not [y for y in HLINES if abs(abs(y) - 0.3) < 1e-9]
     assert [y for y in HLINES if abs(abs(y) - 0.2) < 1e-9]
     stray = [ln for ln in (run / "report.md").read_text().splitlines()
-             if re.search(r"(?<![\d.])0\.30*(?![\d])", ln)]  # 0.3, not 0.315 or 10.3
+             if re.search(r"(?<![\d.+\-−])0\.30*(?![\d])", ln)]  # 0.3, not 0.315, 10.3 or a signed ρ of +0.30
     assert stray == [next(ln for ln in stray if ln.startswith("| comfort threshold"))]
     assert stray[0].split("|")[2].strip() == "0.3" and stray[0].split("|")[3].strip() == "0.2"
 

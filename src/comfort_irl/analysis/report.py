@@ -15,7 +15,7 @@ from typing import Any, Mapping
 from ..io import atomic_write_text, write_json
 from ..provenance import describe
 from .render import MEASURE_LABELS, MEASURES_NOTE, Block, _measure_row, _median, _pct, _share, _table, _wd, render_html, render_md
-from .sections import controls_blocks, profiles_blocks, robustness_blocks, peers_blocks, reward_check_blocks, sweep_blocks, torcs_blocks, transfer_blocks
+from .sections import controls_blocks, grid_verdict, profiles_blocks, robustness_blocks, peers_blocks, reward_check_blocks, sweep_blocks, torcs_blocks, transfer_blocks
 from .paper import PAPER
 
 __all__ = ["PAPER", "MEASURE_LABELS", "machines_line", "load_schema", "validate_results", "paper_comparison", "shaped_verdict",
@@ -125,6 +125,13 @@ def first_screen(results: Mapping[str, Any], figures: Mapping[str, str]) -> list
         b.extend(("p", v) for v in verdict)
     else:
         b.append(("p", shaped_verdict(results)))
+    rb = results.get("robustness")
+    if rb and any(r["reward"] != "learned" for r in rb["rows"]):
+        # the controls' verdict is one corner (the run's bound, first finish); the grid's four cells say the rest
+        b.append(("p", f"**Every cell of the 2 × 2 grid** ({rb.get('trainer', 'plain')} trainer, actor bound × stop, "
+                       f"{len(rb['seeds'])} seeds each; comfortable of n, median max |a_y| physical, one-sided Fisher p "
+                       "that the learned reward is comfortable more often):"))
+        b.extend(("p", v) for v in grid_verdict(rb))
     cm = results.get("course_map")
     if cm and "course_map" in figures:
         beside = (f"per trainer, the learned reward beside {cm['control']}" if cm["source"] == "controls"

@@ -90,9 +90,9 @@ def grid_verdict(rb: Mapping[str, Any]) -> list[str]:
 
 def robustness_blocks(rb: Mapping[str, Any]) -> list[Block]:
     """The 2 x 2 grid (actor bound x stop rule) of the learned reward and its control, plain trainer."""
-    b: list[Block] = [("h2", "Robust or tuned? The plain trainer's bound and stop rule")]
+    b: list[Block] = [("h2", f"Robust or tuned? The {rb.get('trainer', 'plain')} trainer's bound and stop rule")]
     controls = ", ".join(f"`{c}`" for c in rb.get("controls") or [rb["control"]])
-    b.append(("p", f"The learned reward and its controls ({controls}) under the plain trainer, seeds "
+    b.append(("p", f"The learned reward and its controls ({controls}) under the {rb.get('trainer', 'plain')} trainer, seeds "
                    f"{rb['seeds'][0]}–{rb['seeds'][-1]} ({len(rb['seeds'])}), at each actor bound (fraction of the steering "
                    "lock) with the oracle-free first-finish stop and with the whole step budget (the best finished "
                    "evaluation by the training reward's return). Fisher p: one-sided, the learned reward comfortable more "

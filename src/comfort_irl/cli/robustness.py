@@ -19,6 +19,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
                         "oracle (default: all of them: the hand rewards, the lower bounds and the upper bound)")
     p.add_argument("--control", choices=["kai", "tutorial", "survival", "permuted", "oracle"], default=None,
                    help="one control only (the older form of --controls)")
+    p.add_argument("--trainer", choices=["plain", "discriminating"], default=None,
+                   help="the trainer (default: the shaped stage's when it is plain or discriminating, else plain)")
     p.add_argument("--workers", type=nonnegative_int, default=None, help="parallel processes (default: controls.workers)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_executor_args(p)
@@ -41,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
         raise SystemExit("comfort-irl robustness: give --controls or --control, not both")
     controls = (args.control,) if args.control else (args.controls or DEFAULT_CONTROLS)
     with experiment_run(args) as (run, cfg, executor):
-        res = run_robustness(run, cfg.shaped, cfg.controls, cfg.env, comfort=cfg.comfort, bounds=args.bounds, control=controls,
+        res = run_robustness(run, cfg.shaped, cfg.controls, cfg.env, comfort=cfg.comfort, bounds=args.bounds, control=controls, trainer=args.trainer,
                              workers=args.workers, progress=not args.no_progress, executor=executor)
     print(json.dumps({"robustness": [{k: r[k] for k in ("bound", "stop", "reward", "n", "comfortable", "finished")}
                                      for r in res["rows"]], "summary": str(run / ROBUSTNESS_DIR / "summary.json")}, indent=2))

@@ -1,5 +1,5 @@
 """``comfort-irl reproduce`` and the paper's stage commands (train-experts, generate, irl,
-train-shaped, controls, analyse): each runs its stage and the stages before it that are not
+train-shaped, controls, grid, analyse): each runs its stage and the stages before it that are not
 complete with the same configuration (``jobs.manifest``), under ``--simulator torcs`` inside the
 TORCS races the command starts (``torcs_session``)."""
 
@@ -18,8 +18,9 @@ STAGE_COMMANDS = (("train-experts", "stage 1: DDPG experts with the hand-written
                   ("irl", "stage 3: LogReg-IRL networks F, q̃, Ṽ and the shaped reward"),
                   ("train-shaped", "stage 4: DDPG with the learned reward only"),
                   ("controls", "controls: hand-written, survival and permuted-label rewards; a plain DDPG"),
+                  ("grid", "the 2 x 2 grid, actor bound x stop, of the learned reward and every control ([grid])"),
                   ("analyse", "stage 5: Tables II–III, Fig. 8, report"))
-TRAINS_JOBS = ("train-experts", "train-shaped", "controls")  # stages whose independent jobs an executor runs
+TRAINS_JOBS = ("train-experts", "train-shaped", "controls", "grid")  # stages whose independent jobs an executor runs
 
 
 def _session(args: argparse.Namespace, run: Path, new_run: bool):

@@ -15,8 +15,9 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tracks", type=track_list, required=True, help="comma-separated track names or track TOML files")
     p.add_argument("--control", choices=["kai", "tutorial", "survival"], default="kai",
                    help="the hand-reward control trained beside the learned reward (default kai)")
-    p.add_argument("--trainer", choices=["plain", "constrained"], default=None,
-                   help="the DDPG of every cell: plain (the paper's) or constrained (CAPS, mirror); default: shaped.trainer")
+    p.add_argument("--trainer", choices=["plain", "constrained", "discriminating"], default=None,
+                   help="the DDPG of every cell: plain (the paper's), constrained (CAPS, mirror) or discriminating (plain "
+                        "with pink exploration noise); default: shaped.trainer")
     p.add_argument("--seeds", type=seed_list, default=None, help="comma-separated seeds (default: the shaped stage's)")
     p.add_argument("--workers", type=nonnegative_int, default=None, help="parallel processes (default: shaped.workers)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

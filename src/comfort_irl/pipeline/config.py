@@ -27,6 +27,7 @@ from ..irl.trainer import IRLConfig
 from ..rollout.comfort import ComfortConfig  # re-exported: [comfort] is defined where comfort is judged
 from ..sim.env import EnvConfig
 from .controls import ControlsConfig
+from .grid import GridConfig
 from .experts import COMFORT_COPIES as EXPERTS_COPIES, NOISY_RUNS_BEFORE, ExpertSearchConfig, saved_section
 from .rewards import REWARDS
 from .shaped import COMFORT_COPIES as SHAPED_COPIES, ShapedConfig
@@ -105,6 +106,8 @@ class PipelineConfig:
     irl: IRLConfig = field(factory=IRLConfig, help="stage 3: LogReg-IRL")
     shaped: ShapedConfig = field(factory=ShapedConfig, help="stage 4: DDPG on the learned reward")
     controls: ControlsConfig = field(factory=ControlsConfig, help="controls: other rewards and a plain trainer, same seeds and stop")
+    grid: GridConfig = field(factory=GridConfig, help="the 2 x 2 grid (actor bound x stop) of the learned reward and every "
+                                                      "control on the controls' seeds")
     analysis: AnalysisConfig = field(factory=AnalysisConfig, help="stage 5: analyses and report")
     numerics: NumericsConfig = field(factory=NumericsConfig, help="numerical code paths: portable (same bits on any x86-64-v3 CPU) or native")
 

@@ -38,7 +38,10 @@ from ..sim.env import EnvConfig
 
 __all__ = ["ShapedConfig", "TRAINERS", "trainer_config", "run_train_shaped", "train_and_select", "judge", "run_cells", "cell_workers", "cell_job", "train_cell", "shaped_jobs", "SHAPED_DIR"]
 
-TRAINERS = ("constrained", "plain")
+TRAINERS = ("constrained", "plain", "discriminating")
+# the exploration noise of the discriminating trainer, chosen on tuning seeds 900-909 with the oracle
+# and the lower bounds only (docs/decisions.md, "The oracle and the discriminating trainer (issue 31)")
+DISCRIMINATING_NOISE = "pink"
 
 # ShapedConfig held [comfort] as comfort_threshold_g and measure, before workers: the stage key and
 # summary.json's config_hash are computed with them, as they were
@@ -47,13 +50,18 @@ COMFORT_COPIES = ComfortCopies({"comfort_threshold_g": "threshold_g", "measure":
 
 def trainer_config(trainer: str, constrained: DDPGConfig, plain_action_scale: float) -> DDPGConfig:
     """The DDPG settings of a trainer: ``constrained`` (``ShapedConfig.ddpg``: CAPS, mirror actor,
-    its bound) or ``plain``, the paper's DDPG: the same without those constraints, bounded at
-    ``plain_action_scale`` of the steering lock."""
+    its bound); ``plain``, the paper's DDPG: the same without those constraints, bounded at
+    ``plain_action_scale`` of the steering lock; ``discriminating``: plain with pink exploration
+    noise (``DISCRIMINATING_NOISE``), the trainer on which a reward that asks for comfort (the
+    oracle) gets it and rewards without comfort information do not."""
     if trainer == "constrained":
         return constrained
+    plain = dataclasses.replace(constrained, smooth_temporal=0.0, smooth_spatial=0.0, smooth_sigma_range=0.0,
+                                mirror_actor=False, action_scale=plain_action_scale)
     if trainer == "plain":
-        return dataclasses.replace(constrained, smooth_temporal=0.0, smooth_spatial=0.0, smooth_sigma_range=0.0,
-                                   mirror_actor=False, action_scale=plain_action_scale)
+        return plain
+    if trainer == "discriminating":
+        return dataclasses.replace(plain, noise=DISCRIMINATING_NOISE)
     raise ValueError(f"trainer {trainer!r}: expected one of {list(TRAINERS)}")
 
 
@@ -68,8 +76,10 @@ class ShapedConfig:
                                   "λ_T = 300, λ_S = 1000 with σ = 1.0 on the range finders and a left-right equivariant "
                                   "actor (docs/decisions.md)")
     trainer: str = field("plain", "the trainer of the stage's policies: plain (the paper's DDPG: no CAPS terms, no mirror, "
-                                  "bound plain_action_scale) or constrained (ddpg as given: CAPS, mirror actor, its bound)")
-    plain_action_scale: float = field(0.1, "actor bound of the plain trainer [fraction of the steering lock]; 0.1 allows "
+                                  "bound plain_action_scale), discriminating (plain with pink exploration noise: the "
+                                  "oracle is comfortable on it, survival and permuted are not) or constrained (ddpg as "
+                                  "given: CAPS, mirror actor, its bound)")
+    plain_action_scale: float = field(0.1, "actor bound of the plain and discriminating trainers [fraction of the steering lock]; 0.1 allows "
                                            "about 0.7 g at 80 km/h, past the threshold (docs/decisions.md)")
     stop_patience: int = field(
         0, "oracle-free stop: evaluations to go on after the first deterministic course run that finishes; the "

@@ -51,7 +51,7 @@ __all__ = [
     "course_entry",
 ]
 
-STAGE_NAMES = ("train-experts", "generate", "irl", "train-shaped", "controls", "analyse")
+STAGE_NAMES = ("train-experts", "generate", "irl", "train-shaped", "controls", "grid", "analyse")
 
 
 def _rel(run: Path, paths) -> list[str]:
@@ -151,6 +151,19 @@ def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True
     fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.comfort.threshold_g,
                                 floor_g=centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh), seed=seed)
     return ["controls/summary.json", _rel(run, [fig])[0]], {"verdict": res["verdict"]}
+
+
+def run_grid_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True,
+                   executor: Any = None) -> tuple[list[str], dict[str, Any]]:
+    """The 2 x 2 grid (actor bound x stop) of the learned reward and every control (``pipeline.grid``)."""
+    from .grid import run_grid
+
+    res = run_grid(run_dir, cfg.grid, cfg.shaped, cfg.controls, cfg.env, comfort=cfg.comfort, progress=progress,
+                   executor=executor)
+    if res is None:
+        return [], {"grid": "none (grid.bounds is empty)"}
+    return ["robustness/summary.json"], {"cells": {f"±{r['bound']:g} {r['stop']} {r['reward']}": f"{r['comfortable']}/{r['n']}"
+                                                   for r in res["rows"]}}
 
 
 def _confusion_entry(res: dict[str, Any]) -> dict[str, Any]:
@@ -360,13 +373,14 @@ def _sweep_entry(sw: dict[str, Any]) -> dict[str, Any]:
     return {k: sw[k] for k in ("grid", "points", "points_run", "figures", "note", "comfort_threshold_g", "wall_s") if k in sw}
 
 
-JOB_STAGES = ("train-experts", "train-shaped", "controls")  # the stages that take an executor
+JOB_STAGES = ("train-experts", "train-shaped", "controls", "grid")  # the stages that take an executor
 STAGE_FUNCTIONS: dict[str, Callable[[Path, PipelineConfig, bool], tuple[list[str], dict[str, Any]]]] = {
     "train-experts": run_experts,
     "generate": run_generate,
     "irl": run_irl,
     "train-shaped": run_shaped,
     "controls": run_controls_stage,
+    "grid": run_grid_stage,
     "analyse": run_analyse,
 }
 
@@ -392,11 +406,12 @@ def pipeline_stages(cfg: PipelineConfig, *, progress: bool = True, only: tuple[s
         "irl": {"irl": data["irl"], "numerics": common["numerics"]},
         "train-shaped": {"shaped": data["shaped"], **common},
         "controls": {"controls": data["controls"], "shaped": data["shaped"], "irl": data["irl"], **common},
+        "grid": {"grid": data["grid"], "controls": data["controls"], "shaped": data["shaped"], **common},
         "analyse": {"analysis": data["analysis"], "numerics": common["numerics"], **_report_inputs(run_dir)},
     }
     deps = {"train-experts": (), "generate": ("train-experts",), "irl": ("generate",), "train-shaped": ("irl",),
-            "controls": ("train-shaped",),
-            "analyse": ("train-experts", "generate", "irl", "train-shaped", "controls")}  # it reads experts/summary.json too
+            "controls": ("train-shaped",), "grid": ("controls",),  # the grid reads the permuted model controls train
+            "analyse": ("train-experts", "generate", "irl", "train-shaped", "controls", "grid")}  # it reads experts/summary.json too
     def call(name: str) -> Callable[[Path], tuple[list[str], dict[str, Any]]]:
         f = STAGE_FUNCTIONS[name]
         if name in JOB_STAGES and executor is not None:
