@@ -187,7 +187,7 @@ IDENTITY = ("run", "profile", "created", "config_hash", "machines", "course", "s
 # which parts of a run each table reads; the first one decides whether a profile has a column
 PARTS: dict[str, tuple[str, ...]] = {
     "readme-results": ("controls", "torcs"), "runs": ("seeds",), "timings": ("timings",), "headline": ("controls",),
-    "constrained": ("controls",), "verdict": ("verdict",), "robustness": ("robustness",), "reward-check": ("reward_check",),
+    "constrained": ("controls",), "discriminating": ("controls",), "verdict": ("verdict",), "robustness": ("robustness",), "reward-check": ("reward_check",),
     "transfer": ("transfer",), "measures": ("controls",), "paper": ("paper_comparison",), "peers": ("peers",),
     "torcs": ("torcs",),
 }
@@ -537,7 +537,9 @@ def _gv(v: float | None) -> str:
 def _best_control(controls: Mapping[str, Any], trainer: str) -> tuple[str, Mapping[str, Any]] | None:
     """The control with the most comfortable policies under ``trainer`` (ties: fewer g); for the
     README's one line on the controls. It selects what a table shows, never what is trained."""
-    cands = [(k.split("/")[0], c) for k, c in controls.items() if k.endswith(f"/{trainer}") and not k.startswith("learned/")]
+    # the oracle reads what no policy sees: an upper bound, not a control the learned reward competes with
+    cands = [(k.split("/")[0], c) for k, c in controls.items() if k.endswith(f"/{trainer}")
+             and k.split("/")[0] not in ("learned", "oracle")]
     if not cands:
         return None
     return max(cands, key=lambda kc: (kc[1]["comfortable"], -(kc[1]["max_lat_acc_g"] or {"median": 9})["median"]))
@@ -547,18 +549,30 @@ def _readme(s: Mapping[str, Any]) -> str:
     profiles = list(s["runs"])
     head = ["", "the paper"] + [PROFILE_LABELS.get(p, p) for p in profiles]
     rows = []
-    for trainer, label in (("plain", "the paper's plain DDPG"), ("constrained", "the constrained DDPG")):
+    for trainer, label in (("discriminating", "the discriminating DDPG (plain, pink noise)"),
+                           ("plain", "the paper's plain DDPG"), ("constrained", "the constrained DDPG")):
         if not any(f"learned/{trainer}" in (s["runs"][p].get("controls") or {}) for p in profiles):
             continue
-        learned, best = [], []
+        learned, best, bounds = [], [], []
         for p in profiles:
             cs = s["runs"][p].get("controls") or {}
             c = cs.get(f"learned/{trainer}")
             learned.append("–" if c is None else f"**{_count(c)}**, {_g(c['max_lat_acc_g'], ci=False)}")
             b = _best_control(cs, trainer) if c is not None else None
             best.append("–" if b is None else f"`{b[0]}` {_count(b[1])}, p = {_p(b[1].get('p_learned_better'))}")
+            have = [(r, cs[f"{r}/{trainer}"]) for r in ("oracle", "survival", "permuted") if f"{r}/{trainer}" in cs]
+            bounds.append(" · ".join(f"{r} {_count(x)}" for r, x in have) if have else "–")
         rows.append([f"learned reward, {label}: comfortable of n seeds, median max |a_y|", "1 of 1" if trainer == "plain" else "–", *learned])
         rows.append(["best control under the same trainer (p: learned better)", "–", *best])
+        if any(b != "–" for b in bounds):
+            rows.append(["bounds under the same trainer: the oracle (reads a_y: upper), survival and permuted (lower)", "–", *bounds])
+    grid = []
+    for p in profiles:
+        rb = s["runs"][p].get("robustness")
+        cells = [x for x in (rb or {}).get("rows", []) if x["reward"] == "learned"]
+        grid.append("–" if not cells else " · ".join(f"±{x['bound']:g} {x['stop']} {_count(x)}" for x in cells))
+    if any(g != "–" for g in grid):
+        rows.append(["learned reward on the 2 × 2 grid (actor bound × stop), comfortable of n", "–", *grid])
     proxy = []
     for p in profiles:
         c = (s["runs"][p].get("controls") or {}).get("learned/plain")
@@ -585,6 +599,7 @@ def _verdict(s: Mapping[str, Any]) -> str | None:
 BLOCKS: dict[str, Callable[[Mapping[str, Any]], str | None]] = {
     "readme-results": _readme, "runs": lambda s: "",  # runs: written last, from the other tables (render_blocks)
     "timings": _timings, "headline": lambda s: _headline(s, "plain"),
+    "discriminating": lambda s: _headline(s, "discriminating"),
     "constrained": lambda s: _headline(s, "constrained"), "robustness": _robustness, "reward-check": _reward_check,
     "verdict": _verdict, "transfer": _transfer, "measures": _measures, "paper": _paper, "peers": _peers_table, "torcs": _torcs_table,
 }
