@@ -25,7 +25,7 @@ def test_grid_verdict_counts_the_cells_that_meet_each_part_of_the_goal():
     assert len(text) == 3
     assert text[0].startswith("**±0.1, first finish**: learned 10/10 comfortable (0.200 g); kai 4/10 (0.400 g, p = 0.01)")
     assert "oracle 10/10 (0.100 g, p = 1)" in text[0]
-    assert "closes 80% of the survival-to-oracle gap" in text[0]  # (0.6 - 0.2) / (0.6 - 0.1)
+    assert "closes 80% of the survival-to-oracle gap in median max |a_y| (2× the oracle's)" in text[0]  # (0.6 - 0.2) / (0.6 - 0.1)
     assert "closes 30% of" in text[1]  # (0.6 - 0.45) / (0.6 - 0.1)
     assert text[2] == ("Of the 2 cells, the learned reward is comfortable in ≥ 9 of 10 seeds in 1; the rewards without "
                        "comfort information (survival, permuted) stay at ≤ 3 of 10 with p < 0.01 in 1; the learned reward "

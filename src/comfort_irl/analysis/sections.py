@@ -78,7 +78,8 @@ def grid_verdict(rb: Mapping[str, Any]) -> list[str]:
         met["hand"] += bool(hand) and all(lr["comfortable"] >= r["comfortable"] for r in hand)
         if "oracle" in by and "survival" in by and med(by["survival"]) != med(by["oracle"]):
             share = (med(by["survival"]) - med(lr)) / (med(by["survival"]) - med(by["oracle"]))
-            text += f" The learned reward closes {share:.0%} of the survival-to-oracle gap in median max |a_y|."
+            text += (f" The learned reward closes {share:.0%} of the survival-to-oracle gap in median max |a_y| "
+                     f"({med(lr) / med(by['oracle']):.2g}× the oracle's).")
         out.append(text)
     n = len(out)
     if n:
