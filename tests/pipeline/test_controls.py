@@ -363,3 +363,12 @@ def test_a_whole_budget_run_gives_the_first_finish_stop_too(tmp_path):
     assert read_json(tmp_path / "whole.json")["format"] == "comfort_irl.ddpg_checkpoint/1"
     assert read_json(tmp_path / "whole_selected_first.json")["evaluation"] == 1
     assert all(torch.equal(a, b) for a, b in zip(first.actor.state_dict().values(), kept.actor.state_dict().values()))
+
+
+def test_the_oracle_is_left_out_on_an_scr_simulator():
+    """An SCR server sends no physical a_y: the controls (and the grid) drop the oracle there."""
+    from comfort_irl.pipeline.controls import ControlsConfig, on_simulator
+
+    ctl = ControlsConfig(rewards=("learned", "kai", "oracle"))
+    assert on_simulator(ctl, EnvConfig()).rewards == ("learned", "kai", "oracle")
+    assert on_simulator(ctl, EnvConfig(simulator="scr://127.0.0.1:3001")).rewards == ("learned", "kai")

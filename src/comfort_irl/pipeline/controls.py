@@ -34,7 +34,8 @@ from ..rollout.comfort import ComfortConfig
 from .rewards import NORMALISATIONS, REWARDS, scales_for_run, train_permuted_model
 from .shaped import TRAINERS, ShapedConfig, cell_job, model_digest, run_cells, trainer_config
 
-__all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "controls_jobs", "controls_tag", "run_controls"]
+__all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "controls_jobs", "controls_tag", "run_controls",
+           "on_simulator"]
 
 MIN_SEEDS_FOR_VERDICT = 5  # fewer seeds per condition give counts, not a verdict
 UPPER_BOUNDS = ("oracle",)  # conditions that read what no policy state holds: bounds, not controls
@@ -103,6 +104,14 @@ def controls_jobs(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedC
     return jobs, scales
 
 
+def on_simulator(controls: ControlsConfig, env_config: EnvConfig) -> ControlsConfig:
+    """``controls`` without the conditions ``env_config``'s simulator cannot pay: the oracle reads
+    the built-in simulator's physical a_y, which an SCR server (TORCS) does not send."""
+    if env_config.simulator == "builtin" or not set(controls.rewards) & set(UPPER_BOUNDS):
+        return controls
+    return dataclasses.replace(controls, rewards=tuple(r for r in controls.rewards if r not in UPPER_BOUNDS))
+
+
 def controls_tag(reward: str, trainer: str, seed: int) -> str:
     """The name of a controls cell's record (transfer and robustness reuse these cells by it)."""
     return f"{reward}_{trainer}_seed{seed:03d}"
@@ -112,8 +121,9 @@ def run_controls(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedCo
                  irl_config: Any, *, comfort: ComfortConfig, progress: bool = True,
                  log: Callable[[str], None] | None = None, executor: Any = None) -> dict[str, Any]:
     """Train, select (no oracle) and judge (by ``comfort``) every (reward, trainer, seed) cell;
-    write the summary."""
+    write the summary. On an SCR simulator the oracle is left out (``on_simulator``)."""
     run = Path(run_dir)
+    controls = on_simulator(controls, env_config)
     jobs, scales = controls_jobs(run, controls, shaped, env_config, irl_config, comfort=comfort, progress=progress)
     # on scr:// one cell at a time, here (the server's ports hold one training run's cars)
     done = run_cells(jobs, cell_workers(controls.workers, env_config), reuse=[run / SHAPED_DIR], progress=progress,

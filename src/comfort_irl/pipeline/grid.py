@@ -143,6 +143,10 @@ def run_grid(run_dir: str | Path, grid: GridConfig, shaped: ShapedConfig, contro
     if not grid.bounds:
         return None
     run = Path(run_dir)
-    names = [c for c in grid.controls if c != "permuted" or c in controls.rewards]
+    from .controls import UPPER_BOUNDS
+
+    # the permuted model is the controls stage's; the oracle needs the built-in simulator's a_y
+    names = [c for c in grid.controls if (c != "permuted" or c in controls.rewards)
+             and (c not in UPPER_BOUNDS or env_config.simulator == "builtin")]
     return run_robustness(run, shaped, controls, env_config, comfort=comfort, bounds=grid.bounds, control=tuple(names),
                           trainer=grid.trainer or None, progress=progress, executor=executor)

@@ -140,13 +140,14 @@ def run_controls_stage(run_dir: Path, cfg: PipelineConfig, progress: bool = True
                        executor: Any = None) -> tuple[list[str], dict[str, Any]]:
     """The controls: every reward condition under both trainers, the shaped stage's seeds and stop."""
     from ..analysis.figures import plot_controls_overlay
-    from .controls import controls_tag, run_controls
+    from .controls import controls_tag, on_simulator, run_controls
 
     run = Path(run_dir)
     res = run_controls(run, cfg.controls, cfg.shaped, cfg.env, cfg.irl, comfort=cfg.comfort, progress=progress,
                        executor=executor)
     seed = cfg.controls.seeds[0]  # one seed per condition in the overlay
-    traces = {t: {r: read_json(RunLayout.cell(run / CONTROLS_DIR, controls_tag(r, t, seed)))["trajectory"] for r in cfg.controls.rewards}
+    traces = {t: {r: read_json(RunLayout.cell(run / CONTROLS_DIR, controls_tag(r, t, seed)))["trajectory"]
+                  for r in on_simulator(cfg.controls, cfg.env).rewards}
               for t in cfg.controls.trainers}
     fig = plot_controls_overlay(traces, run / "figures" / "controls_overlay.png", threshold_g=cfg.comfort.threshold_g,
                                 floor_g=centripetal_floor_g(cfg.env.track, cfg.env.target_speed_kmh), seed=seed)
