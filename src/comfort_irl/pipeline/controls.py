@@ -35,7 +35,7 @@ from .rewards import NORMALISATIONS, REWARDS, scales_for_run, train_permuted_mod
 from .shaped import TRAINERS, ShapedConfig, cell_job, model_digest, run_cells, trainer_config
 
 __all__ = ["ControlsConfig", "TRAINERS", "CONTROLS_DIR", "trainer_config", "controls_jobs", "controls_tag", "run_controls",
-           "on_simulator"]
+           "on_simulator", "payable"]
 
 MIN_SEEDS_FOR_VERDICT = 5  # fewer seeds per condition give counts, not a verdict
 UPPER_BOUNDS = ("oracle",)  # conditions that read what no policy state holds: bounds, not controls
@@ -104,12 +104,16 @@ def controls_jobs(run_dir: str | Path, controls: ControlsConfig, shaped: ShapedC
     return jobs, scales
 
 
+def payable(reward: str, env_config: EnvConfig) -> bool:
+    """Whether ``env_config``'s simulator can pay ``reward``: the oracle reads the built-in
+    simulator's physical a_y, which an SCR server (TORCS) does not send."""
+    return env_config.simulator == "builtin" or reward not in UPPER_BOUNDS
+
+
 def on_simulator(controls: ControlsConfig, env_config: EnvConfig) -> ControlsConfig:
-    """``controls`` without the conditions ``env_config``'s simulator cannot pay: the oracle reads
-    the built-in simulator's physical a_y, which an SCR server (TORCS) does not send."""
-    if env_config.simulator == "builtin" or not set(controls.rewards) & set(UPPER_BOUNDS):
-        return controls
-    return dataclasses.replace(controls, rewards=tuple(r for r in controls.rewards if r not in UPPER_BOUNDS))
+    """``controls`` without the conditions ``env_config``'s simulator cannot pay (``payable``)."""
+    rewards = tuple(r for r in controls.rewards if payable(r, env_config))
+    return controls if rewards == controls.rewards else dataclasses.replace(controls, rewards=rewards)
 
 
 def controls_tag(reward: str, trainer: str, seed: int) -> str:

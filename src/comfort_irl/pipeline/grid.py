@@ -30,7 +30,7 @@ from ..sim.env import EnvConfig
 from ..jobs.cells import TrainJob, cell_workers
 from ..layout import ROBUSTNESS_DIR
 from ..config import field
-from .controls import ControlsConfig
+from .controls import ControlsConfig, payable
 from .rewards import REWARDS, scales_for_run
 from .shaped import ShapedConfig, cell_job, run_cells, stop_metrics, summarize_cells
 
@@ -138,15 +138,10 @@ def run_robustness(run_dir: str | Path, shaped: ShapedConfig, controls: Controls
 def run_grid(run_dir: str | Path, grid: GridConfig, shaped: ShapedConfig, controls: ControlsConfig, env_config: EnvConfig, *,
              comfort: ComfortConfig, progress: bool = True, executor: Any = None) -> dict[str, Any] | None:
     """The grid stage: ``run_robustness`` with ``[grid]``'s bounds, controls and trainer; None (and
-    nothing written) when ``grid.bounds`` is empty. A control the controls stage did not prepare
-    (the permuted model) is left out with a note."""
+    nothing written) when ``grid.bounds`` is empty. Left out: the permuted labels when the controls
+    stage did not train their model, and a reward the simulator cannot pay (``controls.payable``)."""
     if not grid.bounds:
         return None
-    run = Path(run_dir)
-    from .controls import UPPER_BOUNDS
-
-    # the permuted model is the controls stage's; the oracle needs the built-in simulator's a_y
-    names = [c for c in grid.controls if (c != "permuted" or c in controls.rewards)
-             and (c not in UPPER_BOUNDS or env_config.simulator == "builtin")]
-    return run_robustness(run, shaped, controls, env_config, comfort=comfort, bounds=grid.bounds, control=tuple(names),
+    names = [c for c in grid.controls if (c != "permuted" or c in controls.rewards) and payable(c, env_config)]
+    return run_robustness(Path(run_dir), shaped, controls, env_config, comfort=comfort, bounds=grid.bounds, control=tuple(names),
                           trainer=grid.trainer or None, progress=progress, executor=executor)
