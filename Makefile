@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # tests/scr/conftest.py reads it from there and pins it by SHA-256.
 GYM_TORCS_WHEEL := $(VENV)/share/gym_torcs/gym_torcs-0.1.1-py3-none-any.whl
 
-.PHONY: setup quick test test-slow ray-env test-ray test-torcs bench clean peers-env test-peers test-wheel test-browser
+.PHONY: setup quick test test-slow ray-env test-ray test-torcs bench clean peers-env test-peers test-wheel test-browser performance test-performance
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
@@ -29,6 +29,18 @@ quick: $(STAMP)
 ## The package as users install it: the wheel in a fresh venv outside the checkout (its own CI step).
 test-wheel:
 	bash .ci/wheel.sh
+
+## docs/performance.md's numbers (benchmarks/performance.py, on a quiet machine; about 3 min, more with
+## STAGE_RUNS unset, which times the quick profile's reproduce): writes docs/results/performance.json,
+## then `comfort-irl docs` rewrites the page's tables from it.
+STAGE_RUNS ?=
+performance: $(STAMP)
+	$(BIN)/python benchmarks/performance.py --quick --rounds 3 $(if $(STAGE_RUNS),--stage-runs $(STAGE_RUNS)) --write
+	$(BIN)/comfort-irl docs
+
+## The speed guard (its own CI step): the ratios of a short rerun against docs/results/performance.json.
+test-performance: $(STAMP)
+	$(BIN)/python benchmarks/performance.py guard
 
 ## The default test run (slow tests excluded; see test-slow).
 test: $(STAMP) $(GYM_TORCS_WHEEL)

@@ -39,8 +39,10 @@ def _probe(**env: str) -> dict:
 def test_portable_is_the_default_and_pins_every_library():
     got = _probe()
     assert got["state"]["mode"] == "portable" and got["state"]["pinned"] and not got["state"]["late"]
-    assert got["env"] == {k: v for k, (v, _) in numerics.PINS.items()}
-    assert got["numba_cpu"] == "haswell" and "+avx2" in got["numba_features"] and "avx512" not in got["numba_features"]
+    assert got["env"] == numerics.pin_values()
+    name, features = numerics.numba_target()  # the widest of x86-64-v3 / v4 this CPU runs
+    assert got["numba_cpu"] == name and got["numba_features"] == features and "+avx2" in features
+    assert ("+avx512f" in features) == (name == "x86-64-v4")
     assert got["torch"] == "AVX2" and got["numpy_v4"] is False  # whatever this CPU offers beyond AVX2
 
 
@@ -118,7 +120,45 @@ def test_workers_elsewhere_get_the_mode_and_its_pins():
     env = numerics.environment()
     assert env[numerics.ENV_VAR] == numerics.applied_mode()
     if numerics.applied_mode() == "portable":
-        assert {k: env[k] for k in numerics.PINS} == {k: os.environ[k] for k in numerics.PINS}
+        # every pin but Numba's target, which a node picks for its own CPU (numba_target)
+        assert {k: env[k] for k in env if k != numerics.ENV_VAR} == {k: os.environ[k] for k in numerics.PINS
+                                                                     if k not in numerics.HOST_PINS}
+
+
+WIDTH_PROBE = """
+import dataclasses, hashlib, json
+import numpy as np
+import comfort_irl, numba
+from comfort_irl.agents.ddpg import train_ddpg
+from comfort_irl.pipeline.experts import ExpertSearchConfig
+from comfort_irl.sim.env import ZCourseVectorEnv
+h = lambda *a: hashlib.sha256(b"".join(np.ascontiguousarray(x).tobytes() for x in a)).hexdigest()
+venv = ZCourseVectorEnv(num_envs=67)  # a vector body and a remainder at either width
+obs, _ = venv.reset(seed=0)
+rng, out = np.random.default_rng(0), [obs]
+for _ in range(300):  # steering large enough that cars slide (the magic formula's far branch)
+    out.extend(venv.step(rng.uniform(-0.5, 0.5, (67, 1)).astype(np.float32))[:2])
+e = ExpertSearchConfig()
+policy, _ = train_ddpg(e.env, dataclasses.replace(e.ddpg, total_env_steps=1500, eval_interval=0), seed=0, progress=False)
+print(json.dumps({"cpu": numba.config.CPU_NAME, "sim": h(*out), "actor": h(*[p.detach().numpy() for p in policy.actor.parameters()])}))
+"""
+
+
+@pytest.mark.skipif(numerics.numba_target()[0] != "x86-64-v4", reason="needs a CPU with AVX-512 (F, BW, CD, DQ, VL)")
+def test_portable_bits_do_not_depend_on_the_vector_width():
+    """Portable mode compiles for the CPU's widest vectors: the simulator (sliding cars in a batch)
+    and DDPG's compiled update give the same bits from AVX-512 code as from the AVX2 code an
+    x86-64-v3 CPU runs (forced here by setting Numba's two pins to v3)."""
+    clean = {k: v for k, v in os.environ.items() if k not in numerics.PINS and k != numerics.ENV_VAR}
+    v3 = {"NUMBA_CPU_NAME": "x86-64-v3", "NUMBA_CPU_FEATURES": numerics.PINS["NUMBA_CPU_FEATURES"][0]}
+    got = []
+    for extra in ({}, v3):
+        out = subprocess.run([sys.executable, "-c", WIDTH_PROBE], env={**clean, **extra, "NUMBA_CACHE_DIR": ""},
+                             capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        got.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert [g["cpu"] for g in got] == ["x86-64-v4", "x86-64-v3"]
+    assert got[0]["sim"] == got[1]["sim"] and got[0]["actor"] == got[1]["actor"]
 
 
 DDPG_PROBE = """

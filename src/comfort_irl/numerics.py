@@ -19,9 +19,19 @@ NumPy's own SIMD     ``NPY_DISABLE_CPU_FEATURES`` = the AVX-512   NumPy import
                      dispatch targets
 torch (ATen)         ``ATEN_CPU_CAPABILITY=avx2``                 first kernel
 oneDNN               ``ONEDNN_MAX_CPU_ISA=AVX2``                  first primitive
-Numba (LLVM)         ``NUMBA_CPU_NAME=haswell`` and the x86-64-v3  Numba import
-                     feature list (no host features leak in)
+Numba (LLVM)         ``NUMBA_CPU_NAME=x86-64-v4`` and its feature  Numba import
+                     list on a CPU with AVX-512 (F, BW, CD, DQ,
+                     VL), ``x86-64-v3`` elsewhere; the simulator
+                     compiled without FMA contraction or
+                     reciprocal estimates (``sim.jit``)
 ===================  ===========================================  ==========================
+
+Numba is the one library whose vector width portable mode does not fix: in portable mode the
+simulator's compiled code does only correctly rounded IEEE operations (no FMA contraction, no
+approximate reciprocal, no reassociation), so each lane of a 512-bit vector computes what a
+256-bit one does, and the widest path the CPU has gives the same bits (measured: docs/decisions.md,
+"Portable numerics at the CPU's vector width (issue 33)"). Before, every CPU ran the 256-bit path,
+which cost the simulator half its speed on AVX-512 machines.
 
 The same bits need the same library versions too: ``make setup`` installs the ones in
 ``constraints.txt`` (NumPy, with the OpenBLAS it bundles, Numba, llvmlite; torch is pinned in
@@ -47,7 +57,7 @@ import platform
 import sys
 from typing import Any
 
-__all__ = ["ENV_VAR", "MODES", "PINS", "apply", "applied_mode", "environment", "requested_mode", "state", "machine", "versions", "cpu_model", "NumericsError"]
+__all__ = ["ENV_VAR", "MODES", "PINS", "apply", "applied_mode", "HOST_PINS", "numba_target", "pin_values", "environment", "requested_mode", "state", "machine", "versions", "cpu_model", "NumericsError"]
 
 ENV_VAR = "COMFORT_IRL_NUMERICS"
 MODES = ("portable", "native")
@@ -55,6 +65,26 @@ MODES = ("portable", "native")
 # x86-64-v3's features as LLVM names them: the code Numba emits for "haswell" and nothing more.
 _NUMBA_V3_FEATURES = ("+64bit,+avx,+avx2,+bmi,+bmi2,+cmov,+cx16,+cx8,+f16c,+fma,+fxsr,+lzcnt,+mmx,+movbe,"
                       "+popcnt,+sahf,+sse,+sse2,+sse3,+sse4.1,+sse4.2,+ssse3,+xsave")
+
+# x86-64-v4 (AVX-512 F, BW, CD, DQ, VL) on top; -prefer-256-bit lets LLVM use the full width (its
+# default tuning stops at 256 bits), which changes how loops are split into vectors, not what a lane computes.
+_NUMBA_V4_FEATURES = _NUMBA_V3_FEATURES + ",+avx512f,+avx512bw,+avx512cd,+avx512dq,+avx512vl,-prefer-256-bit"
+_V4_NEEDS = ("+avx512f", "+avx512bw", "+avx512cd", "+avx512dq", "+avx512vl")
+
+
+def numba_target() -> tuple[str, str]:
+    """Numba's (CPU name, feature list) in portable mode: x86-64-v4 where this CPU (and its OS)
+    runs AVX-512, else x86-64-v3. Read through LLVM's CPUID probe, not /proc/cpuinfo, so an
+    emulated CPU (``qemu-x86_64 -cpu Haswell``) gets the path it can run."""
+    try:
+        import llvmlite.binding as llvm  # llvmlite reads no NUMBA_* variable
+
+        llvm.initialize_native_target()
+        host = set(llvm.get_host_cpu_features().flatten().split(","))
+    except (ImportError, RuntimeError):
+        host = set()
+    return ("x86-64-v4", _NUMBA_V4_FEATURES) if all(f in host for f in _V4_NEEDS) else ("x86-64-v3", _NUMBA_V3_FEATURES)
+
 
 # variable -> (value, the library module whose import reads it, or None: read later, at first use)
 PINS: dict[str, tuple[str, str | None]] = {
@@ -64,9 +94,17 @@ PINS: dict[str, tuple[str, str | None]] = {
     "NPY_DISABLE_CPU_FEATURES": ("X86_V4 AVX512_ICL AVX512_SPR", "numpy"),
     "ATEN_CPU_CAPABILITY": ("avx2", None),
     "ONEDNN_MAX_CPU_ISA": ("AVX2", None),
-    "NUMBA_CPU_NAME": ("haswell", "numba"),
+    "NUMBA_CPU_NAME": ("x86-64-v3", "numba"),  # or x86-64-v4: numba_target(), per host
     "NUMBA_CPU_FEATURES": (_NUMBA_V3_FEATURES, "numba"),
 }
+# Pins whose value is this host's (numba_target): not passed to a worker on another node, which picks its own.
+HOST_PINS = ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")
+
+
+def pin_values() -> dict[str, str]:
+    """Each pin's value on this host (the Numba pair from ``numba_target``)."""
+    name, features = numba_target()
+    return {**{var: value for var, (value, _) in PINS.items()}, "NUMBA_CPU_NAME": name, "NUMBA_CPU_FEATURES": features}
 
 _applied: dict[str, Any] = {}
 
@@ -91,7 +129,9 @@ def apply(mode: str | None = None) -> str:
     mode = _mode_from(mode if mode is not None else requested, ENV_VAR)
     late, overridden = [], {}
     if mode == "portable":
-        for var, (value, reader) in PINS.items():
+        values = pin_values()
+        for var, (_, reader) in PINS.items():
+            value = values[var]
             if var in os.environ and os.environ[var] != value:
                 overridden[var] = os.environ[var]
                 continue
@@ -107,7 +147,7 @@ def environment() -> dict[str, str]:
     """The variables a worker process on another node needs to start in this process's mode
     (local workers inherit them; Ray passes them as the task's ``runtime_env``)."""
     mode = apply()
-    pins = {var: os.environ[var] for var in PINS if var in os.environ} if mode == "portable" else {}
+    pins = {var: os.environ[var] for var in PINS if var in os.environ and var not in HOST_PINS} if mode == "portable" else {}
     return {ENV_VAR: mode, **pins}
 
 

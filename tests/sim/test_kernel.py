@@ -178,6 +178,29 @@ def test_batch_equals_single_cars():
         np.testing.assert_array_equal(one.observe()[0], batch.observe()[i])
 
 
+def test_sliding_cars_equal_single_cars_too():
+    """Steering large enough that the tyres slide (the magic formula's atan takes its 1/x branch,
+    the division a vector body once did by an approximate reciprocal): still each car's bits alone."""
+    rng = np.random.default_rng(3)
+    n, steps = 67, 150
+    offs = rng.uniform(-2, 2, n)
+    batch = Simulator("zcourse", num_cars=n)
+    batch.reset(offset_m=offs, speed_kmh=80.0)
+    steer = rng.uniform(-0.6, 0.6, (steps, n))
+    for k in range(steps):
+        o = batch.observe()
+        a, b, g = speed_gear_control(o[:, 3], o[:, 2], o[:, 1], 80.0)
+        batch.step(steer[k], a, b, g)
+    for i in range(0, n, 6):
+        one = Simulator("zcourse", num_cars=1)
+        one.reset(offset_m=offs[i], speed_kmh=80.0)
+        for k in range(steps):
+            o = one.observe()
+            a, b, g = speed_gear_control(o[:, 3], o[:, 2], o[:, 1], 80.0)
+            one.step(steer[k, i], a, b, g)
+        np.testing.assert_array_equal(one.observe()[0], batch.observe()[i])
+
+
 def test_reset_rejects_bad_steps():
     with pytest.raises(ValueError, match="multiple"):
         Simulator("straight", control_dt=0.02, physics_dt=0.003)

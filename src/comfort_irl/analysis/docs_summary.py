@@ -25,6 +25,7 @@ from ..io import ArtifactError, read_json
 from ..provenance import describe
 from .stats import fisher_exact_greater
 
+from .performance_page import PERF_BLOCKS
 __all__ = ["SCHEMA", "BLOCKS", "summarise_run", "merge_summary", "render_blocks", "apply_blocks", "check_blocks",
            "stray_numbers", "load_summary", "DocsError"]
 
@@ -629,8 +630,8 @@ def _blocks_in(text: str, path: str | Path) -> list[re.Match[str]]:
         raise DocsError(f"{path}: {len(opened)} '<!-- generated: NAME -->' markers but {len(found)} closed by "
                         "'<!-- end generated: NAME -->'")
     for m in found:
-        if m.group(1) not in BLOCKS:
-            raise DocsError(f"{path}: unknown block {m.group(1)!r} (expected one of {', '.join(BLOCKS)})")
+        if m.group(1) not in BLOCKS and m.group(1) not in PERF_BLOCKS:
+            raise DocsError(f"{path}: unknown block {m.group(1)!r} (expected one of {', '.join([*BLOCKS, *PERF_BLOCKS])})")
     return found
 
 

@@ -3,7 +3,8 @@ from runs (``analysis.docs_summary``). With ``--run`` each run's numbers replace
 the committed ``docs/results/summary.json`` and its course map and trajectories figures are copied
 to ``docs/figures/``; then every generated block of README.md and docs/*.md is rewritten from the
 summary. ``--check`` writes nothing and fails on a block that differs or a run's number written
-by hand outside one."""
+by hand outside one. The tables of docs/performance.md come from ``docs/results/performance.json``
+(``benchmarks/performance.py --write``), checked the same way."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from pathlib import Path
 from .options import Command
 
 SUMMARY = Path("docs/results/summary.json")
+PERFORMANCE = Path("docs/results/performance.json")  # benchmarks/performance.py --write: docs/performance.md's tables
 FIGURES = ("course_map", "trajectories_band")  # RUN/figures/NAME.png -> docs/figures/NAME_PROFILE.png (analyse draws both)
 
 
@@ -34,6 +36,7 @@ def pages(root: Path) -> list[Path]:
 def _run(args: argparse.Namespace) -> int:
     from ..analysis.docs_summary import (apply_blocks, check_blocks, load_summary, merge_summary, render_blocks,
                                          stray_numbers, summarise_run)
+    from ..analysis.performance_page import load_performance, render_performance
     from ..io import atomic_write_bytes, atomic_write_text, read_json, write_json
 
     root = Path(os.path.abspath(args.root))
@@ -61,7 +64,7 @@ def _run(args: argparse.Namespace) -> int:
                     copied.append(dst.relative_to(root).as_posix())
     else:
         summary = load_summary(summary_path)
-    blocks = render_blocks(summary)
+    blocks = {**render_blocks(summary), **render_performance(load_performance(root / PERFORMANCE))}
     problems, written = [], []
     for page in pages(root):
         text = page.read_text(encoding="utf-8")

@@ -5,7 +5,9 @@ same, inlined into its callers; ``jit_par`` the same with ``parallel=True``. Ins
 cars the innermost loops run over cars so LLVM vectorises them, which takes
 ``error_model="numpy"`` (no division checks), unsigned loop indices (no negative-index
 wraparound), polynomial atan/sin (float32 for the magic formula) and raised alias-check limits.
-No reassociation is allowed, so a car gets bit-identical numbers alone or in any batch. If the
+No reassociation or approximate reciprocal is allowed, so a car gets bit-identical numbers alone
+or in any batch; in portable mode no FMA contraction either, so any vector width gives the same
+bits (``FASTMATH`` below). If the
 Numba cache directory is not writable the kernel compiles without caching (``CACHE`` False).
 """
 
@@ -19,6 +21,7 @@ import llvmlite.binding as llvm
 import numba
 
 from ..io import numba_cache_ok
+from ..numerics import apply as apply_numerics
 
 __all__ = ["CACHE", "FASTMATH", "jit", "jit_inline", "jit_par"]
 
@@ -86,9 +89,14 @@ _prefer_wide_vectors()
 for _opt in ("-runtime-memory-check-threshold=4096", "-memory-check-merge-threshold=4096",
              "-vectorize-memory-check-threshold=4096"):
     llvm.set_option("", _opt)
-# No reassociation: the scalar remainder and the vector body of a loop then round alike, so a
-# car gives the same numbers alone (single env) and in a batch (vector env).
-FASTMATH = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
+# No reassociation and no approximate reciprocal (``arcp`` had LLVM divide in a vector body by
+# rcpps and a Newton step, in the scalar remainder exactly: a sliding car got other bits alone than
+# in a batch, and rcpps rounds differently on Intel, AMD and AVX-512): the scalar remainder and the
+# vector body of a loop then round alike, so a car gives the same numbers alone (single env) and in a
+# batch (vector env). Portable mode gives up FMA contraction and approximate functions too: LLVM
+# fuses a*b+c differently for 256- and 512-bit vectors, so only exact IEEE operations let every CPU
+# run its widest vectors (numerics.numba_target) and still get the same bits.
+FASTMATH = {"nnan", "ninf", "nsz"} if apply_numerics() == "portable" else {"nnan", "ninf", "nsz", "contract", "afn"}
 jit = numba.njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy")
 jit_inline = numba.njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy", inline="always")
 jit_par = numba.njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy", parallel=True)

@@ -1,0 +1,443 @@
+"""How fast each part of comfort-irl runs, in one run on one machine; prints one JSON object.
+
+    python benchmarks/performance.py [--quick] [--stage-runs RUN,RUN] [--write]   # the performance page's summary
+    python benchmarks/performance.py guard [--tolerance 0.2]                      # CI: ratios against the committed summary
+
+The measurement (``make performance``, on a quiet machine) runs every part in subprocesses, each
+in the numerics mode it names, and records the CPU, the commit and the library versions:
+
+* ``kernels``, once per mode and round, the modes alternated so both see the same machine: the
+  simulator's car-steps/s (the single Gymnasium env; the vector env at N = 1, 64, 1024, 4096); a
+  fixed reference kernel compiled with the simulator's flags (Horner steps over a block of
+  float64, like the simulator's loops over cars); one core's float32 matmul peak (NumPy's BLAS,
+  one thread); DDPG's update at each profile's shaped-stage sizes (updates/s, FLOPs per update
+  counted from the networks, the share of the matmul peak);
+* ``ddpg_vs_sb3``: ``ddpg_experts.py``: our DDPG's env-steps/s and updates/s against
+  Stable-Baselines3's DDPG and TD3 on the same env and networks, and (without ``--quick``) the
+  time to a first comfortable expert against SB3 TD3 with its defaults;
+* ``torcs``: ``torcs.py``: one car in TORCS 1.3.7 (our robot) against the built-in env;
+* ``stages``: each pipeline stage's wall time, read from finished runs (``--stage-runs``; their
+  own commit and CPU are recorded beside them), or timed by ``comfort-irl reproduce`` here
+  (``--profiles``);
+* every subprocess's peak resident memory.
+
+``--write`` stores the result as ``docs/results/performance.json``, from which ``comfort-irl docs``
+writes the tables of ``docs/performance.md``. ``guard`` reruns a short ``kernels`` in both modes and
+exits 1 when a ratio measured in that run (portable/native simulator, simulator/reference kernel,
+DDPG update/matmul peak) falls more than ``--tolerance`` below the committed summary's: ratios,
+because CI machines differ in speed, not in how the parts compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+SUMMARY = ROOT / "docs" / "results" / "performance.json"
+SCHEMA = "comfort-irl/performance/1"
+MODES = ("native", "portable")
+SIZES = (1, 64, 1024, 4096)
+# the guard's ratios: name -> (mode, how it is computed from one mode's kernels record); see ratios()
+GUARD_RATIOS = ("sim_portable_over_native_64", "sim_portable_over_native_4096", "sim_over_reference_4096",
+                "ddpg_update_share_of_matmul_peak")
+
+
+# ---------------------------------------------------------------------------------------------
+# the child: one mode's kernels, in a process of its own
+
+
+def _reference_kernel():
+    """A fixed kernel compiled as the simulator is (``sim.jit``'s flags and target): 16 Horner
+    steps on every element of a block of 1024 float64, cars-innermost as the physics loops."""
+    from comfort_irl.sim.jit import jit
+
+    @jit
+    def horner(x, y, coef):
+        n = x.shape[0]
+        for k in range(coef.shape[0]):
+            c = coef[k]
+            for i in range(n):
+                y[i] = y[i] * x[i] + c
+        return y
+
+    return horner
+
+
+def bench_reference(repeats: int, calls: int) -> dict:
+    """Element-steps/s of the reference kernel (2 FLOPs each: a multiply and an add)."""
+    import numpy as np
+
+    horner = _reference_kernel()
+    x = np.linspace(-0.9, 0.9, 1024)
+    y = np.zeros(1024)
+    coef = np.linspace(0.1, 0.5, 16)
+    horner(x, y, coef)
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            horner(x, y, coef)
+        rates.append(calls * 1024 * 16 / (time.perf_counter() - t0))
+    med = statistics.median(rates)
+    return {"element_steps_per_s": med, "gflops": 2 * med / 1e9}
+
+
+def bench_matmul(repeats: int) -> dict:
+    """One core's float32 matmul rate: NumPy's BLAS on square products (the peak is the best
+    size) and on the DDPG layer's shape (batch 256 x 64 by 64 x 64)."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    out = {}
+    for n in (256, 512, 1024):
+        a, b = rng.standard_normal((n, n), dtype=np.float32), rng.standard_normal((n, n), dtype=np.float32)
+        a @ b
+        reps = max(3, int(2e9 / (2 * n ** 3)))
+        rates = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                a @ b
+            rates.append(2 * n ** 3 * reps / (time.perf_counter() - t0) / 1e9)
+        out[str(n)] = statistics.median(rates)
+    a, b = rng.standard_normal((256, 64), dtype=np.float32), rng.standard_normal((64, 64), dtype=np.float32)
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(2000):
+            a @ b
+        rates.append(2 * 256 * 64 * 64 * 2000 / (time.perf_counter() - t0) / 1e9)
+    layer = statistics.median(rates)
+    return {"gflops_by_size": out, "ddpg_layer_gflops": layer, "peak_gflops": max(*out.values(), layer)}
+
+
+def mlp_flops(sizes: list[int]) -> int:
+    """Multiply-add FLOPs of one sample's forward pass through an MLP of these widths."""
+    return sum(2 * a * b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def ddpg_update_flops(cfg, obs_dim: int, act_dim: int = 1) -> int:
+    """FLOPs of one DDPG update, products only (the activations, Adam and the soft target update
+    are O(parameters), not O(batch x parameters)), counted from the networks: the critic's step
+    runs the target actor and target critic on s' and the critic forward and backward (2x: the
+    input and the weight gradients); the actor's step runs the actor, the critic, the critic's
+    input gradient and the actor's backward. A mirror actor runs every actor pass on [s; M s];
+    CAPS adds an actor pass with its backward on s' (temporal) and on s + noise (spatial)."""
+    h = list(cfg.hidden_sizes)
+    fa, fc = mlp_flops([obs_dim, *h, act_dim]), mlp_flops([obs_dim + act_dim, *h, 1])
+    m = 2 if getattr(cfg, "mirror_actor", False) else 1
+    actor_passes = 1 + 3  # target actor on s'; actor forward + backward (2x)
+    if cfg.smooth_temporal > 0:
+        actor_passes += 3
+    if cfg.smooth_spatial > 0:
+        actor_passes += 3
+    per_sample = m * actor_passes * fa + (1 + 3 + 1 + 1) * fc  # target critic, critic fwd+bwd, critic fwd, its input grad
+    return per_sample * cfg.batch_size
+
+
+def bench_ddpg_update(repeats: int, updates: int) -> dict:
+    """Updates/s of ``Learner.update_sampled`` at each profile's shaped-stage sizes (one torch
+    thread, a filled replay buffer), FLOPs per update and the achieved GFLOP/s."""
+    import numpy as np
+    import torch
+
+    from comfort_irl.agents.learner import Learner
+    from comfort_irl.agents.replay import ReplayBuffer
+    from comfort_irl.pipeline.config import load_pipeline_config
+    from comfort_irl.pipeline.shaped import trainer_config
+
+    torch.set_num_threads(1)
+    out = {}
+    for profile in ("paper", "history"):
+        pc = load_pipeline_config(profile)
+        cfg = trainer_config(pc.shaped.trainer, pc.shaped.ddpg, pc.shaped.plain_action_scale)
+        D = 31 * pc.env.frames
+        rng = np.random.default_rng(0)
+        n = 20_000
+        buf = ReplayBuffer(n, D, 1)
+        buf.add(rng.standard_normal((n, D)), rng.uniform(-1, 1, (n, 1)), rng.standard_normal(n),
+                rng.standard_normal((n, D)), (rng.random(n) < 0.01).astype(np.float32))
+        torch.manual_seed(0)
+        lrn = Learner(cfg, D, 1)
+        gen = torch.Generator().manual_seed(1)
+        for _ in range(30):
+            lrn.update_sampled(buf, gen, cfg.batch_size)
+        rates = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(updates):
+                lrn.update_sampled(buf, gen, cfg.batch_size)
+            rates.append(updates / (time.perf_counter() - t0))
+        ups = statistics.median(rates)
+        flops = ddpg_update_flops(cfg, D)
+        out[profile] = {"trainer": pc.shaped.trainer, "obs_dim": D, "hidden": list(cfg.hidden_sizes),
+                        "batch": cfg.batch_size, "updates_per_s": ups, "flops_per_update": flops,
+                        "gflops": ups * flops / 1e9, "path": "compiled" if getattr(lrn, "compiled", False) else "autograd"}
+    return out
+
+
+def _plant_slow_simulator() -> None:
+    """For the guard's own test: every kernel step of the vector env runs twice."""
+    from comfort_irl.sim.env import ZCourseVectorEnv
+
+    step = ZCourseVectorEnv.step
+
+    def twice(self, actions):
+        step(self, actions)
+        return step(self, actions)
+
+    ZCourseVectorEnv.step = twice
+
+
+def child_kernels(quick: bool, plant: bool) -> dict:
+    sys.path.insert(0, str(HERE))
+    import comfort_irl  # noqa: F401  (applies the numerics mode before NumPy loads)
+    import sim_throughput as st
+    from comfort_irl import numerics
+    from comfort_irl.sim import kernel
+
+    if plant:
+        _plant_slow_simulator()
+    s = 0.25 if quick else 1.0
+    reps = 3 if quick else 5
+    out = {"mode": numerics.applied_mode(), "numba_cpu": os.environ.get("NUMBA_CPU_NAME") or "host",
+           "numba_threads": kernel.num_threads(), "planted_slowdown": plant}
+    out["single_env"] = st.bench_single(reps, int(4000 * s))["wall"]
+    out["vector_env"] = {}
+    for n, steps in zip(SIZES, (2000, 600, 150, 100)):
+        out["vector_env"][str(n)] = st.bench_vector(n, reps, max(5, int(steps * s)))["wall"]
+    import numba
+
+    numba.set_num_threads(1)  # the guard's simulator ratios: one thread, as the reference kernel and the BLAS run
+    out["vector_env_one_thread"] = {str(n): st.bench_vector(n, reps, max(5, int(steps * s)))["wall"]
+                                    for n, steps in ((64, 600), (4096, 100))}
+    numba.set_num_threads(out["numba_threads"])
+    out["reference"] = bench_reference(reps, int(400 * s) or 1)
+    out["matmul"] = bench_matmul(reps)
+    out["ddpg_update"] = bench_ddpg_update(reps, int(300 * s))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the parent
+
+
+def _run_child(args: list[str], env: dict, timeout: float) -> tuple[dict, float, float]:
+    """A subprocess printing JSON on its last line: (that JSON, its peak RSS in MiB, wall s)."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise RuntimeError(f"performance: {' '.join(args[1:3])} ran past {timeout:.0f} s")
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)  # max over finished children so far
+    if proc.returncode != 0:
+        raise RuntimeError(f"performance: {' '.join(args[1:3])} failed ({proc.returncode}): {err.strip()[-400:]}")
+    lines = [ln for ln in out.strip().splitlines() if ln.strip()]
+    try:
+        data = json.loads(lines[-1]) if lines and lines[-1].startswith("{") else json.loads(out[out.index("{"):])
+    except (ValueError, IndexError) as exc:
+        raise RuntimeError(f"performance: {' '.join(args[1:3])} printed no JSON: {out[-300:]!r}") from exc
+    return data, usage.ru_maxrss / 1024.0, time.perf_counter() - t0
+
+
+def _env(mode: str) -> dict:
+    from comfort_irl import numerics
+
+    clean = {k: v for k, v in os.environ.items() if k not in numerics.PINS and k != numerics.ENV_VAR}
+    # one BLAS thread in both modes: the matmul figure is one core's (portable pins it anyway)
+    return {**clean, numerics.ENV_VAR: mode, "OPENBLAS_NUM_THREADS": "1"}
+
+
+def kernels(quick: bool, rounds: int, plant: bool = False) -> dict:
+    """``rounds`` alternations of the two modes' kernels; per mode the median of each figure."""
+    recs: dict[str, list[dict]] = {m: [] for m in MODES}
+    rss: dict[str, float] = {}
+    for _ in range(rounds):
+        for mode in MODES:
+            args = [sys.executable, str(Path(__file__)), "child", *(["--quick"] if quick else []),
+                    *(["--plant-slow-sim"] if plant else [])]
+            rec, peak, _ = _run_child(args, _env(mode), 1200)
+            recs[mode].append(rec)
+            rss[mode] = max(rss.get(mode, 0.0), peak)
+    return {"rounds": rounds, "by_mode": {m: _median_record(v) for m, v in recs.items()}, "peak_rss_mib": rss}
+
+
+def _median_record(recs: list[dict]):
+    """The element-wise median of records of the same shape (non-numbers from the first)."""
+    first = recs[0]
+    if isinstance(first, dict):
+        return {k: _median_record([r[k] for r in recs]) for k in first}
+    if isinstance(first, int) and not isinstance(first, bool):
+        return statistics.median_low(recs)  # counts and sizes stay integers
+    if isinstance(first, float):
+        return statistics.median(recs)
+    return first
+
+
+def ratios(k: dict) -> dict:
+    """The guard's ratios from one ``kernels`` record: each is a quotient of two figures measured
+    in the same run, so a machine's overall speed cancels."""
+    nat, por = k["by_mode"]["native"], k["by_mode"]["portable"]
+    return {
+        "sim_portable_over_native_64": por["vector_env_one_thread"]["64"] / nat["vector_env_one_thread"]["64"],
+        "sim_portable_over_native_4096": por["vector_env_one_thread"]["4096"] / nat["vector_env_one_thread"]["4096"],
+        "sim_over_reference_4096": por["vector_env_one_thread"]["4096"] / por["reference"]["element_steps_per_s"],
+        "ddpg_update_share_of_matmul_peak": por["ddpg_update"]["paper"]["gflops"] / por["matmul"]["peak_gflops"],
+    }
+
+
+def _commit() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def _dirty() -> bool | None:
+    try:
+        return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
+                                   text=True, check=True).stdout.strip())
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def _stages_from_runs(runs: list[str]) -> dict:
+    """Each run's stage wall times (timings.json) with the commit and CPU that made them."""
+    out = {}
+    for r in runs:
+        run = Path(r)
+        timings = json.loads((run / "timings.json").read_text())
+        manifest = json.loads((run / "manifest.json").read_text()) if (run / "manifest.json").exists() else {}
+        stages = manifest.get("stages", {})
+        first = next(iter(stages.values()), {})
+        machine = first.get("machine", {})
+        prof = json.loads((run / "config.json").read_text()).get("profile")
+        stage_s = {k: round(v, 1) for k, v in timings["stages"].items() if k not in timings.get("skipped", [])}
+        apart = "grid" in stage_s and stage_s["grid"] < 1.0  # run with grid.bounds = [] (its grid run apart)
+        if apart:
+            del stage_s["grid"]
+        out[prof] = {"run": str(run), "source": "finished run", "commit": (first.get("code") or {}).get("commit", "")[:7],
+                     "cpu": machine.get("cpu_model"), "mode": machine.get("mode"), "stages_s": stage_s, "grid_in_run": not apart,
+                     "total_s": round(sum(stage_s.values()), 1)}
+    return out
+
+
+def _stages_rerun(profiles: list[str]) -> dict:
+    import tempfile
+
+    out = {}
+    for prof in profiles:
+        with tempfile.TemporaryDirectory(prefix="perf-") as tmp:
+            cmd = [sys.executable, "-m", "comfort_irl.cli", "reproduce", "--profile", prof, "--out", f"{tmp}/run",
+                   "--no-progress"]
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+            if proc.returncode != 0:
+                raise RuntimeError(f"performance: reproduce --profile {prof} failed: {proc.stderr.strip()[-300:]}")
+            out[prof] = {**_stages_from_runs([f"{tmp}/run"])[prof], "source": "timed here", "wall_s": time.perf_counter() - t0,
+                         "peak_rss_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0}
+    return out
+
+
+def _script(name: str, args: list[str], mode: str = "portable", timeout: float = 1800) -> dict:
+    try:
+        data, peak, wall = _run_child([sys.executable, str(HERE / name), *args], _env(mode), timeout)
+    except RuntimeError as exc:
+        return {"not_measured": str(exc)}
+    return {**data, "peak_rss_mib_parent_children": peak, "wall_s_measured": wall}
+
+
+def measure(args) -> dict:
+    from comfort_irl import numerics
+
+    t0 = time.perf_counter()
+    out = {"schema": SCHEMA, "commit": _commit(), "dirty": _dirty(), "date": time.strftime("%Y-%m-%d"), "cpu": numerics.cpu_model(),
+           "cpu_count": os.cpu_count(), "versions": numerics.versions(), "quick": args.quick,
+           "load_average_1min_start": os.getloadavg()[0]}
+    out["kernels"] = kernels(args.quick, args.rounds)
+    out["ratios"] = ratios(out["kernels"])
+    out["ddpg_vs_sb3"] = _script("ddpg_experts.py", ["--throughput-only", "--rounds", "3"] if args.quick else ["--quick"])
+    torcs_dir = args.torcs_dir or str(Path.home() / ".cache" / "comfort-irl" / "torcs-ci" / "local")
+    out["torcs"] = (_script("torcs.py", ["--dir", torcs_dir, "--steps", "2000", "--repeats", "2"], timeout=900)
+                    if Path(torcs_dir).exists() else {"not_measured": f"no TORCS install at {torcs_dir} (make test-torcs builds one)"})
+    out["stages"] = _stages_from_runs(args.stage_runs.split(",")) if args.stage_runs else _stages_rerun(args.profiles.split(","))
+    out["load_average_1min_end"] = os.getloadavg()[0]
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def compare_ratios(want: dict, got: dict, tolerance: float) -> dict:
+    """Per guard ratio: the committed value, the measured one, the floor (1 - tolerance) x
+    committed, and whether the measured one is at or above it (a ratio may rise freely)."""
+    missing = [n for n in GUARD_RATIOS if n not in want]
+    if missing:
+        raise SystemExit(f"performance guard: the committed summary has no ratio {', '.join(missing)}")
+    return {n: {"committed": want[n], "measured": got[n], "floor": (1 - tolerance) * want[n],
+                "ok": got[n] >= (1 - tolerance) * want[n]} for n in GUARD_RATIOS}
+
+
+def guard(args) -> int:
+    ref = json.loads(Path(args.summary).read_text())
+    if ref.get("schema") != SCHEMA:
+        raise SystemExit(f"performance guard: {args.summary}: schema {ref.get('schema')!r}, expected {SCHEMA!r}")
+    k = kernels(True, args.rounds, plant=args.plant_slow_sim)
+    got, want = ratios(k), ref["ratios"]
+    rows = compare_ratios(want, got, args.tolerance)
+    bad = [n for n, r in rows.items() if not r["ok"]]
+    print(json.dumps({"guard": "performance ratios", "reference_commit": ref.get("commit"), "reference_cpu": ref.get("cpu"),
+                      "this_cpu": __import__("comfort_irl.numerics", fromlist=["cpu_model"]).cpu_model(),
+                      "tolerance": args.tolerance, "ratios": rows, "failed": bad}, indent=1))
+    for n in bad:
+        print(f"performance guard: {n} = {got[n]:.3f}, more than {args.tolerance:.0%} below the committed "
+              f"{want[n]:.3f} ({args.summary})", file=sys.stderr)
+    return 1 if bad else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd")
+    c = sub.add_parser("child", help=argparse.SUPPRESS)
+    c.add_argument("--quick", action="store_true")
+    c.add_argument("--plant-slow-sim", action="store_true")
+    g = sub.add_parser("guard", help="rerun a short measurement; fail where a ratio fell below the committed one")
+    g.add_argument("--summary", default=str(SUMMARY))
+    g.add_argument("--tolerance", type=float, default=0.2, help="allowed fall of a ratio (default 0.2: 20 %%)")
+    g.add_argument("--rounds", type=int, default=2)
+    g.add_argument("--plant-slow-sim", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true", help="shorter timed blocks and SB3 throughput only")
+    ap.add_argument("--rounds", type=int, default=2, help="alternations of the two modes (default 2)")
+    ap.add_argument("--stage-runs", default=None, help="RUN,RUN: read stage times from finished runs")
+    ap.add_argument("--profiles", default="quick", help="profiles to time with reproduce when no --stage-runs")
+    ap.add_argument("--torcs-dir", default=None, help="a TORCS install with our robot (default: make test-torcs's)")
+    ap.add_argument("--write", action="store_true", help=f"store the result as {SUMMARY.relative_to(ROOT)}")
+    args = ap.parse_args(argv)
+    if args.cmd == "child":
+        print(json.dumps(child_kernels(args.quick, args.plant_slow_sim)))
+        return 0
+    if args.cmd == "guard":
+        return guard(args)
+    out = measure(args)
+    text = json.dumps(out, indent=1) + "\n"
+    if args.write:
+        from comfort_irl.io import atomic_write_text
+
+        atomic_write_text(SUMMARY, text)
+    print(text, end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,93 @@
+"""benchmarks/performance.py and docs/performance.md: the FLOP count by hand, the committed
+summary's schema and its ratios recomputed from its own figures, the guard's rule, ``comfort-irl
+docs --check`` against a planted change in a performance table, and the guard against a planted
+slowdown of the simulator (slow: it reruns the short measurement)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from comfort_irl.agents.ddpg import DDPGConfig
+from comfort_irl.analysis.performance_page import PERF_BLOCKS, load_performance, render_performance
+from comfort_irl.io import ArtifactError
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def perf():
+    spec = importlib.util.spec_from_file_location("performance", ROOT / "benchmarks" / "performance.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_update_flops_by_hand(perf):
+    cfg = DDPGConfig(hidden_sizes=(64, 64), batch_size=256)
+    # actor 31-64-64-1: 2(31*64 + 64*64 + 64) = 12288; critic 32-64-64-1: 2(32*64 + 64*64 + 64) = 12416;
+    # plain: 4 actor passes (target, forward, backward x2) and 6 critic ones, per sample, x 256
+    assert perf.mlp_flops([31, 64, 64, 1]) == 12288 and perf.mlp_flops([32, 64, 64, 1]) == 12416
+    assert perf.ddpg_update_flops(cfg, 31) == (4 * 12288 + 6 * 12416) * 256
+    caps = DDPGConfig(hidden_sizes=(64, 64), batch_size=256, smooth_temporal=1.0, smooth_spatial=1.0, mirror_actor=True)
+    assert perf.ddpg_update_flops(caps, 31) == (2 * 10 * 12288 + 6 * 12416) * 256  # mirrored, +2 x 3 actor passes
+
+
+def test_the_committed_summary_has_its_schema_and_its_own_ratios(perf):
+    s = load_performance(ROOT / "docs" / "results" / "performance.json")
+    assert s is not None and s["schema"] == perf.SCHEMA
+    for mode in ("native", "portable"):
+        rec = s["kernels"]["by_mode"][mode]
+        assert set(rec["vector_env"]) == {"1", "64", "1024", "4096"} and rec["mode"] == mode
+    assert s["ratios"] == perf.ratios(s["kernels"])  # recomputed from the figures it stores
+    blocks = render_performance(s)
+    assert set(blocks) == set(PERF_BLOCKS) and all(blocks.values())
+
+
+def test_a_summary_without_its_fields_is_refused(tmp_path):
+    p = tmp_path / "performance.json"
+    p.write_text(json.dumps({"schema": "comfort-irl/performance/1", "commit": "abc"}))
+    with pytest.raises(ArtifactError, match="performance.json: field 'cpu' missing"):
+        load_performance(p)
+
+
+def test_the_guard_fails_a_ratio_only_below_its_floor(perf):
+    want = {n: 1.0 for n in perf.GUARD_RATIOS}
+    got = {**want, "sim_over_reference_4096": 0.79, "ddpg_update_share_of_matmul_peak": 0.81,
+           "sim_portable_over_native_64": 3.0}
+    rows = perf.compare_ratios(want, got, 0.2)
+    assert [n for n, r in rows.items() if not r["ok"]] == ["sim_over_reference_4096"]
+    with pytest.raises(SystemExit, match="no ratio sim_portable_over_native_64"):
+        perf.compare_ratios({k: v for k, v in want.items() if k != "sim_portable_over_native_64"}, got, 0.2)
+
+
+def test_docs_check_fails_on_a_planted_change_in_a_performance_table(tmp_path):
+    for rel in ("README.md", "docs"):
+        src = ROOT / rel
+        (shutil.copytree if src.is_dir() else shutil.copy)(src, tmp_path / rel)
+    exe = [sys.executable, "-m", "comfort_irl.cli", "docs", "--check", "--root", str(tmp_path)]
+    assert subprocess.run(exe, capture_output=True, text=True).returncode == 0
+    page = tmp_path / "docs" / "performance.md"
+    text = page.read_text()
+    start = text.index("<!-- generated: performance-simulator -->")
+    row = text.index("| vector env, N = 4096 |", start)
+    end = text.index("\n", row)
+    page.write_text(text[:row] + "| vector env, N = 4096 | 1 | 2 | 2.00 |" + text[end:])
+    out = subprocess.run(exe, capture_output=True, text=True)
+    assert out.returncode == 1 and "block 'performance-simulator' differs" in out.stderr
+
+
+@pytest.mark.slow
+def test_the_guard_fails_on_a_simulator_that_runs_twice():
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "performance.py"), "guard", "--rounds", "1",
+                          "--plant-slow-sim"], capture_output=True, text=True, timeout=900)
+    assert out.returncode == 1, out.stdout + out.stderr
+    res = json.loads(out.stdout)
+    assert "sim_over_reference_4096" in res["failed"]  # half the car-steps per reference step
+    assert res["ratios"]["sim_over_reference_4096"]["measured"] < 0.65 * res["ratios"]["sim_over_reference_4096"]["committed"]
