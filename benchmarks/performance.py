@@ -218,8 +218,8 @@ def child_kernels(quick: bool, plant: bool) -> dict:
     import numba
 
     numba.set_num_threads(1)  # the guard's simulator ratios: one thread, as the reference kernel and the BLAS run
-    out["vector_env_one_thread"] = {str(n): st.bench_vector(n, reps, max(5, int(steps * s)))["wall"]
-                                    for n, steps in ((64, 600), (4096, 100))}
+    # full-length blocks even with --quick: these are the guard's figures, and short blocks are noisy
+    out["vector_env_one_thread"] = {str(n): st.bench_vector(n, 5, steps)["wall"] for n, steps in ((64, 600), (4096, 100))}
     numba.set_num_threads(out["numba_threads"])
     out["reference"] = bench_reference(reps, int(400 * s) or 1)
     out["matmul"] = bench_matmul(reps)
@@ -415,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     g = sub.add_parser("guard", help="rerun a short measurement; fail where a ratio fell below the committed one")
     g.add_argument("--summary", default=str(SUMMARY))
     g.add_argument("--tolerance", type=float, default=0.2, help="allowed fall of a ratio (default 0.2: 20 %%)")
-    g.add_argument("--rounds", type=int, default=2)
+    g.add_argument("--rounds", type=int, default=3, help="alternations of the two modes; each ratio is their median")
     g.add_argument("--plant-slow-sim", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--quick", action="store_true", help="shorter timed blocks and SB3 throughput only")
     ap.add_argument("--rounds", type=int, default=2, help="alternations of the two modes (default 2)")

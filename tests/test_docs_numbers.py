@@ -9,15 +9,16 @@ from pathlib import Path
 
 import pytest
 
-from comfort_irl.analysis.docs_summary import BLOCKS, MARKER, check_blocks, load_summary, render_blocks, stray_numbers
-from comfort_irl.cli.docs import SUMMARY, pages
+from comfort_irl.analysis.docs_summary import BLOCKS, MARKER, check_blocks, stray_numbers
+from comfort_irl.analysis.performance_page import PERF_BLOCKS
+from comfort_irl.cli.docs import all_blocks, pages
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def blocks() -> dict[str, str]:
-    return render_blocks(load_summary(ROOT / SUMMARY))
+    return all_blocks(ROOT)
 
 
 @pytest.mark.parametrize("page", [p.relative_to(ROOT).as_posix() for p in pages(ROOT)])
@@ -29,7 +30,7 @@ def test_every_page_agrees_with_the_summary(page: str, blocks):
 
 def test_every_block_is_on_a_page_once_and_the_readme_has_its_table():
     names = [m.group(1) for p in pages(ROOT) for m in MARKER.finditer(p.read_text(encoding="utf-8"))]
-    assert sorted(names) == sorted(BLOCKS)
+    assert sorted(names) == sorted([*BLOCKS, *PERF_BLOCKS])
     assert "<!-- generated: readme-results -->" in (ROOT / "README.md").read_text(encoding="utf-8")
 
 

@@ -33,10 +33,19 @@ def pages(root: Path) -> list[Path]:
     return [root / "README.md", *sorted(p for p in (root / "docs").glob("*.md") if not p.name.startswith("decisions"))]
 
 
-def _run(args: argparse.Namespace) -> int:
-    from ..analysis.docs_summary import (apply_blocks, check_blocks, load_summary, merge_summary, render_blocks,
-                                         stray_numbers, summarise_run)
+def all_blocks(root: Path, summary: dict | None = None) -> dict[str, str]:
+    """Every generated block's Markdown: the results tables from ``summary`` (default: the committed
+    one) and docs/performance.md's from the committed performance summary."""
+    from ..analysis.docs_summary import load_summary, render_blocks
     from ..analysis.performance_page import load_performance, render_performance
+
+    summary = load_summary(root / SUMMARY) if summary is None else summary
+    return {**render_blocks(summary), **render_performance(load_performance(root / PERFORMANCE))}
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..analysis.docs_summary import (apply_blocks, check_blocks, load_summary, merge_summary,
+                                         stray_numbers, summarise_run)
     from ..io import atomic_write_bytes, atomic_write_text, read_json, write_json
 
     root = Path(os.path.abspath(args.root))
@@ -64,7 +73,7 @@ def _run(args: argparse.Namespace) -> int:
                     copied.append(dst.relative_to(root).as_posix())
     else:
         summary = load_summary(summary_path)
-    blocks = {**render_blocks(summary), **render_performance(load_performance(root / PERFORMANCE))}
+    blocks = all_blocks(root, summary)
     problems, written = [], []
     for page in pages(root):
         text = page.read_text(encoding="utf-8")
