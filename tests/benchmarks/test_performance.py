@@ -5,7 +5,6 @@ slowdown of the simulator (slow: it reruns the short measurement)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 import subprocess
@@ -22,11 +21,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
-def perf():
-    spec = importlib.util.spec_from_file_location("performance", ROOT / "benchmarks" / "performance.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def perf(load_benchmark):
+    return load_benchmark("performance")
 
 
 def test_update_flops_by_hand(perf):

@@ -4,7 +4,6 @@ its tensors' bytes (a changed byte changes it, a rewrite of the same values does
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 from types import SimpleNamespace
@@ -14,15 +13,11 @@ import pytest
 
 from comfort_irl.io import save_model, write_json
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
-def pn():
-    spec = importlib.util.spec_from_file_location("portable_numerics", ROOT / "benchmarks" / "portable_numerics.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def pn(load_benchmark):
+    return load_benchmark("portable_numerics")
 
 
 def _run(root: Path, w: np.ndarray, lat: float) -> Path:

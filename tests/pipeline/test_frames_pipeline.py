@@ -91,21 +91,13 @@ def test_the_peers_reward_scales_read_the_k_frame_state(frames_run):
     assert scales["learned"]["scale"] == 1.0 and scales["learned"]["rms"] > 0
 
 
-def test_controls_grid_runs_on_a_k_frame_run_with_both_stops_from_one_training(frames_run, tmp_path):
+def test_controls_grid_runs_on_a_k_frame_run_with_both_stops_from_one_training(frames_run, tmp_path, run_controls_grid):
     """benchmarks/controls_grid.py on the 2-frame run (it once called scales_for_run without the
     run's frames: 'model takes 62, data/env has 31'): every condition, two bounds, the whole budget,
     and each cell's first-finish stop beside it."""
-    import subprocess
-
     run, _ = frames_run
-    script = Path(__file__).resolve().parents[2] / "benchmarks" / "controls_grid.py"
-    out = subprocess.run(
-        [sys.executable, str(script), "--run", str(run), "--rewards", "learned,permuted,oracle,survival", "--trainers", "plain",
-         "--seeds", "5", "--patience", "-1", "--bounds", "0.1,0.25", "--workers", "1", "--out", str(tmp_path / "cells"),
-         "--set", "total_env_steps=600", "--set", "warmup_steps=200", "--set", "eval_interval=300",
-         "--set", "checkpoint_interval=100"], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-2000:]
-    res = json.loads(out.stdout)
+    res = run_controls_grid(run, tmp_path / "cells", rewards="learned,permuted,oracle,survival", trainers="plain",
+                            bounds="0.1,0.25")
     assert res["frames"] == 2 and res["frame_encoding"] == "delta"
     rows = {(c["bound"], c["stop"], c["reward"]): c for c in res["conditions"]}
     assert set(rows) == {(b, s, r) for b in (0.1, 0.25) for s in ("first", "whole")

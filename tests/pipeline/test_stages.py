@@ -414,21 +414,11 @@ def test_robustness_grid_gives_both_stops_from_one_training(finished_run, tmp_pa
     assert "Robust or tuned?" in (run / "report.md").read_text()
 
 
-def test_controls_grid_runs_on_a_one_frame_run(finished_run, tmp_path):
+def test_controls_grid_runs_on_a_one_frame_run(finished_run, tmp_path, run_controls_grid):
     """benchmarks/controls_grid.py on the paper's one-frame state (the 2-frame run has its own test in
     test_frames_pipeline.py): the oracle and a lower bound at one bound, both stops from one training."""
-    import subprocess
-    import sys
-
     run, *_ = finished_run
-    script = Path(__file__).resolve().parents[2] / "benchmarks" / "controls_grid.py"
-    out = subprocess.run(
-        [sys.executable, str(script), "--run", str(run), "--rewards", "oracle,survival", "--trainers", "discriminating",
-         "--seeds", "5", "--patience", "-1", "--bounds", "0.1", "--workers", "1", "--out", str(tmp_path / "cells"),
-         "--set", "total_env_steps=600", "--set", "warmup_steps=200", "--set", "eval_interval=300",
-         "--set", "checkpoint_interval=100"], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-2000:]
-    res = json.loads(out.stdout)
+    res = run_controls_grid(run, tmp_path / "cells", rewards="oracle,survival", trainers="discriminating", bounds="0.1")
     assert res["frames"] == 1
     assert {(c["stop"], c["reward"]) for c in res["conditions"]} == {(s, r) for s in ("first", "whole")
                                                                      for r in ("oracle", "survival")}
