@@ -144,21 +144,28 @@ print(json.dumps({"cpu": numba.config.CPU_NAME, "sim": h(*out), "actor": h(*[p.d
 """
 
 
-@pytest.mark.skipif(numerics.numba_target()[0] != "x86-64-v4", reason="needs a CPU with AVX-512 (F, BW, CD, DQ, VL)")
+# x86-64-v2: 128-bit SSE vectors and no FMA, a narrower path every x86-64 CPU of this decade runs
+_V2 = {"NUMBA_CPU_NAME": "x86-64-v2", "NUMBA_CPU_FEATURES": "+64bit,+cmov,+cx16,+cx8,+fxsr,+mmx,+popcnt,+sahf,+sse,+sse2,"
+       "+sse3,+sse4.1,+sse4.2,+ssse3,-avx,-avx2,-fma,-avx512f"}
+
+
 def test_portable_bits_do_not_depend_on_the_vector_width():
     """Portable mode compiles for the CPU's widest vectors: the simulator (sliding cars in a batch)
-    and DDPG's compiled update give the same bits from AVX-512 code as from the AVX2 code an
-    x86-64-v3 CPU runs (forced here by setting Numba's two pins to v3)."""
+    and DDPG's compiled update give the same bits from that code as from narrower code, forced here
+    by setting Numba's two pins: x86-64-v2 (128-bit) always, x86-64-v3 (256-bit) where the CPU runs
+    AVX-512 (x86-64-v4)."""
     clean = {k: v for k, v in os.environ.items() if k not in numerics.PINS and k != numerics.ENV_VAR}
-    v3 = {"NUMBA_CPU_NAME": "x86-64-v3", "NUMBA_CPU_FEATURES": numerics.PINS["NUMBA_CPU_FEATURES"][0]}
+    widths = [{}, _V2]
+    if numerics.numba_target()[0] == "x86-64-v4":
+        widths.append({"NUMBA_CPU_NAME": "x86-64-v3", "NUMBA_CPU_FEATURES": numerics.PINS["NUMBA_CPU_FEATURES"][0]})
     got = []
-    for extra in ({}, v3):
-        out = subprocess.run([sys.executable, "-c", WIDTH_PROBE], env={**clean, **extra, "NUMBA_CACHE_DIR": ""},
+    for extra in widths:
+        out = subprocess.run([sys.executable, "-c", WIDTH_PROBE], env={**clean, **extra},
                              capture_output=True, text=True, timeout=300)
         assert out.returncode == 0, out.stderr
         got.append(json.loads(out.stdout.strip().splitlines()[-1]))
-    assert [g["cpu"] for g in got] == ["x86-64-v4", "x86-64-v3"]
-    assert got[0]["sim"] == got[1]["sim"] and got[0]["actor"] == got[1]["actor"]
+    assert [g["cpu"] for g in got] == [numerics.numba_target()[0], *(w["NUMBA_CPU_NAME"] for w in widths[1:])]
+    assert len({(g["sim"], g["actor"]) for g in got}) == 1
 
 
 DDPG_PROBE = """
