@@ -30,7 +30,7 @@ quick: $(STAMP)
 test-wheel:
 	bash .ci/wheel.sh
 
-## docs/performance.md's numbers (benchmarks/performance.py, on a quiet machine; about 3 min, more with
+## docs/performance.md's numbers (benchmarks/performance.py, on a quiet machine; about 10 min, more with
 ## STAGE_RUNS unset, which times the quick profile's reproduce): writes docs/results/performance.json,
 ## then `comfort-irl docs` rewrites the page's tables from it.
 STAGE_RUNS ?=

@@ -6,7 +6,7 @@ Measures, on this machine:
     (the DDPG settings of the `quick` and `paper` profiles are the same; the profiles differ
     in K), and the wall time of a whole search with the quick profile (K = 2) and, without
     --quick, the paper profile (K = 10);
-  * Stable-Baselines3's DDPG on the same env in the same run: env steps/s at one gradient
+  * Stable-Baselines3's DDPG (and TD3 with its defaults) on the same env in the same run: env steps/s at one gradient
     update per env step (SB3's default train_freq = 1, gradient_steps = 1) against ours at the
     same ratio, with the same 64x64 networks and batch, in interleaved rounds (ours, SB3, ours,
     ...; the ratio is the median of the per-round ratios, so both sides see the same machine
@@ -102,8 +102,8 @@ def _sb3_policy(model, action_scale: float, normalizer=None):
 
 
 def _sb3_run(env_cfg, *, total_steps: int, eval_every: int, time_cap_s: float, seed: int, tuned: bool,
-             comfort, ddpg_cfg=None, train_freq: int = 1) -> dict:
-    """SB3 DDPG, one env, one gradient step per env step. ``tuned``: our network size, our fixed
+             comfort, ddpg_cfg=None, train_freq: int = 1, algo: str = "ddpg") -> dict:
+    """SB3 DDPG (``algo`` "td3": TD3, its twin critics and delayed actor), one env, one gradient step per env step. ``tuned``: our network size, our fixed
     observation normaliser (a TransformObservation wrapper; SB3 does not normalise, and the raw
     sensors - rpm in thousands, range finders up to 200 m - saturate its tanh actor), the same
     actor bound (a TransformAction wrapper scales SB3's [-1, 1] to ±action_scale of the lock) and
@@ -111,7 +111,7 @@ def _sb3_run(env_cfg, *, total_steps: int, eval_every: int, time_cap_s: float, s
     ``train_freq`` env steps; otherwise SB3's
     defaults ([400, 300], lr 1e-3, batch 256, learning_starts 100) with N(0, 0.1) action noise."""
     import gymnasium as gym
-    from stable_baselines3 import DDPG
+    from stable_baselines3 import DDPG, TD3
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
 
@@ -137,7 +137,7 @@ def _sb3_run(env_cfg, *, total_steps: int, eval_every: int, time_cap_s: float, s
                   "learning_starts": ddpg_cfg.warmup_steps, "batch_size": ddpg_cfg.batch_size,
                   "tau": ddpg_cfg.tau, "gamma": ddpg_cfg.gamma, "train_freq": train_freq, "gradient_steps": 1,
                   "learning_rate": ddpg_cfg.critic_lr}  # SB3 has one rate for actor and critic
-    model = DDPG("MlpPolicy", env, seed=seed, verbose=0, device="cpu", **kwargs)
+    model = {"ddpg": DDPG, "td3": TD3}[algo]("MlpPolicy", env, seed=seed, verbose=0, device="cpu", **kwargs)
     state = {"passed_at": None, "evals": 0, "eval_s": 0.0, "t0": time.perf_counter(), "last": None}
 
     class Cb(BaseCallback):
@@ -160,7 +160,7 @@ def _sb3_run(env_cfg, *, total_steps: int, eval_every: int, time_cap_s: float, s
     wall = time.perf_counter() - t0
     steps = int(model.num_timesteps)
     env.close()
-    return {"seed": seed, "settings": "tuned like ours" if tuned else "sb3 defaults", "env_steps": steps,
+    return {"seed": seed, "algo": algo, "settings": "tuned like ours" if tuned else "sb3 defaults", "env_steps": steps,
             "train_freq": train_freq if tuned else 1,
             "wall_s": wall, "env_steps_per_s": steps / max(wall - state["eval_s"], 1e-9),
             "passed": state["passed_at"] is not None, "first_pass_wall_s": state["passed_at"],
@@ -181,6 +181,8 @@ def _throughput_rounds(quick_cfg, comfort, args) -> dict:
     ours_med = statistics.median(r["ours_env_steps_per_s"] for r in rounds)
     sb3_default = _sb3_run(quick_cfg.env, total_steps=n_sb3 if args.quick else 4_000, eval_every=0, time_cap_s=1e9,
                            seed=0, tuned=False, comfort=comfort)
+    td3_default = _sb3_run(quick_cfg.env, total_steps=n_sb3 if args.quick else 4_000, eval_every=0, time_cap_s=1e9,
+                           seed=0, tuned=False, comfort=comfort, algo="td3")
     return {
         "throughput_1_update_per_env_step": {
             "rounds": rounds, "ours_env_steps_per_s_median": ours_med,
@@ -190,6 +192,7 @@ def _throughput_rounds(quick_cfg, comfort, args) -> dict:
         },
         "ours_throughput_default": _ours_throughput(quick_cfg.env, quick_cfg.ddpg, 2 * n_tp),
         "sb3_throughput_default": sb3_default,
+        "sb3_td3_throughput_default": td3_default,
         "ratio_env_steps_per_s_same_updates_per_env_step": {
             "vs_sb3_tuned_same_net_median_of_rounds": statistics.median(r["ratio"] for r in rounds),
             "vs_sb3_default_net": ours_med / sb3_default["env_steps_per_s"],
@@ -254,6 +257,14 @@ def main(argv=None) -> int:
     out["sb3_first_pass"] = {"runs": sb3, "cap_s": cap, "passed": sum(r["passed"] for r in sb3), "of": len(sb3),
                              "median_first_pass_wall_s_or_cap": statistics.median(sb3_times),
                              "is_lower_bound": not all(r["passed"] for r in sb3)}
+
+    # 4b. SB3 TD3 with its defaults (one env, [400, 300], N(0, 0.1) action noise), the same cap
+    td3 = [_sb3_run(quick_cfg.env, total_steps=10**7, eval_every=quick_cfg.ddpg.eval_interval, time_cap_s=cap, seed=s,
+                    tuned=False, comfort=quick.comfort, algo="td3") for s in range(sb3_seeds)]
+    td3_times = [r["first_pass_wall_s"] if r["passed"] else cap for r in td3]
+    out["sb3_td3_first_pass"] = {"runs": td3, "cap_s": cap, "passed": sum(r["passed"] for r in td3), "of": len(td3),
+                                 "median_first_pass_wall_s_or_cap": statistics.median(td3_times),
+                                 "is_lower_bound": not all(r["passed"] for r in td3)}
 
     m = out["ours_first_pass"]["median_first_pass_wall_s"]
     out["ratio_wall_time_to_first_expert"] = {

@@ -13,8 +13,8 @@ in the numerics mode it names, and records the CPU, the commit and the library v
   one thread); DDPG's update at each profile's shaped-stage sizes (updates/s, FLOPs per update
   counted from the networks, the share of the matmul peak);
 * ``ddpg_vs_sb3``: ``ddpg_experts.py``: our DDPG's env-steps/s and updates/s against
-  Stable-Baselines3's DDPG and TD3 on the same env and networks, and (without ``--quick``) the
-  time to a first comfortable expert against SB3 TD3 with its defaults;
+  Stable-Baselines3's DDPG and TD3 on the same env and networks, and (without
+  ``--no-first-expert``) the time to a first comfortable expert against SB3 DDPG and TD3;
 * ``torcs``: ``torcs.py``: one car in TORCS 1.3.7 (our robot) against the built-in env;
 * ``stages``: each pipeline stage's wall time, read from finished runs (``--stage-runs``; their
   own commit and CPU are recorded beside them), or timed by ``comfort-irl reproduce`` here
@@ -46,7 +46,7 @@ SUMMARY = ROOT / "docs" / "results" / "performance.json"
 SCHEMA = "comfort-irl/performance/1"
 MODES = ("native", "portable")
 SIZES = (1, 64, 1024, 4096)
-# the guard's ratios: name -> (mode, how it is computed from one mode's kernels record); see ratios()
+# the guard's ratios, computed by ratios() from one kernels record
 GUARD_RATIOS = ("sim_portable_over_native_64", "sim_portable_over_native_4096", "sim_over_reference_4096",
                 "ddpg_update_share_of_matmul_peak")
 
@@ -232,23 +232,29 @@ def child_kernels(quick: bool, plant: bool) -> dict:
 
 
 def _run_child(args: list[str], env: dict, timeout: float) -> tuple[dict, float, float]:
-    """A subprocess printing JSON on its last line: (that JSON, its peak RSS in MiB, wall s)."""
+    """A subprocess printing JSON on its last line: (that JSON, its own peak RSS in MiB, wall s)."""
+    import tempfile
+    import threading
+
     t0 = time.perf_counter()
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        raise RuntimeError(f"performance: {' '.join(args[1:3])} ran past {timeout:.0f} s")
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)  # max over finished children so far
+    with tempfile.TemporaryFile(mode="w+") as err:
+        proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=err, text=True, cwd=ROOT)
+        timer = threading.Timer(timeout, proc.kill)
+        timer.start()
+        out = proc.stdout.read()
+        _, status, usage = os.wait4(proc.pid, 0)  # this child's own rusage (its peak memory)
+        timer.cancel()
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        tail = err.read()[-400:]
+    what = " ".join(Path(a).name for a in args[1:3])
     if proc.returncode != 0:
-        raise RuntimeError(f"performance: {' '.join(args[1:3])} failed ({proc.returncode}): {err.strip()[-400:]}")
-    lines = [ln for ln in out.strip().splitlines() if ln.strip()]
+        raise RuntimeError(f"performance: {what} failed ({proc.returncode}"
+                           f"{', killed after %.0f s' % timeout if time.perf_counter() - t0 >= timeout else ''}): {tail.strip()}")
     try:
-        data = json.loads(lines[-1]) if lines and lines[-1].startswith("{") else json.loads(out[out.index("{"):])
-    except (ValueError, IndexError) as exc:
-        raise RuntimeError(f"performance: {' '.join(args[1:3])} printed no JSON: {out[-300:]!r}") from exc
+        data = json.loads(out[out.index("{"):])  # the scripts print one JSON object, indented or not
+    except ValueError as exc:
+        raise RuntimeError(f"performance: {what} printed no JSON: {out[-300:]!r}") from exc
     return data, usage.ru_maxrss / 1024.0, time.perf_counter() - t0
 
 
@@ -298,22 +304,6 @@ def ratios(k: dict) -> dict:
     }
 
 
-def _commit() -> str | None:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
-def _dirty() -> bool | None:
-    try:
-        return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
-                                   text=True, check=True).stdout.strip())
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def _stages_from_runs(runs: list[str]) -> dict:
     """Each run's stage wall times (timings.json) with the commit and CPU that made them."""
     out = {}
@@ -357,19 +347,22 @@ def _script(name: str, args: list[str], mode: str = "portable", timeout: float =
         data, peak, wall = _run_child([sys.executable, str(HERE / name), *args], _env(mode), timeout)
     except RuntimeError as exc:
         return {"not_measured": str(exc)}
-    return {**data, "peak_rss_mib_parent_children": peak, "wall_s_measured": wall}
+    return {**data, "peak_rss_mib": peak, "wall_s_measured": wall}
 
 
 def measure(args) -> dict:
     from comfort_irl import numerics
+    from comfort_irl.provenance import version_at
 
     t0 = time.perf_counter()
-    out = {"schema": SCHEMA, "commit": _commit(), "dirty": _dirty(), "date": time.strftime("%Y-%m-%d"), "cpu": numerics.cpu_model(),
+    code = version_at(ROOT, "")  # the checkout's commit, and whether any tracked file differs from it
+    out = {"schema": SCHEMA, "commit": (code["commit"] or "")[:7] or None, "dirty": code["dirty"], "date": time.strftime("%Y-%m-%d"), "cpu": numerics.cpu_model(),
            "cpu_count": os.cpu_count(), "versions": numerics.versions(), "quick": args.quick,
            "load_average_1min_start": os.getloadavg()[0]}
     out["kernels"] = kernels(args.quick, args.rounds)
     out["ratios"] = ratios(out["kernels"])
-    out["ddpg_vs_sb3"] = _script("ddpg_experts.py", ["--throughput-only", "--rounds", "3"] if args.quick else ["--quick"])
+    out["ddpg_vs_sb3"] = _script("ddpg_experts.py", ["--throughput-only", "--rounds", "3"] if args.no_first_expert
+                                 else ["--quick", "--rounds", "3"])
     torcs_dir = args.torcs_dir or str(Path.home() / ".cache" / "comfort-irl" / "torcs-ci" / "local")
     out["torcs"] = (_script("torcs.py", ["--dir", torcs_dir, "--steps", "2000", "--repeats", "2"], timeout=900)
                     if Path(torcs_dir).exists() else {"not_measured": f"no TORCS install at {torcs_dir} (make test-torcs builds one)"})
@@ -397,8 +390,10 @@ def guard(args) -> int:
     got, want = ratios(k), ref["ratios"]
     rows = compare_ratios(want, got, args.tolerance)
     bad = [n for n, r in rows.items() if not r["ok"]]
+    from comfort_irl.numerics import cpu_model
+
     print(json.dumps({"guard": "performance ratios", "reference_commit": ref.get("commit"), "reference_cpu": ref.get("cpu"),
-                      "this_cpu": __import__("comfort_irl.numerics", fromlist=["cpu_model"]).cpu_model(),
+                      "this_cpu": cpu_model(),
                       "tolerance": args.tolerance, "ratios": rows, "failed": bad}, indent=1))
     for n in bad:
         print(f"performance guard: {n} = {got[n]:.3f}, more than {args.tolerance:.0%} below the committed "
@@ -417,7 +412,9 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--tolerance", type=float, default=0.2, help="allowed fall of a ratio (default 0.2: 20 %%)")
     g.add_argument("--rounds", type=int, default=3, help="alternations of the two modes; each ratio is their median")
     g.add_argument("--plant-slow-sim", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument("--quick", action="store_true", help="shorter timed blocks and SB3 throughput only")
+    ap.add_argument("--quick", action="store_true", help="shorter timed blocks of the kernels")
+    ap.add_argument("--no-first-expert", action="store_true",
+                    help="DDPG against SB3: throughput only, not the time to a first comfortable expert")
     ap.add_argument("--rounds", type=int, default=2, help="alternations of the two modes (default 2)")
     ap.add_argument("--stage-runs", default=None, help="RUN,RUN: read stage times from finished runs")
     ap.add_argument("--profiles", default="quick", help="profiles to time with reproduce when no --stage-runs")

@@ -76,6 +76,9 @@ def _ddpg(s: Mapping[str, Any]) -> str:
              f"{1 / r['vs_sb3_tuned_same_net_median_of_rounds']:.2f}"],
             ["SB3 DDPG, its default [400, 300] networks", _n(d["sb3_throughput_default"]["env_steps_per_s"]),
              f"{1 / r['vs_sb3_default_net']:.2f}"],
+            *([["SB3 TD3, its defaults", _n(d["sb3_td3_throughput_default"]["env_steps_per_s"]),
+                f"{tp['ours_env_steps_per_s_median'] / d['sb3_td3_throughput_default']['env_steps_per_s']:.2f}"]]
+              if "sb3_td3_throughput_default" in d else []),
             ["ours at our own ratio (an update per vector step of 4 envs)", _n(d["ours_throughput_default"]["env_steps_per_s"]),
              "–"]]
     text = _table(["trainer (quick profile's expert env)", "env steps/s", "÷ ours"], rows)
@@ -90,7 +93,10 @@ def _ddpg(s: Mapping[str, Any]) -> str:
             ["ours (quick profile's expert search, one attempt)", f"{first['median_first_pass_wall_s']:.0f}" if first["median_first_pass_wall_s"] else "–",
              f"{first['passed']} of {first['of']}"],
             ["SB3 DDPG with settings like ours (capped)", f"{bound}{sb3['median_first_pass_wall_s_or_cap']:.0f}",
-             f"{sb3['passed']} of {sb3['of']}"]])
+             f"{sb3['passed']} of {sb3['of']}"],
+            *([[f"SB3 TD3 with its defaults (capped at {t['cap_s']:.0f} s)",
+                f"{'≥ ' if t['is_lower_bound'] else ''}{t['median_first_pass_wall_s_or_cap']:.0f}", f"{t['passed']} of {t['of']}"]]
+              for t in [d.get("sb3_td3_first_pass")] if t)])
     return text
 
 
@@ -125,9 +131,9 @@ def _memory(s: Mapping[str, Any]) -> str:
     rows = [[f"kernels ({m} mode: simulator up to N = 4096, matmul, DDPG update)", f"{v:,.0f}"]
             for m, v in s["kernels"]["peak_rss_mib"].items()]
     for key, label in (("ddpg_vs_sb3", "DDPG against SB3"), ("torcs", "TORCS benchmark (client side)")):
-        v = (s.get(key) or {}).get("peak_rss_mib_parent_children")
+        v = (s.get(key) or {}).get("peak_rss_mib")
         if v:
-            rows.append([label + " (the largest process so far)", f"{v:,.0f}"])
+            rows.append([label, f"{v:,.0f}"])
     return _table(["process", "peak resident memory [MiB]"], rows)
 
 
