@@ -87,3 +87,16 @@ def test_the_guard_fails_on_a_simulator_that_runs_twice():
     res = json.loads(out.stdout)
     assert "sim_over_reference_4096" in res["failed"]  # half the car-steps per reference step
     assert res["ratios"]["sim_over_reference_4096"]["measured"] < 0.65 * res["ratios"]["sim_over_reference_4096"]["committed"]
+
+
+@pytest.mark.slow
+def test_ddpg_against_sb3_measures_ddpg_and_td3():
+    """benchmarks/ddpg_experts.py's throughput part, which the performance page reads: ours and SB3's
+    DDPG in a round, SB3's DDPG and TD3 with their defaults once, each a positive rate."""
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "ddpg_experts.py"), "--throughput-only", "--rounds", "1"],
+                         capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout)
+    assert res["sb3_throughput_default"]["algo"] == "ddpg" and res["sb3_td3_throughput_default"]["algo"] == "td3"
+    assert res["sb3_td3_throughput_default"]["env_steps_per_s"] > 0
+    assert res["throughput_1_update_per_env_step"]["ours_env_steps_per_s_median"] > 0
