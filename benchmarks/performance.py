@@ -319,6 +319,9 @@ def _stages_from_runs(runs: list[str]) -> dict:
         apart = "grid" in stage_s and stage_s["grid"] < 1.0  # run with grid.bounds = [] (its grid run apart)
         if apart:
             del stage_s["grid"]
+            grid = run / "robustness" / "summary.json"  # comfort-irl robustness records its own wall time
+            if grid.exists() and "wall_s" in json.loads(grid.read_text()):
+                stage_s["grid (comfort-irl robustness)"] = round(json.loads(grid.read_text())["wall_s"], 1)
         out[prof] = {"run": str(run), "source": "finished run", "commit": (first.get("code") or {}).get("commit", "")[:7],
                      "cpu": machine.get("cpu_model"), "mode": machine.get("mode"), "stages_s": stage_s, "grid_in_run": not apart,
                      "total_s": round(sum(stage_s.values()), 1)}

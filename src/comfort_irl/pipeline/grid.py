@@ -21,6 +21,7 @@ train the permutation control's model it reads) and the analyses.
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -108,6 +109,7 @@ def run_robustness(run_dir: str | Path, shaped: ShapedConfig, controls: Controls
     jobs, scales = robustness_jobs(run, shaped, controls, env_config, bounds, control, progress, comfort=comfort,
                                    trainer=trainer)
     workers = cell_workers(controls.workers if workers is None else workers, env_config)
+    t0 = time.perf_counter()
     done = run_cells(jobs, workers, progress=progress,
                      executor=executor if env_config.simulator == "builtin" else None, **({"log": log} if log else {}))
     rewards = list(dict.fromkeys(j.reward for j in jobs))
@@ -129,6 +131,7 @@ def run_robustness(run_dir: str | Path, shaped: ShapedConfig, controls: Controls
     result = {"rows": rows, "trainer": trainer, "bounds": list(bounds), "stops": list(STOPS), "control": controls_run[0],
               "controls": controls_run, "seeds": list(controls.seeds), "comfort_threshold_g": comfort.threshold_g,
               "measure": comfort.measure, "reward_scale": {r: scales[r]["scale"] for r in rewards},
+              "wall_s": time.perf_counter() - t0,  # the cells' training (cells kept from an earlier call cost none)
               "note": "each (bound, reward, seed) trained once for the whole budget; its first-finish stop is its first "
                       "finished evaluation, judged (the policy a first-finish run reports)"}
     write_json(run / ROBUSTNESS_DIR / "summary.json", result)
