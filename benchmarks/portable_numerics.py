@@ -110,10 +110,18 @@ def _diff(want: dict, got: dict, path: str = "") -> list[str]:
     return [] if want == got else [f"{path}: {want!r} != {got!r}"]
 
 
+def _run_commit(run: Path) -> str | None:
+    """The commit of the code that made ``run`` (its manifest), not the checkout's HEAD now."""
+    stages = json.loads((run / "manifest.json").read_text()).get("stages", {})
+    commit = next((e.get("code", {}).get("commit") for e in stages.values() if e.get("code")), None)
+    return commit[:7] if commit else None
+
+
 def cmd_record(args) -> int:
     timing = None if args.run else _reproduce(Path(args.out), "portable", args.profile, args.set)
-    rec = {"profile": args.profile, "overrides": args.set, "commit": _commit(), "numerics": _machine("portable"),
-           "reproduce": timing, "digests": run_digests(Path(args.run or args.out))}
+    run = Path(args.run or args.out)
+    rec = {"profile": args.profile, "overrides": args.set, "commit": _run_commit(run), "numerics": _machine("portable"),
+           "reproduce": timing, "digests": run_digests(run)}
     DIGESTS.parent.mkdir(parents=True, exist_ok=True)
     DIGESTS.write_text(json.dumps(rec, indent=1) + "\n")
     print(json.dumps({"written": str(DIGESTS), "cpu_model": rec["numerics"]["cpu_model"], "reproduce": timing}))

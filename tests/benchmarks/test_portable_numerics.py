@@ -60,3 +60,11 @@ def test_compare_names_each_difference_and_fails(pn, tmp_path, monkeypatch, caps
     assert got["same"] is False and got["differences"] == 3
     paths = sorted(d.split(":")[0] for d in got["first_differences"])
     assert paths == ["/controls/kai_plain_seed100/max_lat_acc_g", "/controls/kai_plain_seed100/policy", "/experts/expert_00"]
+
+
+def test_the_digests_name_the_commit_that_made_the_run(pn, tmp_path):
+    """record names the commit in the run's manifest (the code that trained it), not HEAD when it ends."""
+    write_json(tmp_path / "manifest.json", {"stages": {"train-experts": {"code": {"commit": "abcdef0123456789", "dirty": False}}}})
+    assert pn._run_commit(tmp_path) == "abcdef0"
+    write_json(tmp_path / "manifest.json", {"stages": {}})
+    assert pn._run_commit(tmp_path) is None
