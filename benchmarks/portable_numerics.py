@@ -112,7 +112,8 @@ def _diff(want: dict, got: dict, path: str = "") -> list[str]:
 
 def _run_commit(run: Path) -> str | None:
     """The commit of the code that made ``run`` (its manifest), not the checkout's HEAD now."""
-    stages = json.loads((run / "manifest.json").read_text()).get("stages", {})
+    path = run / "manifest.json"
+    stages = json.loads(path.read_text()).get("stages", {}) if path.exists() else {}
     commit = next((e.get("code", {}).get("commit") for e in stages.values() if e.get("code")), None)
     return commit[:7] if commit else None
 
