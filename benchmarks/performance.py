@@ -56,30 +56,55 @@ GUARD_RATIOS = ("sim_portable_over_native_64", "sim_portable_over_native_4096", 
 
 
 def _reference_kernel():
-    """A fixed kernel compiled as the simulator is (``sim.jit``'s flags and target): 16 Horner
-    steps on every element of a block of 1024 float64, cars-innermost as the physics loops."""
+    """A fixed kernel compiled as the simulator is (``sim.jit``'s flags and target): a degree-16
+    polynomial by Horner's rule on every element of a block of 1024 float64, written out so that the
+    loop over elements is the vectorised one (as the physics' loops over cars) and its work stays in
+    registers: what it measures is the core's vector arithmetic, not the cache."""
     from comfort_irl.sim.jit import jit
 
     @jit
-    def horner(x, y, coef):
-        n = x.shape[0]
-        for k in range(coef.shape[0]):
-            c = coef[k]
-            for i in range(n):
-                y[i] = y[i] * x[i] + c
+    def horner(x, y, c):
+        for i in range(x.shape[0]):
+            v = x[i]
+            h = c[0] * v + c[1]
+            h = h * v + c[2]
+            h = h * v + c[3]
+            h = h * v + c[4]
+            h = h * v + c[5]
+            h = h * v + c[6]
+            h = h * v + c[7]
+            h = h * v + c[8]
+            h = h * v + c[9]
+            h = h * v + c[10]
+            h = h * v + c[11]
+            h = h * v + c[12]
+            h = h * v + c[13]
+            h = h * v + c[14]
+            h = h * v + c[15]
+            y[i] = h * v + c[16]
         return y
 
     return horner
 
 
+def _aligned(n: int):
+    """n float64 zeros starting on a 64-byte boundary (a full AVX-512 vector), so the kernel's loads
+    never split a cache line whatever NumPy's allocation gave."""
+    import numpy as np
+
+    buf = np.zeros(n + 8)
+    off = (-buf.ctypes.data % 64) // 8
+    return buf[off:off + n]
+
+
 def bench_reference(repeats: int, calls: int) -> dict:
-    """Element-steps/s of the reference kernel (2 FLOPs each: a multiply and an add)."""
+    """Element-steps/s of the reference kernel (16 Horner steps per element; 2 FLOPs each)."""
     import numpy as np
 
     horner = _reference_kernel()
-    x = np.linspace(-0.9, 0.9, 1024)
-    y = np.zeros(1024)
-    coef = np.linspace(0.1, 0.5, 16)
+    x, y = _aligned(1024), _aligned(1024)
+    x[:] = np.linspace(-0.9, 0.9, 1024)
+    coef = np.linspace(0.1, 0.5, 17)
     horner(x, y, coef)
     rates = []
     for _ in range(repeats):
@@ -397,7 +422,7 @@ def guard(args) -> int:
 
     print(json.dumps({"guard": "performance ratios", "reference_commit": ref.get("commit"), "reference_cpu": ref.get("cpu"),
                       "this_cpu": cpu_model(),
-                      "tolerance": args.tolerance, "ratios": rows, "failed": bad}, indent=1))
+                      "tolerance": args.tolerance, "ratios": rows, "failed": bad, "kernels": k}, indent=1))
     for n in bad:
         print(f"performance guard: {n} = {got[n]:.3f}, more than {args.tolerance:.0%} below the committed "
               f"{want[n]:.3f} ({args.summary})", file=sys.stderr)
