@@ -38,9 +38,12 @@ performance: $(STAMP)
 	$(BIN)/python benchmarks/performance.py --quick --rounds 3 $(if $(STAGE_RUNS),--stage-runs $(STAGE_RUNS)) --write
 	$(BIN)/comfort-irl docs
 
-## The speed guard (its own CI step): the ratios of a short rerun against docs/results/performance.json.
+## The speed guard: the ratios of a short rerun against docs/results/performance.json, and its own
+## check (a simulator planted to step twice must fail it). Not a CI step yet: on a shared 2-core
+## machine the same ratio moved by more than the guard's 20 % between runs (docs/performance.md).
 test-performance: $(STAMP)
 	$(BIN)/python benchmarks/performance.py guard
+	$(BIN)/python -m pytest -q -m perf tests/benchmarks/test_performance.py
 
 ## The default test run (slow tests excluded; see test-slow).
 test: $(STAMP) $(GYM_TORCS_WHEEL)

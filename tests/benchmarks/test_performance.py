@@ -79,7 +79,7 @@ def test_docs_check_fails_on_a_planted_change_in_a_performance_table(tmp_path):
     assert out.returncode == 1 and "block 'performance-simulator' differs" in out.stderr
 
 
-@pytest.mark.slow
+@pytest.mark.perf  # timing on a shared machine: make test-performance, not the slow step (docs/performance.md)
 def test_the_guard_fails_on_a_simulator_that_runs_twice():
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "performance.py"), "guard", "--rounds", "1",
                           "--plant-slow-sim"], capture_output=True, text=True, timeout=900)
