@@ -48,7 +48,7 @@ MODES = ("native", "portable")
 SIZES = (1, 64, 1024, 4096)
 # the guard's ratios, computed by ratios() from one kernels record
 GUARD_RATIOS = ("sim_portable_over_native_64", "sim_portable_over_native_4096", "sim_over_reference_4096",
-                "ddpg_update_share_of_matmul_peak")
+                "ddpg_update_share_of_matmul_peak")  # measured by guard_measure, in GUARD_PAIRS
 
 
 # ---------------------------------------------------------------------------------------------
@@ -252,6 +252,102 @@ def child_kernels(quick: bool, plant: bool) -> dict:
     return out
 
 
+class GuardBlocks:
+    """The guard's figures as short timed blocks (each about 0.05-0.1 s), one figure per call, on
+    objects built once: a parent alternates the blocks of two such processes (the two numerics
+    modes) and of the figures within one, so the two sides of every ratio are measured seconds
+    apart. On a shared machine the speed moves in phases that last minutes (the same N = 64 block
+    ran at 0.87 and at 1.45 M car-steps/s in successive minutes): only figures taken side by side
+    cancel them."""
+
+    FIGURES = ("sim_64", "sim_4096", "reference", "matmul", "ddpg")
+
+    def __init__(self, plant: bool) -> None:
+        import gymnasium as gym
+        import numba
+        import numpy as np
+
+        from comfort_irl.agents.learner import Learner
+        from comfort_irl.agents.replay import ReplayBuffer
+        from comfort_irl.pipeline.config import load_pipeline_config
+        from comfort_irl.pipeline.shaped import trainer_config
+        from comfort_irl.sim.controller import lane_keeping_steer
+        import torch
+
+        if plant:
+            _plant_slow_simulator()
+        numba.set_num_threads(1)  # one core on every side: the reference kernel and the BLAS run on one
+        torch.set_num_threads(1)
+        self.np, self.steer = np, lane_keeping_steer
+        self.venvs = {}
+        for n in (64, 4096):
+            venv = gym.make_vec("comfort_irl/ZCourse-v0", num_envs=n)
+            obs, _ = venv.reset(seed=0)
+            self.venvs[n] = [venv, obs, np.random.default_rng(0)]
+        self.horner = _reference_kernel()
+        self.x, self.y = _aligned(1024), _aligned(1024)
+        self.x[:] = np.linspace(-0.9, 0.9, 1024)
+        self.coef = np.linspace(0.1, 0.5, 17)
+        rng = np.random.default_rng(0)
+        self.ma, self.mb = (rng.standard_normal((512, 512), dtype=np.float32) for _ in range(2))
+        pc = load_pipeline_config("paper")
+        cfg = trainer_config(pc.shaped.trainer, pc.shaped.ddpg, pc.shaped.plain_action_scale)
+        D, n = 31 * pc.env.frames, 20_000
+        self.buf = ReplayBuffer(n, D, 1)
+        self.buf.add(rng.standard_normal((n, D)), rng.uniform(-1, 1, (n, 1)), rng.standard_normal(n),
+                     rng.standard_normal((n, D)), (rng.random(n) < 0.01).astype(np.float32))
+        torch.manual_seed(0)
+        self.lrn, self.batch = Learner(cfg, D, 1), cfg.batch_size
+        self.gen = torch.Generator().manual_seed(1)
+        self.update_flops = ddpg_update_flops(cfg, D)
+        for f in self.FIGURES:  # compile and warm every figure before the first timed block
+            self.block(f)
+
+    def _sim(self, n: int, steps: int) -> float:
+        """Car-steps per wall second of the vector env's step (the controller's action outside)."""
+        venv, obs, rng = self.venvs[n]
+        wall = 0.0
+        for _ in range(steps):
+            a = (self.steer(obs) + rng.uniform(-0.01, 0.01, n)).astype(self.np.float32)[:, None]
+            t0 = time.perf_counter()
+            obs, *_ = venv.step(a)
+            wall += time.perf_counter() - t0
+        self.venvs[n][1] = obs
+        return steps * n / wall
+
+    def _timed(self, call, reps: int, work: float) -> float:
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            call()
+        return reps * work / (time.perf_counter() - t0)
+
+    def block(self, figure: str) -> float:
+        if figure == "sim_64":
+            return self._sim(64, 1000)  # car-steps/s
+        if figure == "sim_4096":
+            return self._sim(4096, 20)
+        if figure == "reference":  # element-steps/s
+            return self._timed(lambda: self.horner(self.x, self.y, self.coef), 3000, 1024 * 16)
+        if figure == "matmul":  # GFLOP/s
+            return self._timed(lambda: self.ma @ self.mb, 100, 2 * 512 ** 3 / 1e9)
+        if figure == "ddpg":  # GFLOP/s
+            return self._timed(lambda: self.lrn.update_sampled(self.buf, self.gen, self.batch), 40, self.update_flops / 1e9)
+        raise SystemExit(f"performance: no guard figure {figure!r} (have {', '.join(self.FIGURES)})")
+
+
+def serve_blocks(plant: bool) -> None:
+    """The guard's child: after one "ready" line, read a figure's name per line and answer one JSON
+    line with its rate, until stdin closes."""
+    import comfort_irl  # noqa: F401  (applies the numerics mode before NumPy loads)
+    from comfort_irl import numerics
+
+    blocks = GuardBlocks(plant)
+    print(json.dumps({"ready": True, "mode": numerics.applied_mode(), "numba_cpu": os.environ.get("NUMBA_CPU_NAME") or "host",
+                      "planted_slowdown": plant}), flush=True)
+    for line in sys.stdin:
+        print(json.dumps({"rate": blocks.block(line.strip())}), flush=True)
+
+
 # ---------------------------------------------------------------------------------------------
 # the parent
 
@@ -283,12 +379,26 @@ def _run_child(args: list[str], env: dict, timeout: float) -> tuple[dict, float,
     return data, usage.ru_maxrss / 1024.0, time.perf_counter() - t0
 
 
-def _env(mode: str) -> dict:
+def _env(mode: str, target: str | None = None) -> dict:
+    """A child's environment: the numerics mode, one BLAS thread in both modes (the matmul figure
+    is one core's; portable pins it anyway), and, with ``target``, Numba's code path forced to that
+    level in both modes (x86-64-v3 on an AVX-512 host: the figures an AVX2 machine's guard needs)."""
     from comfort_irl import numerics
 
     clean = {k: v for k, v in os.environ.items() if k not in numerics.PINS and k != numerics.ENV_VAR}
-    # one BLAS thread in both modes: the matmul figure is one core's (portable pins it anyway)
-    return {**clean, numerics.ENV_VAR: mode, "OPENBLAS_NUM_THREADS": "1"}
+    env = {**clean, numerics.ENV_VAR: mode, "OPENBLAS_NUM_THREADS": "1"}
+    if target is not None:
+        if target != "x86-64-v3":
+            raise SystemExit(f"performance: --target {target!r}: only x86-64-v3 can be forced (a lower level than the host's)")
+        env.update(NUMBA_CPU_NAME=target, NUMBA_CPU_FEATURES=numerics.PINS["NUMBA_CPU_FEATURES"][0])
+    return env
+
+
+def host_target() -> str:
+    """The Numba code path portable mode takes here (``numerics.numba_target``)."""
+    from comfort_irl import numerics
+
+    return numerics.numba_target()[0]
 
 
 def kernels(quick: bool, rounds: int, plant: bool = False) -> dict:
@@ -305,6 +415,76 @@ def kernels(quick: bool, rounds: int, plant: bool = False) -> dict:
     return {"rounds": rounds, "by_mode": {m: _median_record(v) for m, v in recs.items()}, "peak_rss_mib": rss}
 
 
+# pairs of (numerator, denominator) for each guard ratio: (mode, figure) sides, measured side by side
+GUARD_PAIRS = {
+    "sim_portable_over_native_64": (("portable", "sim_64"), ("native", "sim_64")),
+    "sim_portable_over_native_4096": (("portable", "sim_4096"), ("native", "sim_4096")),
+    "sim_over_reference_4096": (("portable", "sim_4096"), ("portable", "reference")),
+    "ddpg_update_share_of_matmul_peak": (("portable", "ddpg"), ("portable", "matmul")),
+}
+
+
+def guard_measure(rounds: int, plant: bool = False, target: str | None = None) -> dict:
+    """``rounds`` rounds of paired blocks from two long-lived children, one per mode: per round,
+    for each ratio, its numerator's block and its denominator's back to back (which goes first
+    alternates between rounds). Each ratio is the median of its per-round quotients."""
+    import tempfile
+
+    children, errs = {}, {}
+
+    def died(mode):
+        errs[mode].seek(0)
+        return RuntimeError(f"performance guard: the {mode} child exited: {errs[mode].read()[-600:].strip()}")
+
+    try:
+        for mode in MODES:
+            args = [sys.executable, str(Path(__file__)), "child", "--serve", *(["--plant-slow-sim"] if plant else [])]
+            errs[mode] = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe: a chatty child never blocks on it
+            children[mode] = subprocess.Popen(args, env=_env(mode, target), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                              stderr=errs[mode], text=True, cwd=ROOT)
+        info = {}
+        for mode, proc in children.items():
+            line = proc.stdout.readline()
+            if not line:
+                raise died(mode)
+            info[mode] = json.loads(line)
+
+        def rate(side):
+            mode, figure = side
+            proc = children[mode]
+            proc.stdin.write(figure + "\n")
+            proc.stdin.flush()
+            line = proc.stdout.readline()
+            if not line:
+                raise died(mode)
+            return json.loads(line)["rate"]
+
+        quotients = {name: [] for name in GUARD_PAIRS}
+        for r in range(rounds):
+            for name, (num, den) in GUARD_PAIRS.items():
+                if r % 2:
+                    d = rate(den)
+                    n = rate(num)
+                else:
+                    n = rate(num)
+                    d = rate(den)
+                quotients[name].append(n / d)
+    finally:
+        for proc in children.values():
+            if proc.stdin:
+                proc.stdin.close()
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for f in errs.values():
+            f.close()
+    return {"target": target or host_target(), "rounds": rounds, "children": info,
+            "ratios": {k: statistics.median(v) for k, v in quotients.items()},
+            "spread": {k: [min(v), max(v)] for k, v in quotients.items()}}
+
+
 def _median_record(recs: list[dict]):
     """The element-wise median of records of the same shape (non-numbers from the first)."""
     first = recs[0]
@@ -315,18 +495,6 @@ def _median_record(recs: list[dict]):
     if isinstance(first, float):
         return statistics.median(recs)
     return first
-
-
-def ratios(k: dict) -> dict:
-    """The guard's ratios from one ``kernels`` record: each is a quotient of two figures measured
-    in the same run, so a machine's overall speed cancels."""
-    nat, por = k["by_mode"]["native"], k["by_mode"]["portable"]
-    return {
-        "sim_portable_over_native_64": por["vector_env_one_thread"]["64"] / nat["vector_env_one_thread"]["64"],
-        "sim_portable_over_native_4096": por["vector_env_one_thread"]["4096"] / nat["vector_env_one_thread"]["4096"],
-        "sim_over_reference_4096": por["vector_env_one_thread"]["4096"] / por["reference"]["element_steps_per_s"],
-        "ddpg_update_share_of_matmul_peak": por["ddpg_update"]["paper"]["gflops"] / por["matmul"]["peak_gflops"],
-    }
 
 
 def _stages_from_runs(runs: list[str]) -> dict:
@@ -388,7 +556,13 @@ def measure(args) -> dict:
            "cpu_count": os.cpu_count(), "versions": numerics.versions(), "quick": args.quick,
            "load_average_1min_start": os.getloadavg()[0]}
     out["kernels"] = kernels(args.quick, args.rounds)
-    out["ratios"] = ratios(out["kernels"])
+    # the guard's references, per Numba code path: this host's, and x86-64-v3's forced here on an
+    # AVX-512 host, so a CI machine with AVX2 only is compared with figures of its own path
+    host = guard_measure(GUARD_ROUNDS)
+    out["guard"] = {host["target"]: host}
+    if host["target"] != "x86-64-v3":
+        out["guard"]["x86-64-v3"] = guard_measure(GUARD_ROUNDS, target="x86-64-v3")
+    out["ratios"] = host["ratios"]
     out["ddpg_vs_sb3"] = _script("ddpg_experts.py", ["--throughput-only", "--rounds", "3"] if args.no_first_expert
                                  else ["--quick", "--rounds", "3"])
     torcs_dir = args.torcs_dir or str(Path.home() / ".cache" / "comfort-irl" / "torcs-ci" / "local")
@@ -410,22 +584,38 @@ def compare_ratios(want: dict, got: dict, tolerance: float) -> dict:
                 "ok": got[n] >= (1 - tolerance) * want[n]} for n in GUARD_RATIOS}
 
 
+GUARD_ROUNDS = 15
+
+
 def guard(args) -> int:
+    """Measure the guard's ratios and compare them with the committed ones of this host's code
+    path; where one is under its floor, measure every ratio once more (as many rounds again, the
+    quotients of both kept) before failing: a phase of load that outlasts a measurement does not
+    fail CI, a slowdown, which is in every block, still does."""
     ref = json.loads(Path(args.summary).read_text())
     if ref.get("schema") != SCHEMA:
         raise SystemExit(f"performance guard: {args.summary}: schema {ref.get('schema')!r}, expected {SCHEMA!r}")
-    k = kernels(True, args.rounds, plant=args.plant_slow_sim)
-    got, want = ratios(k), ref["ratios"]
-    rows = compare_ratios(want, got, args.tolerance)
+    target = args.target or host_target()
+    if target not in ref.get("guard", {}):
+        raise SystemExit(f"performance guard: {args.summary}: field 'guard' has no reference for the code path {target!r} "
+                         f"(has {sorted(ref.get('guard', {}))}); rerun make performance on such a machine")
+    want = ref["guard"][target]["ratios"]
+    g = guard_measure(args.rounds, plant=args.plant_slow_sim, target=args.target)
+    rows = compare_ratios(want, g["ratios"], args.tolerance)
+    tries = [g]
+    if any(not r["ok"] for r in rows.values()):
+        tries.append(guard_measure(args.rounds, plant=args.plant_slow_sim, target=args.target))
+        got = {k: max(t["ratios"][k] for t in tries) for k in GUARD_PAIRS}  # the better of the two measurements
+        rows = compare_ratios(want, got, args.tolerance)
     bad = [n for n, r in rows.items() if not r["ok"]]
     from comfort_irl.numerics import cpu_model
 
     print(json.dumps({"guard": "performance ratios", "reference_commit": ref.get("commit"), "reference_cpu": ref.get("cpu"),
-                      "this_cpu": cpu_model(),
-                      "tolerance": args.tolerance, "ratios": rows, "failed": bad, "kernels": k}, indent=1))
+                      "this_cpu": cpu_model(), "target": target, "measurements": len(tries),
+                      "tolerance": args.tolerance, "ratios": rows, "failed": bad, "tries": tries}, indent=1))
     for n in bad:
-        print(f"performance guard: {n} = {got[n]:.3f}, more than {args.tolerance:.0%} below the committed "
-              f"{want[n]:.3f} ({args.summary})", file=sys.stderr)
+        print(f"performance guard: {n} = {rows[n]['measured']:.3f}, more than {args.tolerance:.0%} below the committed "
+              f"{want[n]:.3f} ({args.summary}, code path {target})", file=sys.stderr)
     return 1 if bad else 0
 
 
@@ -435,10 +625,13 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("child", help=argparse.SUPPRESS)
     c.add_argument("--quick", action="store_true")
     c.add_argument("--plant-slow-sim", action="store_true")
+    c.add_argument("--serve", action="store_true")
     g = sub.add_parser("guard", help="rerun a short measurement; fail where a ratio fell below the committed one")
     g.add_argument("--summary", default=str(SUMMARY))
     g.add_argument("--tolerance", type=float, default=0.2, help="allowed fall of a ratio (default 0.2: 20 %%)")
-    g.add_argument("--rounds", type=int, default=3, help="alternations of the two modes; each ratio is their median")
+    g.add_argument("--rounds", type=int, default=GUARD_ROUNDS, help="rounds of paired blocks (default %(default)s)")
+    g.add_argument("--target", choices=["x86-64-v3"], default=None,
+                   help="force Numba's code path (default: this host's, as portable mode picks it)")
     g.add_argument("--plant-slow-sim", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--quick", action="store_true", help="shorter timed blocks of the kernels")
     ap.add_argument("--no-first-expert", action="store_true",
@@ -450,7 +643,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--write", action="store_true", help=f"store the result as {SUMMARY.relative_to(ROOT)}")
     args = ap.parse_args(argv)
     if args.cmd == "child":
-        print(json.dumps(child_kernels(args.quick, args.plant_slow_sim)))
+        if args.serve:
+            serve_blocks(args.plant_slow_sim)
+        else:
+            print(json.dumps(child_kernels(args.quick, args.plant_slow_sim)))
         return 0
     if args.cmd == "guard":
         return guard(args)

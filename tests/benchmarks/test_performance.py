@@ -41,7 +41,12 @@ def test_the_committed_summary_has_its_schema_and_its_own_ratios(perf):
     for mode in ("native", "portable"):
         rec = s["kernels"]["by_mode"][mode]
         assert set(rec["vector_env"]) == {"1", "64", "1024", "4096"} and rec["mode"] == mode
-    assert s["ratios"] == perf.ratios(s["kernels"])  # recomputed from the figures it stores
+    # the page's ratios are the guard's own on the host's code path, and every code path has all four
+    host = s["kernels"]["by_mode"]["portable"]["numba_cpu"]
+    assert s["ratios"] == s["guard"][host]["ratios"] and set(s["guard"]) >= {"x86-64-v3", host}
+    for g in s["guard"].values():
+        assert set(g["ratios"]) == set(perf.GUARD_RATIOS) == set(perf.GUARD_PAIRS)
+        assert all(lo <= g["ratios"][k] <= hi for k, (lo, hi) in g["spread"].items())  # a median inside its range
     blocks = render_performance(s)
     assert set(blocks) == set(PERF_BLOCKS) and all(blocks.values())
 
@@ -79,14 +84,31 @@ def test_docs_check_fails_on_a_planted_change_in_a_performance_table(tmp_path):
     assert out.returncode == 1 and "block 'performance-simulator' differs" in out.stderr
 
 
-@pytest.mark.perf  # timing on a shared machine: make test-performance, not the slow step (docs/performance.md)
+@pytest.mark.perf  # timing: the CI step make test-performance, beside the guard itself (docs/performance.md)
 def test_the_guard_fails_on_a_simulator_that_runs_twice():
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "performance.py"), "guard", "--rounds", "1",
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "performance.py"), "guard", "--rounds", "7",
                           "--plant-slow-sim"], capture_output=True, text=True, timeout=900)
     assert out.returncode == 1, out.stdout + out.stderr
     res = json.loads(out.stdout)
-    assert "sim_over_reference_4096" in res["failed"]  # half the car-steps per reference step
-    assert res["ratios"]["sim_over_reference_4096"]["measured"] < 0.65 * res["ratios"]["sim_over_reference_4096"]["committed"]
+    assert res["failed"] == ["sim_over_reference_4096"]  # half the car-steps per reference step, nothing else
+    assert res["measurements"] == 2  # a failing ratio is measured twice before the guard fails
+    row = res["ratios"]["sim_over_reference_4096"]
+    assert row["measured"] < 0.65 * row["committed"], row  # tol: twice the work is 0.5x; 0.65 leaves the pairing's spread
+    # both modes step twice, so their quotient stays put: a planted slowdown is not mistaken for a mode's
+    assert res["ratios"]["sim_portable_over_native_64"]["ok"]
+
+
+def test_the_guard_pairs_each_ratio_from_the_figures_it_names(perf):
+    for name, ((m1, f1), (m2, f2)) in perf.GUARD_PAIRS.items():
+        assert {m1, m2} <= set(perf.MODES) and {f1, f2} <= set(perf.GuardBlocks.FIGURES), name
+    assert perf.GUARD_PAIRS["sim_portable_over_native_64"] == (("portable", "sim_64"), ("native", "sim_64"))
+
+
+def test_the_guard_names_a_missing_code_path(perf, tmp_path):
+    p = tmp_path / "performance.json"
+    p.write_text(json.dumps({"schema": perf.SCHEMA, "guard": {"x86-64-v2": {}}}))
+    with pytest.raises(SystemExit, match="no reference for the code path 'x86-64-v3'"):
+        perf.main(["guard", "--summary", str(p), "--target", "x86-64-v3"])
 
 
 @pytest.mark.slow

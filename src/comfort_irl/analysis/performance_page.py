@@ -22,7 +22,7 @@ def load_performance(path: Path) -> dict[str, Any] | None:
     s = read_json(path)
     if s.get("schema") != PERF_SCHEMA:
         raise ArtifactError(f"{path}: schema {s.get('schema')!r}, expected {PERF_SCHEMA!r}")
-    for key in ("commit", "cpu", "kernels", "ratios"):
+    for key in ("commit", "cpu", "kernels", "ratios", "guard"):
         if key not in s:
             raise ArtifactError(f"{path}: field {key!r} missing (rewrite it with benchmarks/performance.py --write)")
     return s
@@ -138,8 +138,21 @@ def _memory(s: Mapping[str, Any]) -> str:
 
 
 def _guard(s: Mapping[str, Any]) -> str:
-    rows = [[f"`{k}`", f"{v:.3f}", f"{0.8 * v:.3f}"] for k, v in s["ratios"].items()]
-    return _table(["ratio (same run)", "committed", "the guard fails below"], rows)
+    """Per Numba code path the guard compares with: each ratio's median over the paired rounds,
+    their range, and the floor under which the guard fails."""
+    targets = list(s["guard"])
+    headers = ["ratio (paired blocks)"]
+    for tg in targets:
+        headers += [f"{tg}: committed (range over {s['guard'][tg]['rounds']} rounds)", f"{tg}: fails below"]
+    rows = []
+    for k in s["ratios"]:
+        row = [f"`{k}`"]
+        for tg in targets:
+            g = s["guard"][tg]
+            lo, hi = g["spread"][k]
+            row += [f"{g['ratios'][k]:.3g} ({lo:.3g}–{hi:.3g})", f"{0.8 * g['ratios'][k]:.3g}"]
+        rows.append(row)
+    return _table(headers, rows)
 
 
 PERF_BLOCKS: dict[str, Callable[[Mapping[str, Any]], str]] = {
