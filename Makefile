@@ -38,9 +38,8 @@ performance: $(STAMP)
 	$(BIN)/python benchmarks/performance.py --quick --rounds 3 $(if $(STAGE_RUNS),--stage-runs $(STAGE_RUNS)) --write
 	$(BIN)/comfort-irl docs
 
-## The speed guard: the ratios of a short rerun against docs/results/performance.json, and its own
-## check (a simulator planted to step twice must fail it). Not a CI step yet: on a shared 2-core
-## machine the same ratio moved by more than the guard's 20 % between runs (docs/performance.md).
+## The speed guard (a CI step, about 2 min): four ratios from paired blocks against
+## docs/results/performance.json, then its own check (a simulator planted to step twice must fail it).
 test-performance: $(STAMP)
 	$(BIN)/python benchmarks/performance.py guard
 	$(BIN)/python -m pytest -q -m perf tests/benchmarks/test_performance.py

@@ -159,11 +159,14 @@ def test_portable_bits_do_not_depend_on_the_vector_width():
     if numerics.numba_target()[0] == "x86-64-v4":
         widths.append({"NUMBA_CPU_NAME": "x86-64-v3", "NUMBA_CPU_FEATURES": numerics.PINS["NUMBA_CPU_FEATURES"][0]})
     got = []
-    for extra in widths:
-        out = subprocess.run([sys.executable, "-c", WIDTH_PROBE], env={**clean, **extra},
+    # native mode first, with the last width's pins: Numba's cache key holds no fastmath flags, and
+    # a cache shared by the modes once handed native's FMA-contracted code to portable mode
+    for mode, extra in [("native", widths[-1]), *(("portable", w) for w in widths)]:
+        out = subprocess.run([sys.executable, "-c", WIDTH_PROBE], env={**clean, numerics.ENV_VAR: mode, **extra},
                              capture_output=True, text=True, timeout=300)
         assert out.returncode == 0, out.stderr
-        got.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        if mode == "portable":
+            got.append(json.loads(out.stdout.strip().splitlines()[-1]))
     assert [g["cpu"] for g in got] == [numerics.numba_target()[0], *(w["NUMBA_CPU_NAME"] for w in widths[1:])]
     assert len({(g["sim"], g["actor"]) for g in got}) == 1
 
@@ -206,3 +209,14 @@ def test_native_ddpg_uses_torchs_blas():
     out = subprocess.run([sys.executable, "-c", "from comfort_irl.agents import _numba_update as u; print(u.blas())"],
                          env={**os.environ, numerics.ENV_VAR: "native"}, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "torch", out.stderr
+
+
+def test_each_numerics_mode_caches_its_compiled_code_apart():
+    import numba
+
+    from comfort_irl.sim import jit
+
+    assert jit.cache_dir("native") != jit.cache_dir("portable")
+    assert jit.cache_dir("native").parent == jit.cache_dir("portable").parent
+    if jit.CACHE:
+        assert numba.config.CACHE_DIR == str(jit.cache_dir(numerics.applied_mode()))

@@ -122,3 +122,18 @@ def test_ddpg_against_sb3_measures_ddpg_and_td3():
     assert res["sb3_throughput_default"]["algo"] == "ddpg" and res["sb3_td3_throughput_default"]["algo"] == "td3"
     assert res["sb3_td3_throughput_default"]["env_steps_per_s"] > 0
     assert res["throughput_1_update_per_env_step"]["ours_env_steps_per_s_median"] > 0
+
+
+def test_the_ddpg_tables_put_each_rate_over_ours():
+    """Every row of the DDPG block is a table row of its header's width (no Python list printed),
+    and each "÷ ours" is that trainer's env steps/s over ours, as the committed figures give it."""
+    s = load_performance(ROOT / "docs" / "results" / "performance.json")
+    text = render_performance(s)["performance-ddpg"]
+    assert "[" not in text.replace("[400, 300]", "")
+    for table in text.split("\n\n"):
+        lines = table.splitlines()
+        assert all(line.count("|") == lines[0].count("|") for line in lines), table
+    d = s["ddpg_vs_sb3"]
+    ours = d["throughput_1_update_per_env_step"]["ours_env_steps_per_s_median"]
+    td3 = d["sb3_td3_throughput_default"]["env_steps_per_s"]
+    assert f"| SB3 TD3, its defaults | {td3:,.0f} | {td3 / ours:.2f} |" in text

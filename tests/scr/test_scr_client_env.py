@@ -285,8 +285,8 @@ def test_simulator_step_reproduces_the_env_step():
     """The server drives Simulator.step with explicit controls; the built-in env runs its fused
     step. They must agree exactly, or no SCR client can reproduce the built-in env. (Seen once:
     a stale Numba cache of sim/env.py after sim/kernel.py changed; Numba does not invalidate a
-    cached function when a callee in another file changes. Remedy: delete the *.nbi/*.nbc files
-    in src/comfort_irl/sim/__pycache__.)"""
+    cached function when a callee in another file changes; sim/jit.py now drops the cache when any
+    sim source changes. Remedy by hand: delete the *.nbi/*.nbc files under sim.jit.cache_dir(mode).)"""
     from comfort_irl.sim.controller import speed_gear_control
     from comfort_irl.sim.env import build_simulator, reset_simulator
 

@@ -77,7 +77,7 @@ def _ddpg(s: Mapping[str, Any]) -> str:
             ["SB3 DDPG, its default [400, 300] networks", _n(d["sb3_throughput_default"]["env_steps_per_s"]),
              f"{1 / r['vs_sb3_default_net']:.2f}"],
             *([["SB3 TD3, its defaults", _n(d["sb3_td3_throughput_default"]["env_steps_per_s"]),
-                f"{tp['ours_env_steps_per_s_median'] / d['sb3_td3_throughput_default']['env_steps_per_s']:.2f}"]]
+                f"{d['sb3_td3_throughput_default']['env_steps_per_s'] / tp['ours_env_steps_per_s_median']:.2f}"]]
               if "sb3_td3_throughput_default" in d else []),
             ["ours at our own ratio (an update per vector step of 4 envs)", _n(d["ours_throughput_default"]["env_steps_per_s"]),
              "–"]]
@@ -94,9 +94,9 @@ def _ddpg(s: Mapping[str, Any]) -> str:
              f"{first['passed']} of {first['of']}"],
             ["SB3 DDPG with settings like ours (capped)", f"{bound}{sb3['median_first_pass_wall_s_or_cap']:.0f}",
              f"{sb3['passed']} of {sb3['of']}"],
-            *([[f"SB3 TD3 with its defaults (capped at {t['cap_s']:.0f} s)",
-                f"{'≥ ' if t['is_lower_bound'] else ''}{t['median_first_pass_wall_s_or_cap']:.0f}", f"{t['passed']} of {t['of']}"]]
-              for t in [d.get("sb3_td3_first_pass")] if t)])
+            *[[f"SB3 TD3 with its defaults (capped at {t['cap_s']:.0f} s)",
+               f"{'≥ ' if t['is_lower_bound'] else ''}{t['median_first_pass_wall_s_or_cap']:.0f}", f"{t['passed']} of {t['of']}"]
+              for t in [d.get("sb3_td3_first_pass")] if t]])
     return text
 
 

@@ -23,32 +23,41 @@ import numba
 from ..io import numba_cache_ok
 from ..numerics import apply as apply_numerics
 
-__all__ = ["CACHE", "FASTMATH", "jit", "jit_inline", "jit_par"]
+__all__ = ["CACHE", "FASTMATH", "cache_dir", "jit", "jit_inline", "jit_par"]
 
 
-def _invalidate_stale_cache() -> None:
-    """Drop Numba's cache of this package when any ``sim/*.py`` source changed.
+def cache_dir(mode: str) -> Path:
+    """Where this numerics mode's compiled code is cached: a directory per mode, under
+    NUMBA_CACHE_DIR if set, else beside the sources. Numba keys a cached function on its
+    signature, source and CPU (name and features), not on its fastmath flags, so the two modes
+    share an entry wherever they compile for the same CPU name (native mode with Numba's pins
+    forced to x86-64-v3, as the speed guard does), and one mode then ran the other's code: the
+    portable bits test failed on FMA-contracted native code taken from the cache."""
+    env_dir = os.environ.get("NUMBA_CACHE_DIR")
+    base = Path(env_dir) if env_dir else Path(__file__).parent / "__pycache__"
+    return base / f"comfort_irl-sim-{mode}"
+
+
+def _invalidate_stale_cache(root: Path) -> None:
+    """Drop this mode's cache when any ``sim/*.py`` source changed.
 
     Numba keys a cached function on the timestamp of the file it is defined in only; the env's
     fused step (env.py) inlines the physics (physics.py), sensors and episode rule, so editing
     one of those alone would keep the old code running from the cache. A hash of all sim sources, stored beside the cache,
-    catches that: when it differs, this package's ``*.nbi``/``*.nbc`` files are removed.
+    catches that: when it differs, every ``*.nbi``/``*.nbc`` file under ``root`` is removed.
     """
     here = Path(__file__).parent
     digest = hashlib.sha256()
     for src in sorted(here.glob("*.py")):
         digest.update(src.name.encode() + b"\0" + src.read_bytes())
     want = digest.hexdigest()
-    env_dir = os.environ.get("NUMBA_CACHE_DIR")
-    roots = [Path(env_dir)] if env_dir else [here / "__pycache__"]
-    stamp = roots[0] / "comfort_irl_sim_sources.sha256"
+    stamp = root / "comfort_irl_sim_sources.sha256"
     try:
         if stamp.exists() and stamp.read_text().strip() == want:
             return
-        for root in roots:
-            for f in [*root.rglob("*.nbi"), *root.rglob("*.nbc")]:
-                if env_dir is None or "comfort_irl" in str(f):
-                    f.unlink(missing_ok=True)
+        root.mkdir(parents=True, exist_ok=True)
+        for f in [*root.rglob("*.nbi"), *root.rglob("*.nbc")]:
+            f.unlink(missing_ok=True)
         tmp = stamp.with_name(f".{stamp.name}.{os.getpid()}.tmp")
         tmp.write_text(want + "\n")
         os.replace(tmp, stamp)
@@ -56,11 +65,13 @@ def _invalidate_stale_cache() -> None:
         pass  # an unwritable cache is handled by numba_cache_ok (no caching)
 
 
-
-
+_MODE = apply_numerics()
 CACHE = numba_cache_ok(__file__)
 if CACHE:
-    _invalidate_stale_cache()
+    # every cache=True function decorated after this import (the simulator's, the controller's,
+    # DDPG's compiled update) is cached in this mode's own directory
+    numba.config.CACHE_DIR = str(cache_dir(_MODE))
+    _invalidate_stale_cache(cache_dir(_MODE))
 # The parallel drivers are short calls (a few ms) made thousands of times: Numba's "workqueue"
 # layer starts them cheaply, its OpenMP layer measured far slower here. An explicit NUMBA_THREADING_LAYER still wins.
 if "NUMBA_THREADING_LAYER" not in os.environ:
@@ -96,7 +107,7 @@ for _opt in ("-runtime-memory-check-threshold=4096", "-memory-check-merge-thresh
 # batch (vector env). Portable mode gives up FMA contraction and approximate functions too: LLVM
 # fuses a*b+c differently for 256- and 512-bit vectors, so only exact IEEE operations let every CPU
 # run its widest vectors (numerics.numba_target) and still get the same bits.
-FASTMATH = {"nnan", "ninf", "nsz"} if apply_numerics() == "portable" else {"nnan", "ninf", "nsz", "contract", "afn"}
+FASTMATH = {"nnan", "ninf", "nsz"} if _MODE == "portable" else {"nnan", "ninf", "nsz", "contract", "afn"}
 jit = numba.njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy")
 jit_inline = numba.njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy", inline="always")
 jit_par = numba.njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy", parallel=True)
