@@ -1,12 +1,14 @@
-"""``comfort-irl torcs build | export-track | serve | compare``: TORCS 1.3.7 with this project's SCR robot.
+"""``comfort-irl torcs build | export-track | serve | compare | fidelity``: TORCS 1.3.7 with this project's SCR robot.
 
     comfort-irl torcs build [--dir DIR] [--torcs-src SRC]     # compile the robot, lay out DIR
     comfort-irl torcs export-track zcourse [--dir DIR]         # TOML -> DIR/data/tracks/comfort/
     comfort-irl torcs serve --track zcourse --port 3001 [--cars N] [--out RUN]
     comfort-irl torcs compare --run RUN [--torcs-run TRUN] [--no-drive]   # built-in vs TORCS -> RUN/torcs/
+    comfort-irl torcs fidelity --out DIR [--run RUN] [--programs A,B]    # open-loop programs in both -> DIR/fidelity.json
 
 build, export-track and serve are ``torcs.commands``; compare is ``experiments.torcs_compare``
-(it needs the run's experts and rollouts), after which the report is refreshed.
+(it needs the run's experts and rollouts), after which the report is refreshed; fidelity is
+``experiments.torcs_fidelity``.
 """
 
 from __future__ import annotations
@@ -60,6 +62,16 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument("--port", type=port, default=3601, help="UDP port of the TORCS car (default 3601)")
     c.add_argument("--seed", type=int, default=0, help="rollout seed of expert k: seed + k, in both simulators (default 0)")
 
+    f = tsub.add_parser("fidelity", help="open-loop steering programs (steps, ramps, sines, a chirp, a run's experts' "
+                                         "recorded commands) in both simulators: DIR/fidelity.json and fidelity.png")
+    f.add_argument("--out", required=True, help="directory for fidelity.json, fidelity.png and the races' output")
+    f.add_argument("--run", default=None, help="a run whose experts' recorded commands are programs too (its course and env)")
+    f.add_argument("--experts", type=int, default=10, help="with --run: the first N experts (default 10)")
+    f.add_argument("--programs", default=None, help="comma-separated program names (default: all)")
+    f.add_argument("--dir", default=None, help=dir_help)
+    f.add_argument("--port", type=port, default=3651, help="UDP port of the TORCS car (default 3651)")
+    f.add_argument("--seed", type=int, default=0, help="reset seed in both simulators; expert k recorded with seed + k")
+
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -74,6 +86,15 @@ def _run(args: argparse.Namespace) -> int:
                              reply_timeout_ms=args.reply_timeout_ms, rolling_start_kmh=args.rolling_start,
                              one_race=args.one_race, duration_s=args.duration, log=lambda line: print(line, flush=True))
         print(json.dumps(out), flush=True)
+        return 0
+    elif args.torcs_command == "fidelity":
+        from ..experiments.torcs_fidelity import run_fidelity
+
+        res = run_fidelity(args.out, run=args.run, experts=args.experts, local_dir=args.dir, port=args.port, seed=args.seed,
+                           programs=None if args.programs is None else [s for s in args.programs.split(",") if s],
+                           log=lambda line: print(line, flush=True))
+        print(json.dumps({"fidelity": str(Path(args.out) / "fidelity.json"), "summary": res["summary"],
+                          "wall_s": res["wall_s"]}, indent=2))
         return 0
     else:
         return _compare(args)
