@@ -45,9 +45,11 @@ class ConfigError(ValueError):
     """A configuration value, key or file is wrong; the message says where and what."""
 
 
-def field(default: Any = dataclasses.MISSING, help: str = "", *, factory: Any = None) -> Any:
-    """A dataclass field with a help text (shown by ``describe`` and the CLI)."""
-    meta = {"help": help}
+def field(default: Any = dataclasses.MISSING, help: str = "", *, factory: Any = None, added: bool = False) -> Any:
+    """A dataclass field with a help text (shown by ``describe`` and the CLI). ``added``: a field
+    added after runs were made; at its default it is left out of ``to_dict`` (and so of every
+    configuration hash), so the stage keys of those runs stay what they were."""
+    meta = {"help": help, "added": added}
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -165,7 +167,8 @@ def to_dict(cfg: Any) -> dict[str, Any]:
 
     def plain(v: Any) -> Any:
         if dataclasses.is_dataclass(v):
-            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)
+                    if not (f.metadata.get("added") and getattr(v, f.name) == f.default)}
         if isinstance(v, (list, tuple)):
             return [plain(x) for x in v]
         if isinstance(v, dict):

@@ -131,7 +131,8 @@ def test_every_command_that_writes_a_run_holds_its_lock(run, tmp_path, capsys):
 
 
 # the subcommands that write no run directory (serve, drive and tracks write elsewhere or nothing)
-NOT_A_RUN = {"drive", "serve", "tracks", "config", "judge", "docs", "torcs build", "torcs export-track", "torcs serve"}
+NOT_A_RUN = {"drive", "serve", "tracks", "config", "judge", "docs", "torcs build", "torcs export-track", "torcs serve",
+             "torcs fidelity", "torcs fit"}  # fidelity and fit write their --out directory, not a run
 
 
 def test_each_subcommand_is_either_locked_or_writes_no_run(tmp_path):

@@ -166,3 +166,17 @@ def test_max_abs_after_leaves_out_the_steps_that_end_within_the_start():
     assert max_abs_after(v, 0.02, 1.0) != max_abs_after(v, 0.02, 1.0)  # 4 steps of 20 ms: none left, NaN
     with pytest.raises(ValueError, match="control_dt_s"):
         max_abs_after(v, 0.0, 1.0)
+
+
+def test_a_course_longer_than_the_registered_time_limit_is_rolled_out_to_its_end():
+    """gym.make_vec keeps the registered spec's limit (EnvConfig's default, 2500 steps); the
+    rollout must follow the env's own, longer one (transfer to a 2 km course once failed with "1
+    car(s) still driving after 2501 steps"). 600 m at 30 km/h: 3,600 steps."""
+    import numpy as np
+
+    from comfort_irl.rollout import rollout_course
+    from comfort_irl.sim import EnvConfig
+
+    cfg = EnvConfig(track="straight", target_speed_kmh=30.0, max_episode_steps=4000)
+    (traj,) = rollout_course(lambda obs: np.zeros((len(obs), 1)), cfg, seed=0, steer_noise=0.0)
+    assert traj.success and 3400 < traj.num_steps < 4000

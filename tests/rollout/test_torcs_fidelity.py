@@ -21,6 +21,7 @@ def test_programs_by_hand():
     assert tf.steer_at(step, 0.49) == 0.0 and tf.steer_at(step, 0.5) == 0.005 and tf.steer_at(step, 30.0) == 0.005
     assert tf.steer_at(ramp, 10.5) == pytest.approx(0.005) and tf.steer_at(ramp, 40.0) == pytest.approx(0.01)
     # sin(2 pi * 1 Hz * 0.25 s) = 1: the amplitude a quarter period after the start
+    # tol: sin(2 pi) in doubles is -2.4e-16, not 0
     assert tf.steer_at(sine, 0.75) == pytest.approx(0.02) and tf.steer_at(sine, 1.0) == pytest.approx(0.0, abs=1e-12)
     chirp = _prog("chirp_0.1-2Hz_20s")
     # the instantaneous frequency sweeps 0.1 -> 2 Hz: the phase at the sweep's end is 2 pi (0.1 + 2) / 2 * 20
@@ -52,10 +53,11 @@ def test_rms_of_a_known_offset_on_two_clocks():
     a = _trace(ta, 0.5 * ta, half, np.full(ta.size, 0.10))
     b = _trace(tb, 0.5 * tb + 0.3, half, np.full(tb.size, 0.13))
     cmp = tf.compare_traces(a, b, half)
+    # tol: linear interpolation of an exactly linear trace, float rounding only
     assert cmp["rms"]["lateral_m"] == pytest.approx(0.3, abs=1e-6)
-    assert cmp["rms"]["lat_acc_g"] == pytest.approx(0.03, abs=1e-9) and cmp["rms"]["yaw_rad"] == 0.0
-    assert cmp["sensors_rms"]["trackPos"] == pytest.approx(0.05, abs=1e-6)  # 0.3 m of a 6 m half width
-    assert cmp["common_s"] == pytest.approx(min(ta[-1], tb[-1]) - tf.GRID_S, abs=tf.GRID_S)
+    assert cmp["rms"]["lat_acc_g"] == pytest.approx(0.03, abs=1e-9) and cmp["rms"]["yaw_rad"] == 0.0  # tol: rounding
+    assert cmp["sensors_rms"]["trackPos"] == pytest.approx(0.05, abs=1e-6)  # tol: rounding; 0.3 m of a 6 m half width
+    assert cmp["common_s"] == pytest.approx(min(ta[-1], tb[-1]) - tf.GRID_S, abs=tf.GRID_S)  # tol: one grid step
 
 
 def test_a_program_driven_in_the_builtin_env():
@@ -65,6 +67,7 @@ def test_a_program_driven_in_the_builtin_env():
     tr = tf.drive_program(env, _prog("sine_0.5Hz"), max_steps=400)
     assert tr["steps"] == 400 and tr["sensors"].shape == (401, OBS_DIM)
     assert np.allclose(np.diff(tr["time_s"]), 0.02)  # the built-in clock
+    # tol: the sine's peak falls between two 20 ms samples
     assert tr["steer"][:25].tolist() == [0.0] * 25 and np.abs(tr["steer"]).max() == pytest.approx(0.01, abs=1e-4)
     again = tf.drive_program(env, _prog("sine_0.5Hz"), max_steps=400)
     assert np.array_equal(again["sensors"], tr["sensors"])  # seeded: the same episode twice

@@ -5,6 +5,7 @@
     comfort-irl torcs serve --track zcourse --port 3001 [--cars N] [--out RUN]
     comfort-irl torcs compare --run RUN [--torcs-run TRUN] [--no-drive]   # built-in vs TORCS -> RUN/torcs/
     comfort-irl torcs fidelity --out DIR [--run RUN] [--programs A,B]    # open-loop programs in both -> DIR/fidelity.json
+    comfort-irl torcs fit --out DIR [--no-write]                          # identify -> sim/torcs_fit.toml
 
 build, export-track and serve are ``torcs.commands``; compare is ``experiments.torcs_compare``
 (it needs the run's experts and rollouts), after which the report is refreshed; fidelity is
@@ -71,6 +72,15 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--dir", default=None, help=dir_help)
     f.add_argument("--port", type=port, default=3651, help="UDP port of the TORCS car (default 3651)")
     f.add_argument("--seed", type=int, default=0, help="reset seed in both simulators; expert k recorded with seed + k")
+    f.add_argument("--dynamics", choices=["nominal", "torcs"], default=None,
+                   help="the built-in simulator's set-up (EnvConfig.dynamics; default: the run's, else nominal)")
+
+    fit = tsub.add_parser("fit", help="identify the built-in simulator against TORCS on the fidelity benchmark's fit "
+                                      "programs: the handover, the clock, grip and rolling resistance -> sim/torcs_fit.toml")
+    fit.add_argument("--out", required=True, help="directory for fit.json (every candidate's objective) and the race's output")
+    fit.add_argument("--no-write", action="store_true", help="report the fit without writing sim/torcs_fit.toml")
+    fit.add_argument("--dir", default=None, help=dir_help)
+    fit.add_argument("--port", type=port, default=3671, help="UDP port of the TORCS car (default 3671)")
 
 
 
@@ -91,10 +101,19 @@ def _run(args: argparse.Namespace) -> int:
         from ..experiments.torcs_fidelity import run_fidelity
 
         res = run_fidelity(args.out, run=args.run, experts=args.experts, local_dir=args.dir, port=args.port, seed=args.seed,
+                           dynamics=args.dynamics,
                            programs=None if args.programs is None else [s for s in args.programs.split(",") if s],
                            log=lambda line: print(line, flush=True))
         print(json.dumps({"fidelity": str(Path(args.out) / "fidelity.json"), "summary": res["summary"],
                           "wall_s": res["wall_s"]}, indent=2))
+        return 0
+    elif args.torcs_command == "fit":
+        from ..experiments.torcs_fit import run_fit
+
+        res = run_fit(args.out, write=not args.no_write, local_dir=args.dir, port=args.port,
+                      log=lambda line: print(line, flush=True))
+        print(json.dumps({k: res[k] for k in ("handover_calls", "handover_speed_kmh", "vehicle", "objective_before",
+                                                "objective", "wall_s")}, indent=2))
         return 0
     else:
         return _compare(args)

@@ -232,10 +232,13 @@ def plot_traces(pairs: Mapping[str, tuple[Mapping[str, Any], Mapping[str, Any]]]
 
 def run_fidelity(out_dir: str | Path, *, env_config=None, run: str | Path | None = None, experts: int = 10,
                  programs: Sequence[str] | None = None, local_dir: str | Path | None = None, port: int = 3651,
-                 seed: int = 0, log: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
+                 seed: int = 0, dynamics: str | None = None,
+                 log: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
     """Drive every program in both simulators; write OUT/fidelity.json (atomic) and
     OUT/fidelity.png. ``run``: a run whose experts' recorded commands are programs too (on its
-    course, with its env settings); ``programs``: a subset of the program names."""
+    course, with its env settings); ``programs``: a subset of the program names; ``dynamics``:
+    the built-in simulator's set-up (EnvConfig.dynamics; default the run's, else nominal). The
+    experts' commands are recorded in the run's own set-up."""
     from ..rollout.envs import make_env
     from ..sim import EnvConfig
     from ..sim.track import load_track
@@ -260,12 +263,13 @@ def run_fidelity(out_dir: str | Path, *, env_config=None, run: str | Path | None
         inst = load_install(local_dir)
     except (TorcsError, FileNotFoundError):
         inst = build_robot(local_dir)
+    dyn = dynamics or base.dynamics
     rows, pairs = [], {}
     for track_name in dict.fromkeys(p.track for p in progs):
-        cfg = dataclasses.replace(base, track=track_name, simulator="builtin")
+        cfg = dataclasses.replace(base, track=track_name, simulator="builtin", dynamics=dyn)
         track = load_track(cfg.track)
         export_track(cfg.track, inst.data)
-        scr_cfg = dataclasses.replace(cfg, simulator=f"scr://127.0.0.1:{port}")
+        scr_cfg = dataclasses.replace(cfg, simulator=f"scr://127.0.0.1:{port}", dynamics="nominal")
         with TorcsServer(inst, out / "race" / track.name, track.name, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS,
                          connect_timeout_s=60.0):
             b_env, t_env = make_env(cfg), make_env(scr_cfg)
@@ -286,6 +290,7 @@ def run_fidelity(out_dir: str | Path, *, env_config=None, run: str | Path | None
     shown += [p.name for p in progs if p.kind == "record"][:1]
     fig = plot_traces(pairs, shown or list(pairs)[:3], load_track(base.track).half_width_m, out / "fidelity.png") if pairs else None
     result = {"schema": "comfort-irl torcs fidelity 1", "run": None if run is None else str(run), "seed": seed,
+              "dynamics": dyn,
               "programs": rows, "summary": summarize(rows), "figure": None if fig is None else "fidelity.png",
               "wall_s": round(time.perf_counter() - t_start, 1)}
     write_json(out / FIDELITY_JSON, result)

@@ -114,7 +114,9 @@ def _rollout(policy, venv, env_config, n, seed, width, distribution, meta, max_s
     obs, _ = venv.reset(seed=int(seed))
     obs = np.asarray(obs, dtype=np.float32)
     if max_steps is None:
-        limit = getattr(getattr(venv, "spec", None), "max_episode_steps", None) or getattr(venv, "max_episode_steps", None)
+        # the env's own limit first: gym.make_vec keeps the registered spec's (EnvConfig's default,
+        # 2500 steps) even when the env was made with a longer one (a long course in transfer)
+        limit = getattr(venv, "max_episode_steps", None) or getattr(getattr(venv, "spec", None), "max_episode_steps", None)
         max_steps = int(limit) + 1 if limit else 1_000_000
     active = np.ones(n, dtype=bool)
     length = np.zeros(n, dtype=np.int64)

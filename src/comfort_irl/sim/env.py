@@ -82,6 +82,10 @@ class EnvConfig:
     frame_encoding: Literal["stack", "delta"] = field(
         "stack", "how the K frames are given: stack (raw frames) or delta (the older blocks as frame differences "
                  "x_t - x_{t-1}, the newest frame raw and last)")
+    dynamics: Literal["nominal", "torcs"] = field(
+        "nominal", "the built-in simulator's set-up: nominal (car1-trb1 from its car file, a fixed 20 ms control step) or "
+                   "torcs (identified against TORCS 1.3.7: its control clock, z sensor, handover speed and the fitted "
+                   "values of sim/torcs_fit.toml)", added=True)
 
     def __post_init__(self) -> None:
         # one parsed form (sim/address.py): scr://HOST is written with its port, 3001
@@ -99,11 +103,20 @@ class EnvConfig:
             raise ValueError("start noise half-widths must be >= 0")
         if len(self.track_angles_deg) != 19:
             raise ValueError("track_angles_deg needs 19 angles")
+        if self.dynamics not in ("nominal", "torcs"):
+            raise ValueError(f"dynamics must be 'nominal' or 'torcs', got {self.dynamics!r}")
         check_frames(self.frames, self.frame_encoding)
 
     @property
     def start_speed(self) -> float:
-        return self.target_speed_kmh if self.start_speed_kmh is None else self.start_speed_kmh
+        """start_speed_kmh, else TORCS's handover speed (dynamics torcs), else the target speed."""
+        if self.start_speed_kmh is not None:
+            return self.start_speed_kmh
+        if self.dynamics == "torcs":
+            from .torcs_fit import load_torcs_fit
+
+            return load_torcs_fit().handover_speed_kmh
+        return self.target_speed_kmh
 
 
 def _config(cfg: EnvConfig | None, overrides: dict[str, Any]) -> EnvConfig:
@@ -217,6 +230,13 @@ def build_simulator(cfg: EnvConfig, num_cars: int = 1, *, track: str | None = No
                     vehicle: VehicleParams | None = None) -> Simulator:
     """The kernel the envs use for ``cfg`` (track and range-finder angles overridable, as the
     SCR server needs: a client picks its own angles)."""
+    if cfg.dynamics == "torcs":
+        from .torcs_fit import load_torcs_fit
+
+        fit = load_torcs_fit()
+        return Simulator(load_track(track or cfg.track), vehicle or fit.vehicle(), num_cars, cfg.control_dt,
+                         cfg.physics_dt, track_angles_deg or cfg.track_angles_deg, clock="torcs",
+                         clock_start_calls=fit.handover_calls)
     return Simulator(load_track(track or cfg.track), vehicle or VehicleParams(), num_cars, cfg.control_dt,
                      cfg.physics_dt, track_angles_deg or cfg.track_angles_deg)
 
@@ -359,13 +379,14 @@ class ZCourseEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
-    def __init__(self, cfg: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any) -> None:
+    def __init__(self, cfg: EnvConfig | None = None, render_mode: str | None = None, *,
+                 vehicle: VehicleParams | None = None, **overrides: Any) -> None:
         self.cfg = _config(cfg, overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.cfg.control_dt)}
-        self._core = _EnvCore(self.cfg, 1)
+        self._core = _EnvCore(self.cfg, 1, vehicle=vehicle)  # vehicle: the parameter fit's candidates
         self._frames = FrameHistory(1, self.cfg.frames, self.cfg.frame_encoding)
         self.observation_space = observation_space(self.cfg.frames, self.cfg.frame_encoding)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)

@@ -25,16 +25,49 @@ from . import track as trk
 from .episode import end_flags, state_episode_ends
 from .jit import jit, jit_inline, jit_par
 from .layout import (
-    BLOCK, CPSI, D, DEFAULT_CONTROL_DT, DEFAULT_PHYSICS_DT, HT, KMH, LATACC, NC, NS, PARALLEL_MIN_CARS, PROXY,
-    PSI, RPM, RPM_PER_RAD_S, S, S0, SPSI, TIME, VX, W0, W1, W2, W3, X, Y, Z,
+    BLOCK, CLOCK_FIXED, CLOCK_TORCS, CPSI, D, DEFAULT_CONTROL_DT, DEFAULT_PHYSICS_DT, HT, KMH, LATACC, NC, NS,
+    PARALLEL_MIN_CARS, PROXY, PSI, RPM, RPM_PER_RAD_S, S, S0, SPSI, TCLK, TIME, TLAST, VX, W0, W1, W2, W3, X, Y, Z,
 )
 from .observation import OBS_DIM, SCR_DEFAULT_TRACK_ANGLES_DEG, TRACK_MAX_RANGE_M
 from .physics import _controls_block, _hinges, _physics_block, gear_for_speed
 from .sensors import _frenet_update, _pack_block, _rays_block
 from .vehicle import P, VehicleParams
 
-__all__ = ["Simulator", "Cars", "Course", "Controls", "step_block", "observe_block", "DEFAULT_PHYSICS_DT",
+__all__ = ["Simulator", "Cars", "Course", "Controls", "step_block", "observe_block", "torcs_clock_at_call",
+           "torcs_control_periods", "DEFAULT_PHYSICS_DT",
            "DEFAULT_CONTROL_DT", "PARALLEL_MIN_CARS", "num_threads", "threading_layer"]
+
+
+def torcs_clock_at_call(calls: int, dt: float = DEFAULT_PHYSICS_DT, robot_dt: float = DEFAULT_CONTROL_DT) -> float:
+    """TORCS's race clock at its ``calls``-th robot call (0: the race start): raceengine.cpp adds
+    ``dt`` (a double) per simulation step and calls the robots once the clock has moved
+    ``robot_dt`` since the last call. The same sum in the same order, so the same double."""
+    t = last = 0.0
+    for _ in range(calls):
+        while True:
+            t += dt
+            if t - last >= robot_dt:
+                break
+        last = t
+    return t
+
+
+def torcs_control_periods(calls: int, steps: int, dt: float = DEFAULT_PHYSICS_DT,
+                          robot_dt: float = DEFAULT_CONTROL_DT) -> list[int]:
+    """The simulation steps between TORCS's robot calls ``calls`` and ``calls + 1``, then the
+    next ``steps - 1`` periods: what a car handed over at call ``calls`` sees (10 or 11 each)."""
+    t = last = torcs_clock_at_call(calls, dt, robot_dt)
+    out = []
+    for _ in range(steps):
+        n = 0
+        while True:
+            t += dt
+            n += 1
+            if t - last >= robot_dt:
+                break
+        out.append(n)
+        last = t
+    return out
 
 
 class Cars(NamedTuple):
@@ -56,8 +89,11 @@ class Course(NamedTuple):
     prm: np.ndarray  # VehicleParams.kernel_array(), indexed by vehicle.P
     gear_tab: np.ndarray  # VehicleParams.gear_table(): ratio and efficiency per gear -1..6
     hinge: np.ndarray  # the engine torque curve's knots (physics._hinges)
-    n_sub: int  # physics substeps per control step
+    n_sub: int  # physics substeps per control step (the fixed clock)
     dt: float  # physics substep [s]
+    clock: int  # layout.CLOCK_FIXED (n_sub substeps per step) or CLOCK_TORCS (TORCS's race-engine rule)
+    robot_dt: float  # the control period the TORCS clock calls the robots at [s] (control_dt)
+    z_offset: float  # added to the z sensor [m] (VehicleParams.z_sensor_offset_m)
     segs: np.ndarray  # track.geometry.segments
     pieces: np.ndarray  # track.geometry.pieces, the edges the range finders hit
     ray_c: np.ndarray  # cos of the 19 range-finder angles
@@ -82,7 +118,8 @@ def step_block(cars, course, controls, b0, b1):
     """One control step of cars b0..b1: controls latched, physics substeps, Frenet coordinates."""
     _controls_block(cars.state, cars.ctl, cars.gear, course.prm, course.gear_tab, controls.steer, controls.accel,
                     controls.brake, controls.gear, b0, b1)
-    _physics_block(cars.state, cars.ctl, course.prm, course.hinge, course.n_sub, course.dt, b0, b1)
+    _physics_block(cars.state, cars.ctl, course.prm, course.hinge, course.n_sub, course.dt, course.clock, course.robot_dt,
+                   b0, b1)
     _frenet_update(cars.state, cars.seg, course.segs, b0, b1)
 
 
@@ -91,7 +128,7 @@ def observe_block(cars, course, b0, b1):
     """The sensors of cars b0..b1 (range finders, then the 31 values) into cars.obs."""
     _rays_block(cars.state, course.pieces, course.ray_c, course.ray_s, course.s_window, cars.rays,
                 cars.scratch[0], cars.scratch[1], cars.scratch[2], b0, b1)
-    _pack_block(cars.state, cars.gear, cars.rays, course.half_width, cars.obs, b0, b1)
+    _pack_block(cars.state, cars.gear, cars.rays, course.half_width, course.z_offset, cars.obs, b0, b1)
 
 
 # The drivers run the blocks over all cars, on the calling thread or on Numba's. They take plain
@@ -149,7 +186,17 @@ class Simulator:
         control_dt: float = DEFAULT_CONTROL_DT,
         physics_dt: float = DEFAULT_PHYSICS_DT,
         track_angles_deg: tuple[float, ...] | np.ndarray = SCR_DEFAULT_TRACK_ANGLES_DEG,
+        clock: str = "fixed",
+        clock_start_calls: int = 0,
     ) -> None:
+        """``clock``: "fixed" (every control step is control_dt / physics_dt substeps) or "torcs"
+        (as many as TORCS's race engine runs between two robot calls: 10 or 11, see
+        ``physics._physics_block``); a car's TORCS clock starts, at each reset, where TORCS's is at
+        its ``clock_start_calls``-th robot call (the handover of the rolling start)."""
+        if clock not in ("fixed", "torcs"):
+            raise ValueError(f"clock must be 'fixed' or 'torcs', got {clock!r}")
+        if clock_start_calls < 0:
+            raise ValueError(f"clock_start_calls must be >= 0, got {clock_start_calls}")
         self.track = trk.load_track(track) if isinstance(track, (str, Path)) else track
         self.params = params or VehicleParams()
         if num_cars < 1:
@@ -168,12 +215,16 @@ class Simulator:
         self.physics_dt = float(physics_dt)
         self.n_sub = int(n_sub)
         self.track_angles_deg = tuple(float(a) for a in angles)
+        self.clock = clock
+        self._clock0 = torcs_clock_at_call(clock_start_calls, self.physics_dt, self.control_dt) if clock == "torcs" else 0.0
         geo = self.track.geometry
         radii = [s.radius_m for s in self.track.segments if s.kind == "arc"]
         stretch = max([r / (r - self.track.half_width_m) for r in radii], default=1.0)
         self._course = Course(
             prm=self.params.kernel_array(), gear_tab=self.params.gear_table(),
             hinge=_hinges(self.params.torque_table()), n_sub=self.n_sub, dt=self.physics_dt,
+            clock=CLOCK_TORCS if clock == "torcs" else CLOCK_FIXED, robot_dt=self.control_dt,
+            z_offset=float(self.params.z_sensor_offset_m),
             segs=geo.segments, pieces=geo.pieces, ray_c=np.cos(np.radians(angles)), ray_s=np.sin(np.radians(angles)),
             s_window=TRACK_MAX_RANGE_M * stretch + self.track.width_m, half_width=self.track.half_width_m,
             length=self.track.length_m)
@@ -249,6 +300,7 @@ class Simulator:
         st[W2, idx] = st[W3, idx] = v / self.params.rear_tyre_radius_m
         prm = self._course.prm
         st[Z, idx] = prm[P.CG_H] - (prm[P.K_LIFT_F] + prm[P.K_LIFT_R]) * v * v / prm[P.K_HEAVE]
+        st[TCLK, idx] = st[TLAST, idx] = self._clock0
         self.gear[idx] = gear if gear is not None else gear_for_speed(spd, self.params)
         w_rear = v / self.params.rear_tyre_radius_m
         ratio = self._course.gear_tab[self.gear[idx] + 1, 0]

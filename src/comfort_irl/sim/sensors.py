@@ -131,8 +131,9 @@ def _rays_block(st, pieces, ray_c, ray_s, s_window, out, dx, dy, best, b0, b1):
 
 
 @jit
-def _pack_block(st, gear, rays, half_width, obs, b0, b1):
-    """The 31 SCR sensors of cars b0..b1-1 into the float32 rows of ``obs``."""
+def _pack_block(st, gear, rays, half_width, z_offset, obs, b0, b1):
+    """The 31 SCR sensors of cars b0..b1-1 into the float32 rows of ``obs`` (z: the heave state
+    plus ``z_offset``, VehicleParams.z_sensor_offset_m)."""
     inv_half = 1.0 / half_width
     for i in range(numba.uint64(b0), numba.uint64(b1)):  # unsigned: no negative-index wraparound, so LLVM vectorises
         tp = st[D, i] * inv_half
@@ -150,7 +151,7 @@ def _pack_block(st, gear, rays, half_width, obs, b0, b1):
         obs[i, _WHEEL0 + 1] = st[W1, i]
         obs[i, _WHEEL0 + 2] = st[W2, i]
         obs[i, _WHEEL0 + 3] = st[W3, i]
-        obs[i, IDX_Z] = st[Z, i]
+        obs[i, IDX_Z] = st[Z, i] + z_offset
 
 
 

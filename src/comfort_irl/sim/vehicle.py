@@ -34,7 +34,8 @@ class VehicleParams:
 
     # --- body (car1-trb1.xml, section Car)
     mass_kg: float = 1150.0
-    cg_height_m: float = 0.25  # "GC height": also the rest value of the z sensor
+    cg_height_m: float = 0.25  # "GC height": also the rest value of the heave state
+    z_sensor_offset_m: float = 0.0  # added to the z sensor: TORCS reports the CG above the road (sim/torcs_fit.toml)
     front_weight_fraction: float = 0.52  # "front-rear weight repartition"
     body_length_m: float = 4.52
     body_width_m: float = 1.94
@@ -55,6 +56,10 @@ class VehicleParams:
     tyre_dynamic_friction: float = 0.80  # RFactor ("dynamic friction" 80 %)
     tyre_e_factor: float = 0.7  # EFactor, TORCS default (not set in the car file)
     tyre_mu: float = 1.6
+    # grip of each axle relative to car1-trb1's: 1 from the car file; fitted to TORCS traces for
+    # dynamics "torcs" (sim/torcs_fit.toml), standing for what the model leaves out of the tyres
+    front_grip_factor: float = 1.0
+    rear_grip_factor: float = 1.0
     load_factor_min: float = 0.8  # TORCS lfMin / lfMax defaults; opLoad = 1.2 x static load
     load_factor_max: float = 1.6
     rolling_resistance: float = 0.02
@@ -109,7 +114,7 @@ class VehicleParams:
         if self.drive != "RWD":
             raise ValueError("only rear-wheel drive (RWD, as car1-trb1) is modelled")
         for name in ("mass_kg", "cg_height_m", "front_tyre_radius_m", "rear_tyre_radius_m", "tyre_mu",
-                     "steer_lock_deg", "final_drive"):
+                     "steer_lock_deg", "final_drive", "front_grip_factor", "rear_grip_factor"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
         if not 0.0 < self.front_weight_fraction < 1.0:
@@ -165,11 +170,11 @@ class VehicleParams:
         """mu x TORCS load factor at the static wheel load (front, rear)."""
         lf_k = math.log((1.0 - self.load_factor_min) / (self.load_factor_max - self.load_factor_min))
         out = []
-        for axle_load in self.static_axle_load_n():
+        for axle_load, factor in zip(self.static_axle_load_n(), (self.front_grip_factor, self.rear_grip_factor)):
             fz = 0.5 * axle_load
             op_load = 1.2 * fz
             out.append(self.tyre_mu * (self.load_factor_min + (self.load_factor_max - self.load_factor_min)
-                                       * math.exp(lf_k * fz / op_load)))
+                                       * math.exp(lf_k * fz / op_load)) * factor)
         return out[0], out[1]
 
     def brake_max_torque_nm(self) -> tuple[float, float]:
