@@ -614,8 +614,8 @@ def guard(args) -> int:
                       "this_cpu": cpu_model(), "target": target, "measurements": len(tries),
                       "tolerance": args.tolerance, "ratios": rows, "failed": bad, "tries": tries}, indent=1))
     for n in bad:
-        print(f"performance guard: {n} = {rows[n]['measured']:.3f}, more than {args.tolerance:.0%} below the committed "
-              f"{want[n]:.3f} ({args.summary}, code path {target})", file=sys.stderr)
+        print(f"performance guard: {n} = {rows[n]['measured']:.4g}, more than {args.tolerance:.0%} below the committed "
+              f"{want[n]:.4g} ({args.summary}, code path {target})", file=sys.stderr)
     return 1 if bad else 0
 
 

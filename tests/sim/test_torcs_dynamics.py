@@ -39,8 +39,9 @@ def test_the_kernel_steps_by_the_same_clock():
     assert got == torcs_control_periods(414, 400) and 11 in got
 
 
-def test_a_car_that_sits_out_a_substep_is_what_it_is_alone():
-    """Cars reset at other times run other clock phases in one batch: each must equal itself alone."""
+def test_a_batch_reset_together_steps_as_each_car_alone():
+    """One clock for the batch: cars reset together step exactly as each car alone would; a car
+    reset alone goes on with the batch's clock (its periods are the rule's, from another call)."""
     n, steps = 5, 300
     steer = np.linspace(-0.3, 0.3, n)
     batch = Simulator("zcourse", num_cars=n, clock="torcs", clock_start_calls=414)
@@ -48,17 +49,18 @@ def test_a_car_that_sits_out_a_substep_is_what_it_is_alone():
     alone = [Simulator("zcourse", num_cars=1, clock="torcs", clock_start_calls=414) for _ in range(n)]
     for s in alone:
         s.reset(speed_kmh=80.0)
-    for k in range(steps):
-        on = np.array([k >= 40 * i for i in range(n)])  # car i starts driving at step 40 i
-        if k in (40 * i for i in range(1, n)):
-            i = k // 40
-            batch.reset([i], speed_kmh=80.0)
-            alone[i].reset(speed_kmh=80.0)
-        batch.step(steer * on, 0.3, 0.0, batch.gear.copy())
+    for _ in range(steps):
+        batch.step(steer, 0.3, 0.0, batch.gear.copy())
         for i, s in enumerate(alone):
-            s.step(steer[i] * on[i], 0.3, 0.0, s.gear.copy())
+            s.step(steer[i], 0.3, 0.0, s.gear.copy())
     for i, s in enumerate(alone):
         assert np.array_equal(batch.state[:, i], s.state[:, 0]), i
+    batch.reset([0], speed_kmh=80.0)
+    t0 = [float(batch.time_s[0])]
+    for _ in range(50):
+        batch.step(0.0, 0.3, 0.0, batch.gear.copy())
+        t0.append(float(batch.time_s[0]))
+    assert np.round(np.diff(t0) / 0.002).astype(int).tolist() == torcs_control_periods(414 + steps, 50)
 
 
 def test_the_fitted_file_loads_and_is_what_the_torcs_set_up_uses():

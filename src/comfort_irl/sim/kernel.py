@@ -25,8 +25,8 @@ from . import track as trk
 from .episode import end_flags, state_episode_ends
 from .jit import jit, jit_inline, jit_par
 from .layout import (
-    BLOCK, CLOCK_FIXED, CLOCK_TORCS, CPSI, D, DEFAULT_CONTROL_DT, DEFAULT_PHYSICS_DT, HT, KMH, LATACC, NC, NS,
-    PARALLEL_MIN_CARS, PROXY, PSI, RPM, RPM_PER_RAD_S, S, S0, SPSI, TCLK, TIME, TLAST, VX, W0, W1, W2, W3, X, Y, Z,
+    BLOCK, CPSI, D, DEFAULT_CONTROL_DT, DEFAULT_PHYSICS_DT, HT, KMH, LATACC, NC, NS, PARALLEL_MIN_CARS, PROXY,
+    PSI, RPM, RPM_PER_RAD_S, S, S0, SPSI, TIME, VX, W0, W1, W2, W3, X, Y, Z,
 )
 from .observation import OBS_DIM, SCR_DEFAULT_TRACK_ANGLES_DEG, TRACK_MAX_RANGE_M
 from .physics import _controls_block, _hinges, _physics_block, gear_for_speed
@@ -89,10 +89,8 @@ class Course(NamedTuple):
     prm: np.ndarray  # VehicleParams.kernel_array(), indexed by vehicle.P
     gear_tab: np.ndarray  # VehicleParams.gear_table(): ratio and efficiency per gear -1..6
     hinge: np.ndarray  # the engine torque curve's knots (physics._hinges)
-    n_sub: int  # physics substeps per control step (the fixed clock)
+    n_sub: int  # physics substeps of this control step (clock "torcs": 10 or 11, set before each step)
     dt: float  # physics substep [s]
-    clock: int  # layout.CLOCK_FIXED (n_sub substeps per step) or CLOCK_TORCS (TORCS's race-engine rule)
-    robot_dt: float  # the control period the TORCS clock calls the robots at [s] (control_dt)
     z_offset: float  # added to the z sensor [m] (VehicleParams.z_sensor_offset_m)
     segs: np.ndarray  # track.geometry.segments
     pieces: np.ndarray  # track.geometry.pieces, the edges the range finders hit
@@ -118,8 +116,7 @@ def step_block(cars, course, controls, b0, b1):
     """One control step of cars b0..b1: controls latched, physics substeps, Frenet coordinates."""
     _controls_block(cars.state, cars.ctl, cars.gear, course.prm, course.gear_tab, controls.steer, controls.accel,
                     controls.brake, controls.gear, b0, b1)
-    _physics_block(cars.state, cars.ctl, course.prm, course.hinge, course.n_sub, course.dt, course.clock, course.robot_dt,
-                   b0, b1)
+    _physics_block(cars.state, cars.ctl, course.prm, course.hinge, course.n_sub, course.dt, b0, b1)
     _frenet_update(cars.state, cars.seg, course.segs, b0, b1)
 
 
@@ -190,9 +187,11 @@ class Simulator:
         clock_start_calls: int = 0,
     ) -> None:
         """``clock``: "fixed" (every control step is control_dt / physics_dt substeps) or "torcs"
-        (as many as TORCS's race engine runs between two robot calls: 10 or 11, see
-        ``physics._physics_block``); a car's TORCS clock starts, at each reset, where TORCS's is at
-        its ``clock_start_calls``-th robot call (the handover of the rolling start)."""
+        (as many as TORCS's race engine runs between two robot calls, 10 or 11:
+        ``torcs_control_periods``). The TORCS clock is one for the batch: a reset of every car
+        starts it where TORCS's is at its ``clock_start_calls``-th robot call (the rolling start's
+        handover), so a batch reset together, and a single car, step exactly as TORCS does; a car
+        reset alone goes on with the batch's clock (the same pattern of periods, at another phase)."""
         if clock not in ("fixed", "torcs"):
             raise ValueError(f"clock must be 'fixed' or 'torcs', got {clock!r}")
         if clock_start_calls < 0:
@@ -217,13 +216,13 @@ class Simulator:
         self.track_angles_deg = tuple(float(a) for a in angles)
         self.clock = clock
         self._clock0 = torcs_clock_at_call(clock_start_calls, self.physics_dt, self.control_dt) if clock == "torcs" else 0.0
+        self._clock = [self._clock0, self._clock0]  # TORCS's currentTime and the time of its last robot call
         geo = self.track.geometry
         radii = [s.radius_m for s in self.track.segments if s.kind == "arc"]
         stretch = max([r / (r - self.track.half_width_m) for r in radii], default=1.0)
         self._course = Course(
             prm=self.params.kernel_array(), gear_tab=self.params.gear_table(),
             hinge=_hinges(self.params.torque_table()), n_sub=self.n_sub, dt=self.physics_dt,
-            clock=CLOCK_TORCS if clock == "torcs" else CLOCK_FIXED, robot_dt=self.control_dt,
             z_offset=float(self.params.z_sensor_offset_m),
             segs=geo.segments, pieces=geo.pieces, ray_c=np.cos(np.radians(angles)), ray_s=np.sin(np.radians(angles)),
             s_window=TRACK_MAX_RANGE_M * stretch + self.track.width_m, half_width=self.track.half_width_m,
@@ -300,7 +299,8 @@ class Simulator:
         st[W2, idx] = st[W3, idx] = v / self.params.rear_tyre_radius_m
         prm = self._course.prm
         st[Z, idx] = prm[P.CG_H] - (prm[P.K_LIFT_F] + prm[P.K_LIFT_R]) * v * v / prm[P.K_HEAVE]
-        st[TCLK, idx] = st[TLAST, idx] = self._clock0
+        if len(np.unique(idx)) == self.num_cars:
+            self._clock = [self._clock0, self._clock0]
         self.gear[idx] = gear if gear is not None else gear_for_speed(spd, self.params)
         w_rear = v / self.params.rear_tyre_radius_m
         ratio = self._course.gear_tab[self.gear[idx] + 1, 0]
@@ -328,6 +328,7 @@ class Simulator:
         Non-finite values are the caller's to refuse (the envs do)."""
         controls = (self._controls(steer, np.float64, "steer"), self._controls(accel, np.float64, "accel"),
                     self._controls(brake, np.float64, "brake"), self._controls(gear, np.int64, "gear"))  # a Controls
+        self._tick()
         self._run(_step_serial, _step_parallel, controls)
         self._obs_fresh = False
 
@@ -338,9 +339,27 @@ class Simulator:
         adds the controller before and the episode ends and rewards after). ``parts`` are plain
         tuples, as ``cars`` and ``course`` are passed (see ``_step_serial``). Returns
         ``cars.obs``, the new sensors (the array itself)."""
+        self._tick()
         self._run(serial, parallel, *parts)
         self._obs_fresh = True
         return self._cars.obs
+
+    def _tick(self) -> None:
+        """With the TORCS clock: run it to its next robot call and give this step that many
+        substeps (the drivers read n_sub from the course tuple; its type stays, so nothing recompiles)."""
+        if self.clock != "torcs":
+            return
+        t, last = self._clock
+        n = 0
+        while True:  # raceengine.cpp: currentTime += 0.002 per step, robots once it is 0.02 past the last call
+            t += self.physics_dt
+            n += 1
+            if t - last >= self.control_dt:
+                break
+        self._clock = [t, t]
+        if n != self._plain[1][3]:
+            self._course = self._course._replace(n_sub=n)
+            self._plain = (self._plain[0], tuple(self._course))
 
     def _run(self, serial: Callable, parallel: Callable, *parts: tuple) -> None:
         (parallel if self._parallel else serial)(*self._plain, *parts, BLOCK)

@@ -18,11 +18,8 @@ PARALLEL_MIN_CARS = 2 * BLOCK  # smaller batches run on the calling thread
 
 # State rows of Simulator.state (float64, shape (NS, N)).
 (X, Y, PSI, CPSI, SPSI, VX, VY, R, Z, VZ, W0, W1, W2, W3, DELTA, AX, SHIFT_T, AY_SUM, RPM,
- S, D, HT, S0, TIME, LATACC, PROXY, VY0, TCLK, TLAST, NSUB) = range(30)
-NS = 30
-# TCLK, TLAST: a car's race clock and the time of its last control call as TORCS keeps them (the
-# clock "torcs"); NSUB: the substeps of the current control step (10 or 11 there, n_sub fixed).
-CLOCK_FIXED, CLOCK_TORCS = 0, 1
+ S, D, HT, S0, TIME, LATACC, PROXY, VY0) = range(27)
+NS = 27
 # Per-step control rows (float64, shape (NC, N)), filled by Simulator.step.
 C_DELTA, C_THR, C_BRK, C_G, C_EFF, C_IR = range(6)
 NC = 6

@@ -30,8 +30,8 @@ import numpy as np
 
 from .jit import jit
 from .layout import (
-    AX, AY_SUM, C_BRK, C_DELTA, C_EFF, C_G, C_IR, C_THR, CLOCK_TORCS, CPSI, DELTA, KMH, LATACC, NSUB, PROXY, PSI, R,
-    RPM, RPM_PER_RAD_S, SHIFT_T, SPSI, TCLK, TIME, TLAST, VX, VY, VY0, VZ, W0, W1, W2, W3, X, Y, Z,
+    AX, AY_SUM, C_BRK, C_DELTA, C_EFF, C_G, C_IR, C_THR, CPSI, DELTA, KMH, LATACC, PROXY, PSI, R, RPM,
+    RPM_PER_RAD_S, SHIFT_T, SPSI, TIME, VX, VY, VY0, VZ, W0, W1, W2, W3, X, Y, Z,
 )
 from .tyre import _tyre
 from .vehicle import GRAVITY, P, VehicleParams
@@ -77,12 +77,8 @@ _P_YR = P.YR
 
 
 @jit
-def _physics_block(st, ctl, prm, hinge, n_sub, dt, clock, robot_dt, b0, b1):
-    """Advance cars b0..b1-1 by one control step of substeps of ``dt`` (the control values held):
-    ``n_sub`` of them (clock CLOCK_FIXED), or as many as TORCS's race engine runs before it calls
-    the robots again (CLOCK_TORCS: its clock adds ``dt`` per substep and calls them once
-    ``clock - last_call >= robot_dt``; 10 or 11 at 0.002 / 0.02 s, by the rounding of that sum).
-    A car with fewer substeps than the block's most sits the last ones out: its step is 0 there."""
+def _physics_block(st, ctl, prm, hinge, n_sub, dt, b0, b1):
+    """Advance cars b0..b1-1 by ``n_sub`` substeps of ``dt`` (the control values held)."""
     m = prm[_P_MASS]
     inv_m = 1.0 / m
     inv_iz = 1.0 / prm[_P_IZ]
@@ -130,32 +126,9 @@ def _physics_block(st, ctl, prm, hinge, n_sub, dt, clock, robot_dt, b0, b1):
     for i in range(numba.uint64(b0), numba.uint64(b1)):  # unsigned: no negative-index wraparound, so LLVM vectorises
         st[AY_SUM, i] = 0.0
         st[VY0, i] = st[VY, i]
-    n_max = n_sub
-    if clock == CLOCK_TORCS:
-        n_max = 0
-        for i in range(numba.uint64(b0), numba.uint64(b1)):
-            t_clk = st[TCLK, i]
-            last = st[TLAST, i]
-            n = 0
-            while True:  # raceengine.cpp: currentTime += dt, robots when currentTime - lastTime >= 0.02
-                t_clk = t_clk + dt
-                n += 1
-                if t_clk - last >= robot_dt:
-                    break
-            st[TCLK, i] = t_clk
-            st[TLAST, i] = t_clk
-            st[NSUB, i] = n
-            n_max = max(n_max, n)
-    else:
-        for i in range(numba.uint64(b0), numba.uint64(b1)):  # unsigned: no negative-index wraparound, so LLVM vectorises
-            st[NSUB, i] = n_sub
 
-    for k in range(n_max):
+    for _ in range(n_sub):
         for i in range(numba.uint64(b0), numba.uint64(b1)):  # unsigned: no negative-index wraparound, so LLVM vectorises
-            # 1 in a substep the car runs, 0 in one it sits out (a zero step: every update below
-            # adds dt times something, and x + 0 is x); with a fixed clock always 1, and x * 1 is x
-            act = 1.0 if k < st[NSUB, i] else 0.0
-            dti = dt * act
             x = st[X, i]
             y = st[Y, i]
             psi = st[PSI, i]
@@ -182,8 +155,7 @@ def _physics_block(st, ctl, prm, hinge, n_sub, dt, clock, robot_dt, b0, b1):
             # steering, rate-limited (TORCS steer.cpp)
             # the tyres see the wheel angle at mid-substep (a first-order sample of the steering
             # ramp would bias a_y by C_alpha * rate * dt / 2m, ~0.1 g at dt = 2 ms)
-            sr = steer_rate * act
-            dd = min(max(ctl[C_DELTA, i] - delta, -sr), sr)
+            dd = min(max(ctl[C_DELTA, i] - delta, -steer_rate), steer_rate)
             dm = delta + 0.5 * dd
             delta = delta + dd
             d2 = dm * dm
@@ -212,7 +184,7 @@ def _physics_block(st, ctl, prm, hinge, n_sub, dt, clock, robot_dt, b0, b1):
             engaged = 1.0 if shift_t <= 0.0 else 0.0
             t_wheel = 0.5 * t_eng * g_ratio * eff * engaged
             iwr_eff = iwr if shift_t <= 0.0 else iwr_free
-            shift_t = shift_t - dti
+            shift_t = shift_t - dt
 
             # tyres: hub velocities (wheel at (xw, yw): vx - r yw, vy + r xw)
             fx0, fy0, ft0, k0, inv_den0 = _tyre(vx + r * yf, vy + r * lf, cd, sd, w0, rf, fzf, mu_f, mf_b, mf_c, mf_e)
@@ -221,17 +193,17 @@ def _physics_block(st, ctl, prm, hinge, n_sub, dt, clock, robot_dt, b0, b1):
             fx3, fy3, ft3, k3, inv_den3 = _tyre(vx - r * yr, vy - r * lr, 1.0, 0.0, w3, rr, fzr, mu_r, mf_b, mf_c, mf_e)
 
             # wheel spin: I dw/dt = T_drive - Ft R, the tyre term implicit; then the brake
-            b_f = brk * brk_f * dti
-            b_r = brk * brk_r * dti
+            b_f = brk * brk_f * dt
+            b_r = brk * brk_r * dt
             # Linearised in both the spin and the hub speed: Ft(w + dw, v + dv) ~ Ft + k R/den dw
             # - k/den dv with dv = ax dt (the last substep's acceleration). Leaving dv out would
             # lag the slip behind an accelerating car (force short by k ax dt / den per wheel).
             inv_ir = 1.0 / iwr_eff
-            dv = ax_prev * dti
-            w0 = w0 + dti * (-ft0 + k0 * inv_den0 * dv) * rf * inv_iwf / (1.0 + dti * k0 * rf2 * inv_den0 * inv_iwf)
-            w1 = w1 + dti * (-ft1 + k1 * inv_den1 * dv) * rf * inv_iwf / (1.0 + dti * k1 * rf2 * inv_den1 * inv_iwf)
-            w2 = w2 + dti * (t_wheel + (-ft2 + k2 * inv_den2 * dv) * rr) * inv_ir / (1.0 + dti * k2 * rr2 * inv_den2 * inv_ir)
-            w3 = w3 + dti * (t_wheel + (-ft3 + k3 * inv_den3 * dv) * rr) * inv_ir / (1.0 + dti * k3 * rr2 * inv_den3 * inv_ir)
+            dv = ax_prev * dt
+            w0 = w0 + dt * (-ft0 + k0 * inv_den0 * dv) * rf * inv_iwf / (1.0 + dt * k0 * rf2 * inv_den0 * inv_iwf)
+            w1 = w1 + dt * (-ft1 + k1 * inv_den1 * dv) * rf * inv_iwf / (1.0 + dt * k1 * rf2 * inv_den1 * inv_iwf)
+            w2 = w2 + dt * (t_wheel + (-ft2 + k2 * inv_den2 * dv) * rr) * inv_ir / (1.0 + dt * k2 * rr2 * inv_den2 * inv_ir)
+            w3 = w3 + dt * (t_wheel + (-ft3 + k3 * inv_den3 * dv) * rr) * inv_ir / (1.0 + dt * k3 * rr2 * inv_den3 * inv_ir)
             bw = b_f * inv_iwf
             w0 = w0 - bw if w0 > bw else (w0 + bw if w0 < -bw else 0.0)
             w1 = w1 - bw if w1 > bw else (w1 + bw if w1 < -bw else 0.0)
@@ -248,12 +220,12 @@ def _physics_block(st, ctl, prm, hinge, n_sub, dt, clock, robot_dt, b0, b1):
             ax = fx * inv_m
             ay = fy * inv_m
 
-            vx = vx + dti * (ax + r * vy)
-            vy = vy + dti * (ay - r * vx)
-            r = r + dti * mz * inv_iz
+            vx = vx + dt * (ax + r * vy)
+            vy = vy + dt * (ay - r * vx)
+            r = r + dt * mz * inv_iz
 
             # heading: rotate (cos, sin) by r dt (small angle) and integrate the position
-            ph = r * dti
+            ph = r * dt
             ph2 = ph * ph
             cph = 1.0 - ph2 * (0.5 - ph2 * (1.0 / 24.0))
             sph = ph * (1.0 - ph2 * (1.0 / 6.0 - ph2 * (1.0 / 120.0)))
@@ -261,13 +233,13 @@ def _physics_block(st, ctl, prm, hinge, n_sub, dt, clock, robot_dt, b0, b1):
             sp = sp * cph + cp * sph
             cp = cp2
             psi = psi + ph
-            x = x + dti * (vx * cp - vy * sp)
-            y = y + dti * (vx * sp + vy * cp)
+            x = x + dt * (vx * cp - vy * sp)
+            y = y + dt * (vx * sp + vy * cp)
 
             # heave: m z'' = -k (z - h) - c z' - downforce (damper implicit)
             down = (k_lf + k_lr) * vx2
-            vz = (vz + dti * (-k_h * (z - h_cg) - down) * inv_m) * (heave_den if act > 0.0 else 1.0)
-            z = z + dti * vz
+            vz = (vz + dt * (-k_h * (z - h_cg) - down) * inv_m) * heave_den
+            z = z + dt * vz
 
             st[X, i] = x
             st[Y, i] = y
@@ -284,11 +256,12 @@ def _physics_block(st, ctl, prm, hinge, n_sub, dt, clock, robot_dt, b0, b1):
             st[W2, i] = w2
             st[W3, i] = w3
             st[DELTA, i] = delta
-            st[AX, i] = ax if act > 0.0 else ax_prev  # a substep sat out keeps the last one's
+            st[AX, i] = ax
             st[SHIFT_T, i] = shift_t
-            st[AY_SUM, i] = st[AY_SUM, i] + ay * act
-            st[RPM, i] = rpm if act > 0.0 else st[RPM, i]
+            st[AY_SUM, i] = st[AY_SUM, i] + ay
+            st[RPM, i] = rpm
 
+    inv_ctrl = 1.0 / (n_sub * dt)
     for i in range(numba.uint64(b0), numba.uint64(b1)):  # unsigned: no negative-index wraparound, so LLVM vectorises
         # renormalise the heading's (cos, sin) and wrap the yaw into [-pi, pi]
         cp = st[CPSI, i]
@@ -298,10 +271,9 @@ def _physics_block(st, ctl, prm, hinge, n_sub, dt, clock, robot_dt, b0, b1):
         st[SPSI, i] = sp * nrm
         psi = st[PSI, i]
         st[PSI, i] = psi - 2.0 * math.pi * math.floor((psi + math.pi) / (2.0 * math.pi))
-        n = st[NSUB, i]
-        st[LATACC, i] = st[AY_SUM, i] / n / GRAVITY
-        st[PROXY, i] = (st[VY, i] - st[VY0, i]) * (1.0 / (n * dt)) / GRAVITY
-        st[TIME, i] = st[TIME, i] + n * dt
+        st[LATACC, i] = st[AY_SUM, i] / n_sub / GRAVITY
+        st[PROXY, i] = (st[VY, i] - st[VY0, i]) * inv_ctrl / GRAVITY
+        st[TIME, i] = st[TIME, i] + n_sub * dt
 
 
 
