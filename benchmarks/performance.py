@@ -252,6 +252,48 @@ def child_kernels(quick: bool, plant: bool) -> dict:
     return out
 
 
+def sim_work() -> dict:
+    """The simulator's work per car-step against its speed: the FP operations of the physics
+    substep, counted in the LLVM IR of the compiled step (its vectorised loop body: one operation
+    per car per lane; the scalar remainder loop, which takes branches, beside it), times the
+    substeps per step; the physics' own rate at N = 4096 on one thread (``bench_kernel_parts``);
+    hence its GFLOP/s beside the reference kernel's in the same process. Run with an empty Numba
+    cache (code loaded from the cache cannot be inspected)."""
+    import collections
+    import re
+
+    sys.path.insert(0, str(HERE))
+    import comfort_irl  # noqa: F401
+    import numba
+    import sim_throughput as st
+    from comfort_irl.sim import kernel
+
+    sim = kernel.Simulator("zcourse", num_cars=64)
+    sim.reset(speed_kmh=80.0)
+    sim.step(0.0, 0.1, 0.0, sim.gear.copy())
+    ir = next(iter(kernel._step_serial.inspect_llvm().values()))
+    blocks = []
+    for b in re.split(r"\n(?=[\w.\"-]+:)", ir):
+        ops = re.findall(r"= (fadd|fsub|fmul|fdiv|fneg)\b[^\n]*?(<\d+ x double>|\bdouble\b)", b)
+        ops += re.findall(r"call [^\n]*@llvm\.(sqrt|fma|fabs|floor|minnum|maxnum)\.(v\d+f64|f64)", b)
+        if ops:
+            lanes = {int(m) for m in re.findall(r"<(\d+) x double>", b)}
+            blocks.append({"ops": len(ops), "lanes": max(lanes) if lanes else 1,
+                           "by_op": dict(collections.Counter(o[0] for o in ops))})
+    vec = max((b for b in blocks if b["lanes"] > 1), key=lambda b: b["ops"])
+    scalar = max((b for b in blocks if b["lanes"] == 1), key=lambda b: b["ops"])
+    numba.set_num_threads(1)
+    parts = st.bench_kernel_parts(4096, 5, 30)
+    ref = bench_reference(5, 400)
+    phys_rate = parts["physics"]["wall"]  # car-steps/s of the physics alone (10 substeps each)
+    flops = vec["ops"] * sim.n_sub
+    return {"n_sub": sim.n_sub, "physics_substep_ops_vector_body": vec["ops"], "vector_lanes": vec["lanes"],
+            "physics_substep_ops_scalar_path": scalar["ops"], "ops_by_kind_vector_body": vec["by_op"],
+            "physics_flop_per_car_step": flops, "physics_car_steps_per_s_4096": phys_rate,
+            "sensors_car_steps_per_s_4096": parts["sensors"]["wall"],
+            "physics_gflops": flops * phys_rate / 1e9, "reference_gflops": ref["gflops"]}
+
+
 class GuardBlocks:
     """The guard's figures as short timed blocks (each about 0.05-0.1 s), one figure per call, on
     objects built once: a parent alternates the blocks of two such processes (the two numerics
@@ -563,6 +605,7 @@ def measure(args) -> dict:
     if host["target"] != "x86-64-v3":
         out["guard"]["x86-64-v3"] = guard_measure(GUARD_ROUNDS, target="x86-64-v3")
     out["ratios"] = host["ratios"]
+    out["sim_work"] = measure_sim_work()
     out["ddpg_vs_sb3"] = _script("ddpg_experts.py", ["--throughput-only", "--rounds", "3"] if args.no_first_expert
                                  else ["--quick", "--rounds", "3"])
     torcs_dir = args.torcs_dir or str(Path.home() / ".cache" / "comfort-irl" / "torcs-ci" / "local")
@@ -572,6 +615,21 @@ def measure(args) -> dict:
     out["load_average_1min_end"] = os.getloadavg()[0]
     out["wall_s"] = time.perf_counter() - t0
     return out
+
+
+def measure_sim_work() -> dict:
+    """``sim_work`` in a portable-mode child with an empty Numba cache, stamped with its commit and CPU."""
+    import tempfile
+
+    from comfort_irl import numerics
+    from comfort_irl.provenance import version_at
+
+    with tempfile.TemporaryDirectory(prefix="perf-ir-") as cache:
+        data, _, wall = _run_child([sys.executable, str(Path(__file__)), "child", "--sim-work"],
+                                   {**_env("portable"), "NUMBA_CACHE_DIR": cache}, 900)
+    code = version_at(ROOT, "")
+    return {**data, "commit": (code["commit"] or "")[:7] or None, "dirty": code["dirty"], "cpu": numerics.cpu_model(),
+            "wall_s": wall}
 
 
 def compare_ratios(want: dict, got: dict, tolerance: float) -> dict:
@@ -626,6 +684,9 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--quick", action="store_true")
     c.add_argument("--plant-slow-sim", action="store_true")
     c.add_argument("--serve", action="store_true")
+    c.add_argument("--sim-work", action="store_true")
+    w = sub.add_parser("sim-work", help="the simulator's FP work per car-step against its speed; --write stores it in the summary")
+    w.add_argument("--write", action="store_true")
     g = sub.add_parser("guard", help="rerun a short measurement; fail where a ratio fell below the committed one")
     g.add_argument("--summary", default=str(SUMMARY))
     g.add_argument("--tolerance", type=float, default=0.2, help="allowed fall of a ratio (default 0.2: 20 %%)")
@@ -643,13 +704,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--write", action="store_true", help=f"store the result as {SUMMARY.relative_to(ROOT)}")
     args = ap.parse_args(argv)
     if args.cmd == "child":
-        if args.serve:
+        if args.sim_work:
+            print(json.dumps(sim_work()))
+        elif args.serve:
             serve_blocks(args.plant_slow_sim)
         else:
             print(json.dumps(child_kernels(args.quick, args.plant_slow_sim)))
         return 0
     if args.cmd == "guard":
         return guard(args)
+    if args.cmd == "sim-work":
+        work = measure_sim_work()
+        if args.write:
+            from comfort_irl.io import atomic_write_text
+
+            s = json.loads(SUMMARY.read_text())
+            s["sim_work"] = work
+            atomic_write_text(SUMMARY, json.dumps(s, indent=1) + "\n")
+        print(json.dumps(work, indent=1))
+        return 0
     out = measure(args)
     text = json.dumps(out, indent=1) + "\n"
     if args.write:

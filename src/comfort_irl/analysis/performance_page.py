@@ -113,6 +113,14 @@ def _limits(s: Mapping[str, Any]) -> str:
     ns = 1e9 / por["vector_env"]["4096"]
     rows.append([f"simulator, N = 4096: {ns:.0f} ns per car-step = "
                  f"{ref['element_steps_per_s'] / por['vector_env']['4096']:,.0f} reference element-steps", "–", "–"])
+    w = s.get("sim_work")
+    if w:
+        rows.append([f"simulator physics, N = 4096, one thread (commit {w['commit']}): {w['physics_substep_ops_vector_body']} "
+                     f"FP operations per car and substep (the vectorised loop, {w['vector_lanes']} lanes), "
+                     f"{w['physics_flop_per_car_step']:,} per car-step; {_n(w['physics_car_steps_per_s_4096'])} car-steps/s",
+                     f"{w['physics_gflops']:.1f} GFLOP/s",
+                     f"– ({w['physics_gflops'] / w['reference_gflops']:.2f} of the reference kernel's "
+                     f"{w['reference_gflops']:.1f} GFLOP/s in the same process)"])
     return _table(["part (portable mode)", "achieved", "share of the matmul peak"], rows)
 
 
