@@ -137,3 +137,11 @@ def test_the_ddpg_tables_put_each_rate_over_ours():
     ours = d["throughput_1_update_per_env_step"]["ours_env_steps_per_s_median"]
     td3 = d["sb3_td3_throughput_default"]["env_steps_per_s"]
     assert f"| SB3 TD3, its defaults | {td3:,.0f} | {td3 / ours:.2f} |" in text
+
+
+def test_the_simulator_work_row_is_its_own_count_times_the_substeps():
+    s = load_performance(ROOT / "docs" / "results" / "performance.json")
+    w = s["sim_work"]
+    assert w["physics_flop_per_car_step"] == w["physics_substep_ops_vector_body"] * w["n_sub"] and w["vector_lanes"] >= 2
+    assert w["physics_gflops"] == w["physics_flop_per_car_step"] * w["physics_car_steps_per_s_4096"] / 1e9
+    assert f"{w['physics_gflops']:.1f} GFLOP/s" in render_performance(s)["performance-limits"]
