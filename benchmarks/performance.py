@@ -87,6 +87,30 @@ def _reference_kernel():
     return horner
 
 
+def _mixed_kernel():
+    """The guard's reference: the same Horner chain, then two divisions and a square root per
+    element, about the simulator's share of them (its physics substep: 14 divisions and 9 square
+    roots in 342 operations, ``sim_work``). A CPU whose dividers are slower or faster than this
+    one's then moves the simulator and its reference alike, so the ratio measures the code, not
+    the microarchitecture."""
+    import math
+
+    from comfort_irl.sim.jit import jit
+
+    horner = _reference_kernel()
+
+    @jit
+    def mixed(x, y, c):
+        horner(x, y, c)
+        for i in range(x.shape[0]):
+            v = x[i]
+            h = y[i]
+            y[i] = (h / (1.0 + v * v) + math.sqrt(1.0 + h * h)) / (2.0 + v)
+        return y
+
+    return mixed
+
+
 def _aligned(n: int):
     """n float64 zeros starting on a 64-byte boundary (a full AVX-512 vector), so the kernel's loads
     never split a cache line whatever NumPy's allocation gave."""
@@ -326,7 +350,7 @@ class GuardBlocks:
             venv = gym.make_vec("comfort_irl/ZCourse-v0", num_envs=n)
             obs, _ = venv.reset(seed=0)
             self.venvs[n] = [venv, obs, np.random.default_rng(0)]
-        self.horner = _reference_kernel()
+        self.horner = _mixed_kernel()
         self.x, self.y = _aligned(1024), _aligned(1024)
         self.x[:] = np.linspace(-0.9, 0.9, 1024)
         self.coef = np.linspace(0.1, 0.5, 17)
@@ -368,8 +392,8 @@ class GuardBlocks:
             return self._sim(64, 1000)  # car-steps/s
         if figure == "sim_4096":
             return self._sim(4096, 20)
-        if figure == "reference":  # element-steps/s
-            return self._timed(lambda: self.horner(self.x, self.y, self.coef), 3000, 1024 * 16)
+        if figure == "reference":  # element-steps/s of the mixed kernel (one element-step: one element's chain)
+            return self._timed(lambda: self.horner(self.x, self.y, self.coef), 3000, 1024)
         if figure == "matmul":  # GFLOP/s
             return self._timed(lambda: self.ma @ self.mb, 100, 2 * 512 ** 3 / 1e9)
         if figure == "ddpg":  # GFLOP/s
@@ -461,7 +485,7 @@ def kernels(quick: bool, rounds: int, plant: bool = False) -> dict:
 GUARD_PAIRS = {
     "sim_portable_over_native_64": (("portable", "sim_64"), ("native", "sim_64")),
     "sim_portable_over_native_4096": (("portable", "sim_4096"), ("native", "sim_4096")),
-    "sim_over_reference_4096": (("portable", "sim_4096"), ("portable", "reference")),
+    "sim_over_reference_4096": (("portable", "sim_4096"), ("portable", "reference")),  # the mixed kernel
     "ddpg_update_share_of_matmul_peak": (("portable", "ddpg"), ("portable", "matmul")),
 }
 
@@ -685,6 +709,7 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--plant-slow-sim", action="store_true")
     c.add_argument("--serve", action="store_true")
     c.add_argument("--sim-work", action="store_true")
+    sub.add_parser("guard-references", help="remeasure only the guard's references (both code paths) into the summary")
     w = sub.add_parser("sim-work", help="the simulator's FP work per car-step against its speed; --write stores it in the summary")
     w.add_argument("--write", action="store_true")
     g = sub.add_parser("guard", help="rerun a short measurement; fail where a ratio fell below the committed one")
@@ -713,6 +738,22 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.cmd == "guard":
         return guard(args)
+    if args.cmd == "guard-references":
+        s = json.loads(SUMMARY.read_text())
+        host = guard_measure(GUARD_ROUNDS)
+        s["guard"] = {host["target"]: host}
+        if host["target"] != "x86-64-v3":
+            s["guard"]["x86-64-v3"] = guard_measure(GUARD_ROUNDS, target="x86-64-v3")
+        s["ratios"] = host["ratios"]
+        from comfort_irl.io import atomic_write_text
+        from comfort_irl.provenance import version_at
+
+        code = version_at(ROOT, "")
+        s["guard_measured_at"] = {"commit": (code["commit"] or "")[:7] or None, "dirty": code["dirty"],
+                                  "load_average_1min": os.getloadavg()[0]}
+        atomic_write_text(SUMMARY, json.dumps(s, indent=1) + "\n")
+        print(json.dumps({k: s["guard"][k]["ratios"] for k in s["guard"]}, indent=1))
+        return 0
     if args.cmd == "sim-work":
         work = measure_sim_work()
         if args.write:
