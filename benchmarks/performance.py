@@ -193,9 +193,9 @@ def ddpg_update_flops(cfg, obs_dim: int, act_dim: int = 1) -> int:
     return per_sample * cfg.batch_size
 
 
-def bench_ddpg_update(repeats: int, updates: int) -> dict:
-    """Updates/s of ``Learner.update_sampled`` at each profile's shaped-stage sizes (one torch
-    thread, a filled replay buffer), FLOPs per update and the achieved GFLOP/s."""
+def _ddpg_learner(profile: str):
+    """A profile's shaped-stage learner over a filled replay buffer of random transitions:
+    (pipeline config, trainer config, state size, learner, buffer, torch generator)."""
     import numpy as np
     import torch
 
@@ -204,20 +204,26 @@ def bench_ddpg_update(repeats: int, updates: int) -> dict:
     from comfort_irl.pipeline.config import load_pipeline_config
     from comfort_irl.pipeline.shaped import trainer_config
 
+    pc = load_pipeline_config(profile)
+    cfg = trainer_config(pc.shaped.trainer, pc.shaped.ddpg, pc.shaped.plain_action_scale)
+    D, n = 31 * pc.env.frames, 20_000
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(n, D, 1)
+    buf.add(rng.standard_normal((n, D)), rng.uniform(-1, 1, (n, 1)), rng.standard_normal(n),
+            rng.standard_normal((n, D)), (rng.random(n) < 0.01).astype(np.float32))
+    torch.manual_seed(0)
+    return pc, cfg, D, Learner(cfg, D, 1), buf, torch.Generator().manual_seed(1)
+
+
+def bench_ddpg_update(repeats: int, updates: int) -> dict:
+    """Updates/s of ``Learner.update_sampled`` at each profile's shaped-stage sizes (one torch
+    thread, a filled replay buffer), FLOPs per update and the achieved GFLOP/s."""
+    import torch
+
     torch.set_num_threads(1)
     out = {}
     for profile in ("paper", "history"):
-        pc = load_pipeline_config(profile)
-        cfg = trainer_config(pc.shaped.trainer, pc.shaped.ddpg, pc.shaped.plain_action_scale)
-        D = 31 * pc.env.frames
-        rng = np.random.default_rng(0)
-        n = 20_000
-        buf = ReplayBuffer(n, D, 1)
-        buf.add(rng.standard_normal((n, D)), rng.uniform(-1, 1, (n, 1)), rng.standard_normal(n),
-                rng.standard_normal((n, D)), (rng.random(n) < 0.01).astype(np.float32))
-        torch.manual_seed(0)
-        lrn = Learner(cfg, D, 1)
-        gen = torch.Generator().manual_seed(1)
+        pc, cfg, D, lrn, buf, gen = _ddpg_learner(profile)
         for _ in range(30):
             lrn.update_sampled(buf, gen, cfg.batch_size)
         rates = []
@@ -332,13 +338,9 @@ class GuardBlocks:
         import gymnasium as gym
         import numba
         import numpy as np
-
-        from comfort_irl.agents.learner import Learner
-        from comfort_irl.agents.replay import ReplayBuffer
-        from comfort_irl.pipeline.config import load_pipeline_config
-        from comfort_irl.pipeline.shaped import trainer_config
-        from comfort_irl.sim.controller import lane_keeping_steer
         import torch
+
+        from comfort_irl.sim.controller import lane_keeping_steer
 
         if plant:
             _plant_slow_simulator()
@@ -356,16 +358,8 @@ class GuardBlocks:
         self.coef = np.linspace(0.1, 0.5, 17)
         rng = np.random.default_rng(0)
         self.ma, self.mb = (rng.standard_normal((512, 512), dtype=np.float32) for _ in range(2))
-        pc = load_pipeline_config("paper")
-        cfg = trainer_config(pc.shaped.trainer, pc.shaped.ddpg, pc.shaped.plain_action_scale)
-        D, n = 31 * pc.env.frames, 20_000
-        self.buf = ReplayBuffer(n, D, 1)
-        self.buf.add(rng.standard_normal((n, D)), rng.uniform(-1, 1, (n, 1)), rng.standard_normal(n),
-                     rng.standard_normal((n, D)), (rng.random(n) < 0.01).astype(np.float32))
-        torch.manual_seed(0)
-        self.lrn, self.batch = Learner(cfg, D, 1), cfg.batch_size
-        self.gen = torch.Generator().manual_seed(1)
-        self.update_flops = ddpg_update_flops(cfg, D)
+        _, cfg, D, self.lrn, self.buf, self.gen = _ddpg_learner("paper")
+        self.batch, self.update_flops = cfg.batch_size, ddpg_update_flops(cfg, D)
         for f in self.FIGURES:  # compile and warm every figure before the first timed block
             self.block(f)
 

@@ -145,3 +145,11 @@ def test_the_simulator_work_row_is_its_own_count_times_the_substeps():
     assert w["physics_flop_per_car_step"] == w["physics_substep_ops_vector_body"] * w["n_sub"] and w["vector_lanes"] >= 2
     assert w["physics_gflops"] == w["physics_flop_per_car_step"] * w["physics_car_steps_per_s_4096"] / 1e9
     assert f"{w['physics_gflops']:.1f} GFLOP/s" in render_performance(s)["performance-limits"]
+
+
+def test_the_update_benchmark_runs_on_both_profiles(perf):
+    """bench_ddpg_update (the page's DDPG rows) builds each profile's shaped-stage learner: the
+    paper profile's one frame (31 inputs) and the history profile's two (62)."""
+    out = perf.bench_ddpg_update(1, 2)
+    assert {p: out[p]["obs_dim"] for p in out} == {"paper": 31, "history": 62}
+    assert all(u["updates_per_s"] > 0 and u["gflops"] == u["updates_per_s"] * u["flops_per_update"] / 1e9 for u in out.values())

@@ -67,26 +67,18 @@ def objective(rows: Sequence[Mapping[str, Any]]) -> float:
     return total
 
 
-def _builtin_rows(programs, torcs_traces, vehicle, handover_calls, speed_kmh, base_cfg) -> list[dict[str, Any]]:
+def _builtin_rows(programs, torcs_traces, fit, base_cfg) -> list[dict[str, Any]]:
+    """The fit programs in the built-in simulator's TORCS set-up with the candidate ``fit`` (a
+    ``sim.torcs_fit.TorcsFit``), compared with TORCS's traces."""
     from ..sim.env import ZCourseEnv
-    from ..sim.kernel import Simulator
     from ..sim.track import load_track
 
     rows = []
-    by_track: dict[str, list] = {}
     for p in programs:
-        by_track.setdefault(p.track, []).append(p)
-    for track_name, progs in by_track.items():
-        cfg = dataclasses.replace(base_cfg, track=track_name, dynamics="torcs", start_speed_kmh=speed_kmh)
-        env = ZCourseEnv(cfg, vehicle=vehicle)
-        core = env._core
-        core.sim = Simulator(core.track, vehicle, 1, cfg.control_dt, cfg.physics_dt, cfg.track_angles_deg, clock="torcs",
-                             clock_start_calls=handover_calls)
-        core._plain = (tuple(core._task), tuple(core._out))
-        half = load_track(track_name).half_width_m
-        for p in progs:
-            tb = tf.drive_program(env, p)
-            rows.append({"program": p.name, **tf.compare_traces(tb, torcs_traces[p.name], half, skip_s=tf.GRID_S)})
+        cfg = dataclasses.replace(base_cfg, track=p.track, dynamics="torcs", start_speed_kmh=fit.handover_speed_kmh)
+        tb = tf.drive_program(ZCourseEnv(cfg, torcs_fit=fit), p)
+        rows.append({"program": p.name, **tf.compare_traces(tb, torcs_traces[p.name], load_track(p.track).half_width_m,
+                                                            skip_s=tf.GRID_S)})
     return rows
 
 
@@ -124,7 +116,7 @@ def run_fit(out_dir: str | Path, *, write: bool = True, local_dir: str | Path | 
     from ..rollout.envs import make_env
     from ..sim import EnvConfig
     from ..sim.env import ZCourseEnv
-    from ..sim.torcs_fit import FIT_FILE
+    from ..sim.torcs_fit import FIT_FILE, TorcsFit
     from ..sim.track import load_track
     from ..sim.vehicle import VehicleParams
     from ..torcs.install import TorcsError, build_robot, load_install
@@ -163,8 +155,8 @@ def run_fit(out_dir: str | Path, *, write: bool = True, local_dir: str | Path | 
     values = {"front_grip_factor": 1.0, "rear_grip_factor": 1.0, "rolling_resistance": VehicleParams().rolling_resistance}
 
     def score(v: Mapping[str, float]) -> tuple[float, list]:
-        veh = dataclasses.replace(VehicleParams(), z_sensor_offset_m=z_off, **v)
-        rows = _builtin_rows(programs, traces, veh, calls, speed, base)
+        fit = TorcsFit(calls, speed, (("z_sensor_offset_m", z_off), *v.items()))
+        rows = _builtin_rows(programs, traces, fit, base)
         return objective(rows), rows
 
     before, rows_before = score(values)

@@ -227,13 +227,13 @@ def observation_space(frames: int = 1, encoding: str = "stack") -> gym.spaces.Bo
 
 def build_simulator(cfg: EnvConfig, num_cars: int = 1, *, track: str | None = None,
                     track_angles_deg: tuple[float, ...] | None = None,
-                    vehicle: VehicleParams | None = None) -> Simulator:
+                    vehicle: VehicleParams | None = None, torcs_fit: Any = None) -> Simulator:
     """The kernel the envs use for ``cfg`` (track and range-finder angles overridable, as the
     SCR server needs: a client picks its own angles)."""
     if cfg.dynamics == "torcs":
         from .torcs_fit import load_torcs_fit
 
-        fit = load_torcs_fit()
+        fit = torcs_fit or load_torcs_fit()  # torcs_fit: a candidate of `comfort-irl torcs fit`
         return Simulator(load_track(track or cfg.track), vehicle or fit.vehicle(), num_cars, cfg.control_dt,
                          cfg.physics_dt, track_angles_deg or cfg.track_angles_deg, clock="torcs",
                          clock_start_calls=fit.handover_calls)
@@ -260,9 +260,9 @@ class _EnvCore:
     """What both faces share: the simulator, the controller, rewards and episode ends."""
 
     def __init__(self, cfg: EnvConfig, num_cars: int, vehicle: VehicleParams | None = None,
-                 controller: ControllerParams | None = None) -> None:
+                 controller: ControllerParams | None = None, torcs_fit: Any = None) -> None:
         self.cfg = cfg
-        self.sim = build_simulator(cfg, num_cars, vehicle=vehicle)
+        self.sim = build_simulator(cfg, num_cars, vehicle=vehicle, torcs_fit=torcs_fit)
         self.track = self.sim.track
         self.controller = controller or ControllerParams()
         kind = REWARD_KINDS.index(cfg.reward)
@@ -380,13 +380,13 @@ class ZCourseEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(self, cfg: EnvConfig | None = None, render_mode: str | None = None, *,
-                 vehicle: VehicleParams | None = None, **overrides: Any) -> None:
+                 torcs_fit: Any = None, **overrides: Any) -> None:
         self.cfg = _config(cfg, overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.cfg.control_dt)}
-        self._core = _EnvCore(self.cfg, 1, vehicle=vehicle)  # vehicle: the parameter fit's candidates
+        self._core = _EnvCore(self.cfg, 1, torcs_fit=torcs_fit)  # torcs_fit: the parameter fit's candidates
         self._frames = FrameHistory(1, self.cfg.frames, self.cfg.frame_encoding)
         self.observation_space = observation_space(self.cfg.frames, self.cfg.frame_encoding)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)

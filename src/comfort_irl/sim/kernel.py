@@ -34,21 +34,28 @@ from .sensors import _frenet_update, _pack_block, _rays_block
 from .vehicle import P, VehicleParams
 
 __all__ = ["Simulator", "Cars", "Course", "Controls", "step_block", "observe_block", "torcs_clock_at_call",
-           "torcs_control_periods", "DEFAULT_PHYSICS_DT",
+           "torcs_control_periods", "torcs_next_call", "DEFAULT_PHYSICS_DT",
            "DEFAULT_CONTROL_DT", "PARALLEL_MIN_CARS", "num_threads", "threading_layer"]
 
 
+def torcs_next_call(t: float, dt: float = DEFAULT_PHYSICS_DT, robot_dt: float = DEFAULT_CONTROL_DT) -> tuple[float, int]:
+    """TORCS's race engine from a robot call with its clock at ``t`` to the next call:
+    raceengine.cpp adds ``dt`` (a double) per simulation step and calls the robots once the
+    clock has moved ``robot_dt`` since the last call. Returns (the clock then, the steps run)."""
+    last, n = t, 0
+    while True:
+        t += dt
+        n += 1
+        if t - last >= robot_dt:
+            return t, n
+
+
 def torcs_clock_at_call(calls: int, dt: float = DEFAULT_PHYSICS_DT, robot_dt: float = DEFAULT_CONTROL_DT) -> float:
-    """TORCS's race clock at its ``calls``-th robot call (0: the race start): raceengine.cpp adds
-    ``dt`` (a double) per simulation step and calls the robots once the clock has moved
-    ``robot_dt`` since the last call. The same sum in the same order, so the same double."""
-    t = last = 0.0
+    """TORCS's race clock at its ``calls``-th robot call (0: the race start): the same sum in the
+    same order, so the same double."""
+    t = 0.0
     for _ in range(calls):
-        while True:
-            t += dt
-            if t - last >= robot_dt:
-                break
-        last = t
+        t, _n = torcs_next_call(t, dt, robot_dt)
     return t
 
 
@@ -56,17 +63,11 @@ def torcs_control_periods(calls: int, steps: int, dt: float = DEFAULT_PHYSICS_DT
                           robot_dt: float = DEFAULT_CONTROL_DT) -> list[int]:
     """The simulation steps between TORCS's robot calls ``calls`` and ``calls + 1``, then the
     next ``steps - 1`` periods: what a car handed over at call ``calls`` sees (10 or 11 each)."""
-    t = last = torcs_clock_at_call(calls, dt, robot_dt)
+    t = torcs_clock_at_call(calls, dt, robot_dt)
     out = []
     for _ in range(steps):
-        n = 0
-        while True:
-            t += dt
-            n += 1
-            if t - last >= robot_dt:
-                break
+        t, n = torcs_next_call(t, dt, robot_dt)
         out.append(n)
-        last = t
     return out
 
 
@@ -216,7 +217,7 @@ class Simulator:
         self.track_angles_deg = tuple(float(a) for a in angles)
         self.clock = clock
         self._clock0 = torcs_clock_at_call(clock_start_calls, self.physics_dt, self.control_dt) if clock == "torcs" else 0.0
-        self._clock = [self._clock0, self._clock0]  # TORCS's currentTime and the time of its last robot call
+        self._clock = self._clock0  # TORCS's currentTime, at a robot call (so also the time of the last one)
         geo = self.track.geometry
         radii = [s.radius_m for s in self.track.segments if s.kind == "arc"]
         stretch = max([r / (r - self.track.half_width_m) for r in radii], default=1.0)
@@ -300,7 +301,7 @@ class Simulator:
         prm = self._course.prm
         st[Z, idx] = prm[P.CG_H] - (prm[P.K_LIFT_F] + prm[P.K_LIFT_R]) * v * v / prm[P.K_HEAVE]
         if len(np.unique(idx)) == self.num_cars:
-            self._clock = [self._clock0, self._clock0]
+            self._clock = self._clock0
         self.gear[idx] = gear if gear is not None else gear_for_speed(spd, self.params)
         w_rear = v / self.params.rear_tyre_radius_m
         ratio = self._course.gear_tab[self.gear[idx] + 1, 0]
@@ -349,15 +350,9 @@ class Simulator:
         substeps (the drivers read n_sub from the course tuple; its type stays, so nothing recompiles)."""
         if self.clock != "torcs":
             return
-        t, last = self._clock
-        n = 0
-        while True:  # raceengine.cpp: currentTime += 0.002 per step, robots once it is 0.02 past the last call
-            t += self.physics_dt
-            n += 1
-            if t - last >= self.control_dt:
-                break
-        self._clock = [t, t]
-        if n != self._plain[1][3]:
+        t, n = torcs_next_call(self._clock, self.physics_dt, self.control_dt)
+        self._clock = t
+        if n != self._course.n_sub:
             self._course = self._course._replace(n_sub=n)
             self._plain = (self._plain[0], tuple(self._course))
 
