@@ -1,6 +1,6 @@
 """Simulator throughput: car-steps per second (one 20 ms control step of one car) and peak memory.
 
-    .venv/bin/python benchmarks/sim_throughput.py [--repeats 5] [--quick]
+    .venv/bin/python benchmarks/sim_throughput.py [--repeats 5] [--quick] [--dynamics nominal|torcs]
 
 Prints one JSON object: the single Gymnasium env's ``step`` (``gymnasium.make``, wrappers
 included), the vector env (``gymnasium.make_vec``, one kernel call per step) at N = 1, 64, 1024,
@@ -13,7 +13,8 @@ cars drive the course and autoreset at its end as in training.
 Each entry gives ``wall`` (car-steps per second of elapsed time: the target's measure) and
 ``cpu`` (car-steps per CPU-second of this process, all its threads): when other jobs share the
 machine the wall figure drops with their load, the CPU figure much less. The load average at
-start and end is recorded for that reason.
+start and end is recorded for that reason. ``--dynamics`` picks the simulator's set-up
+(``EnvConfig.dynamics``; the profiles run ``torcs``, whose control clock is kept in Python).
 """
 
 from __future__ import annotations
@@ -46,12 +47,12 @@ def _timed(call):
     return out, time.perf_counter() - w0, time.process_time() - c0
 
 
-def bench_single(repeats: int, steps: int) -> dict[str, float]:
+def bench_single(repeats: int, steps: int, dynamics: str = "nominal") -> dict[str, float]:
     import gymnasium as gym
 
     from comfort_irl.sim.controller import lane_keeping_steer
 
-    env = gym.make("comfort_irl/ZCourse-v0")
+    env = gym.make("comfort_irl/ZCourse-v0", dynamics=dynamics)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     state = {"obs": obs}
@@ -72,12 +73,12 @@ def bench_single(repeats: int, steps: int) -> dict[str, float]:
     return _medians(run, steps, 1, repeats)
 
 
-def bench_vector(n: int, repeats: int, steps: int) -> dict[str, float]:
+def bench_vector(n: int, repeats: int, steps: int, dynamics: str = "nominal") -> dict[str, float]:
     import gymnasium as gym
 
     from comfort_irl.sim.controller import lane_keeping_steer
 
-    venv = gym.make_vec("comfort_irl/ZCourse-v0", num_envs=n)
+    venv = gym.make_vec("comfort_irl/ZCourse-v0", num_envs=n, dynamics=dynamics)
     obs, _ = venv.reset(seed=0)
     rng = np.random.default_rng(0)
     state = {"obs": obs}
@@ -95,10 +96,10 @@ def bench_vector(n: int, repeats: int, steps: int) -> dict[str, float]:
     return _medians(run, steps, n, repeats)
 
 
-def bench_kernel_parts(n: int, repeats: int, steps: int) -> dict[str, dict[str, float]]:
-    from comfort_irl.sim.kernel import Simulator
+def bench_kernel_parts(n: int, repeats: int, steps: int, dynamics: str = "nominal") -> dict[str, dict[str, float]]:
+    from comfort_irl.sim.env import EnvConfig, build_simulator
 
-    sim = Simulator("zcourse", num_cars=n)
+    sim = build_simulator(EnvConfig(dynamics=dynamics), num_cars=n)
     offsets = np.linspace(-3.0, 3.0, n)
     sim.reset(speed_kmh=80.0, offset_m=offsets)
     gear = sim.gear.copy()
@@ -126,6 +127,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="a quarter of the steps per timed block")
+    ap.add_argument("--dynamics", choices=["nominal", "torcs"], default="nominal",
+                    help="the simulator's set-up (EnvConfig.dynamics): nominal, or torcs (the profiles')")
     args = ap.parse_args(argv)
     t_import = time.perf_counter()
     import comfort_irl  # noqa: F401  (registers the env)
@@ -137,6 +140,7 @@ def main(argv: list[str] | None = None) -> dict:
         "control_dt_s": kernel.DEFAULT_CONTROL_DT,
         "physics_dt_s": kernel.DEFAULT_PHYSICS_DT,
         "repeats": args.repeats,
+        "dynamics": args.dynamics,
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
         "python": sys.version.split()[0],
@@ -144,12 +148,12 @@ def main(argv: list[str] | None = None) -> dict:
     }
     scale = 0.25 if args.quick else 1.0
     t0 = time.perf_counter()
-    out["single_env"] = bench_single(args.repeats, int(4000 * scale))
+    out["single_env"] = bench_single(args.repeats, int(4000 * scale), args.dynamics)
     out["first_call_s"] = time.perf_counter() - t_import
     out["vector_env"] = {}
     for n, steps in ((1, 2000), (64, 600), (1024, 150), (4096, 100)):
-        out["vector_env"][str(n)] = bench_vector(n, args.repeats, max(5, int(steps * scale)))
-    out["kernel_4096"] = bench_kernel_parts(4096, args.repeats, max(5, int(100 * scale)))
+        out["vector_env"][str(n)] = bench_vector(n, args.repeats, max(5, int(steps * scale)), args.dynamics)
+    out["kernel_4096"] = bench_kernel_parts(4096, args.repeats, max(5, int(100 * scale)), args.dynamics)
     out["numba_threads"] = kernel.num_threads()
     out["numba_threading_layer"] = kernel.threading_layer()
     out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
