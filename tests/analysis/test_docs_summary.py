@@ -71,6 +71,22 @@ def test_a_run_gives_its_counts_medians_p_and_provenance(run: Path):
     assert blocks["torcs"].startswith("*No run")  # no torcs/compare.json in the run
 
 
+def test_the_shaped_policies_rejudged_in_torcs_reach_the_torcs_table_and_readme(run: Path):
+    def side(comfortable: int, finished: int, g: float) -> dict:
+        return {"finished": finished, "comfortable": comfortable, "median_max_lat_acc_g": g}
+
+    (run / "torcs").mkdir()
+    summary = {"n": 10, "reported": side(4, 10, 0.34), "builtin": side(4, 10, 0.34), "torcs": side(5, 9, 0.33),
+               "verdicts_differ": 1, "median_rms_lateral_diff_m": 0.051}
+    (run / "torcs" / "compare.json").write_text(json.dumps({"drive": None, "torcs_run": None,
+                                                            "shaped": {"trainer": "discriminating", "summary": summary}}))
+    blocks = render_blocks(merge_summary(None, [summarise_run(run, name="runs/tiny")]))
+    assert ("| paper profile (one frame, white ±0.2 baselines) | `discriminating` | 4/10 | 4/10 (10 finished) | "
+            "5/10 (9 finished) | 0.340 g | 0.330 g | 1 | 0.05 m |") in blocks["torcs"]
+    assert "| the learned reward's shaped policies re-judged in TORCS 1.3.7: comfortable | – | 5/10 in TORCS (4/10 built-in) |" \
+        in blocks["readme-results"]
+
+
 def test_a_missing_part_names_the_file_and_field(tmp_path: Path, run: Path):
     with pytest.raises(DocsError, match=r"empty/results.json: no results.json"):
         summarise_run(tmp_path / "empty")

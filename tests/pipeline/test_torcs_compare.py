@@ -114,6 +114,8 @@ def test_bad_input_is_one_error_line(tmp_path, capsys):
     assert f"{trun / 'results.json'}: course.track is 'arc', the built-in run's is 'zcourse'" in err
     err = _error(capsys, ["torcs", "compare", "--run", str(run), "--no-drive"])
     assert "--no-drive: nothing to do without --torcs-run" in err
+    err = _error(capsys, ["torcs", "compare", "--run", str(run), "--no-drive", "--shaped", "--dir", str(tmp_path / "no-torcs")])
+    assert f"{run / 'shaped'}: no policy_*.safetensors" in err  # before any TORCS is looked for
     err = _error(capsys, ["torcs", "compare", "--run", str(tmp_path / "nowhere"), "--no-drive", "--torcs-run", str(trun)])
     assert f"{tmp_path / 'nowhere' / 'config.json'}: file not found" in err
     broken = _trun(tmp_path)

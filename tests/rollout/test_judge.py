@@ -77,6 +77,32 @@ def test_the_command_judges_a_saved_policy(tmp_path, capsys):
     assert (tmp_path / "out" / "judge.json").is_file()
 
 
+def test_the_command_judges_on_the_runs_dynamics(tmp_path, capsys):
+    """A policy saved in a run judged on that run's simulator set-up (the profiles' torcs): the
+    verdict the shaped stage gave it, bit for bit; --dynamics nominal judges it on the other one."""
+    sys.path.insert(0, str(Path(__file__).parents[1] / "pipeline"))
+    from handmade import lane_keeper_policy
+
+    from comfort_irl.cli import main
+    from comfort_irl.pipeline.config import load_pipeline_config, save_run_config
+    from comfort_irl.pipeline.shaped import judge
+
+    run = tmp_path / "run"
+    cfg = load_pipeline_config("quick")
+    assert cfg.env.dynamics == "torcs"
+    save_run_config(run, cfg)
+    policy = lane_keeper_policy()
+    stage, _ = judge(policy, cfg.env, 100, 0.3, "physical", {"id": "seed100", "seed": 100})
+    policy.save(run / "shaped" / "policy_seed100", extra_meta={"evaluation": stage})
+    stem = str(run / "shaped" / "policy_seed100")
+    assert main(["judge", "--policy", stem, "--seeds", "100"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["dynamics"] == "torcs" and shown["runs"][0]["max_lat_acc_g"] == stage["max_lat_acc_g"]
+    assert main(["judge", "--policy", stem, "--seeds", "100", "--dynamics", "nominal"]) == 0
+    nominal = json.loads(capsys.readouterr().out)
+    assert nominal["dynamics"] == "nominal" and nominal["runs"][0]["max_lat_acc_g"] != stage["max_lat_acc_g"]
+
+
 def test_the_sb3_example_trains_td3_on_the_learned_reward_and_judges_it(tmp_path):
     """examples/sb3_td3_judged.py on a reward model with hand-set (random) networks: TD3 trains a
     few hundred steps through ShapedRewardWrapper, and its predict() is judged like any policy."""

@@ -97,6 +97,9 @@ def _torcs(path: Path) -> dict[str, Any] | None:
                                           "median_max_abs_ay_physical_g": s["median_max_abs_ay_physical_g"],
                                           "median_rms_lateral_diff_m": s.get("median_rms_lateral_diff_m")}
                                     for cls, s in drive["summary"].items()}}
+    sh = t.get("shaped")
+    if sh:
+        out["shaped"] = {"trainer": sh.get("trainer"), "summary": sh["summary"]}
     if t.get("torcs_run"):
         out["torcs_run"] = {"run": t["torcs_run"].get("run")}
     return out or None
@@ -511,9 +514,27 @@ def _peer_method(r: Mapping[str, Any]) -> str:
 
 def _torcs_table(s: Mapping[str, Any]) -> str | None:
     profiles = [p for p in _have(s, "torcs") if s["runs"][p]["torcs"].get("drive")]
-    if not profiles:
+    shaped = [p for p in _have(s, "torcs") if s["runs"][p]["torcs"].get("shaped")]
+    if not profiles and not shaped:
         return None
     out = []
+    if shaped:
+        rows = []
+        for p in shaped:
+            sh = s["runs"][p]["torcs"]["shaped"]
+            x = sh["summary"]
+            rows.append([PROFILE_LABELS.get(p, p), f"`{sh.get('trainer')}`", f"{x['reported']['comfortable']}/{x['n']}",
+                         f"{x['builtin']['comfortable']}/{x['n']} ({x['builtin']['finished']} finished)",
+                         f"{x['torcs']['comfortable']}/{x['n']} ({x['torcs']['finished']} finished)",
+                         _gv(x["builtin"].get("median_max_lat_acc_g")), _gv(x["torcs"].get("median_max_lat_acc_g")),
+                         str(x["verdicts_differ"]),
+                         "–" if x.get("median_rms_lateral_diff_m") is None else f"{x['median_rms_lateral_diff_m']:.2f} m"])
+        out.append(_source(s, shaped) + "\n\nThe shaped stage's reported policies (the learned reward), each driven as the "
+                   "stage judged it (no noise, its training seed) in both simulators and judged by the run's comfort test: "
+                   "comfortable of n as the stage reported it, driven again built-in, and in TORCS 1.3.7.\n\n"
+                   + _md_table(["profile", "trainer", "reported", "built-in, driven again", "TORCS 1.3.7",
+                                "median max |a_y|, built-in", "median max |a_y|, TORCS", "verdicts that differ",
+                                "lateral position RMS difference"], rows))
     for p in profiles:
         d = s["runs"][p]["torcs"]["drive"]
         rows = []
@@ -586,6 +607,12 @@ def _readme(s: Mapping[str, Any]) -> str:
         torcs.append("–" if not x else f"{x['finished']['torcs']}/{x['n']} in TORCS ({x['finished']['builtin']}/{x['n']} built-in)")
     if any(t != "–" for t in torcs):
         rows.append(["the run's experts driven in TORCS 1.3.7: finished the course", "–", *torcs])
+    judged = []
+    for p in profiles:
+        x = ((s["runs"][p].get("torcs") or {}).get("shaped") or {}).get("summary")
+        judged.append("–" if not x else f"{x['torcs']['comfortable']}/{x['n']} in TORCS ({x['builtin']['comfortable']}/{x['n']} built-in)")
+    if any(j != "–" for j in judged):
+        rows.append(["the learned reward's shaped policies re-judged in TORCS 1.3.7: comfortable", "–", *judged])
     return _source(s, profiles) + "\n\n" + _md_table(head, rows)
 
 

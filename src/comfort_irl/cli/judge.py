@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import argparse
 import json
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from .options import Command, out_dir, seed_list, simulator, track
+from .torcs_session import torcs_port
 
 
 def _unit_fraction(text: str) -> float:
@@ -24,7 +27,12 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", required=True, help="a saved policy: the stem of POLICY.json + POLICY.safetensors "
                                                    "(e.g. RUN/shaped/policy_seed100)")
     p.add_argument("--track", type=track, default="zcourse", help="track name or track TOML file (default zcourse)")
-    p.add_argument("--simulator", type=simulator, default="builtin", help="builtin (default) or scr://HOST:PORT")
+    p.add_argument("--simulator", type=simulator, default="builtin",
+                   help="builtin (default), scr://HOST:PORT (an SCR server you run) or torcs[:PORT] (the command starts a "
+                        "single-car TORCS race on the course, 127.0.0.1:PORT, default 3001; build it first: comfort-irl torcs build)")
+    p.add_argument("--torcs-dir", default=None, help="local TORCS dir for --simulator torcs (default: comfort-irl torcs build's)")
+    p.add_argument("--dynamics", choices=("nominal", "torcs"), default=None,
+                   help="the built-in simulator's set-up (EnvConfig.dynamics; default: the policy's run's, else nominal)")
     p.add_argument("--seeds", type=seed_list, default=[0], help="comma-separated rollout seeds (default 0)")
     p.add_argument("--steer-noise", type=_unit_fraction, default=0.0,
                    help="half-width of uniform noise on the policy's steering (default 0: deterministic)")
@@ -52,16 +60,48 @@ def _run(args: argparse.Namespace) -> int:
     run_env = _run_env(stem)
     frames = args.frames or run_env.get("frames") or max(1, policy.normalizer.dim // 31)
     encoding = args.frame_encoding or run_env.get("frame_encoding") or "stack"
-    env = EnvConfig(track=args.track, simulator=args.simulator, frames=frames, frame_encoding=encoding)
+    dynamics = args.dynamics or run_env.get("dynamics") or "nominal"
+    port = torcs_port(args.simulator)
+    address = args.simulator if port is None else f"scr://127.0.0.1:{port}"
+    env = EnvConfig(track=args.track, simulator=address, frames=frames, frame_encoding=encoding, dynamics=dynamics)
     need = math.ceil(1.5 * load_track(args.track).length_m / (env.target_speed_kmh / 3.6) / env.control_dt)
     env = dataclasses.replace(env, max_episode_steps=max(env.max_episode_steps, need))  # long courses
-    res = judge_policy(policy, env, seeds=args.seeds, steer_noise=args.steer_noise, comfort=ComfortConfig(), out=args.out)
+    with _torcs_race(args, port):
+        res = judge_policy(policy, env, seeds=args.seeds, steer_noise=args.steer_noise, comfort=ComfortConfig(), out=args.out)
     keys = ("seed", "success", "comfortable", "max_lat_acc_g", "max_lat_acc_proxy_g", "distance_m")
-    print(json.dumps({"policy": str(stem), "track": args.track, "comfortable": res["comfortable"], "finished": res["finished"],
+    print(json.dumps({"policy": str(stem), "track": args.track, "simulator": args.simulator, "dynamics": dynamics,
+                      "comfortable": res["comfortable"], "finished": res["finished"],
                       "n": res["n"], "runs": [{**{k: r[k] for k in keys}, "iso2631_band": r["measures"].get("iso2631_band")}
                                               for r in res["runs"]],
                       **({"out": str(Path(args.out) / "judge.json")} if args.out else {})}, indent=2))
     return 0
+
+
+@contextmanager
+def _torcs_race(args: argparse.Namespace, port: int | None) -> Iterator[None]:
+    """With --simulator torcs[:PORT], one single-car TORCS race on the course for the judge's runs
+    (its output under --out/torcs, else a temporary folder), stopped when they end."""
+    if port is None:
+        yield
+        return
+    import tempfile
+
+    from ..sim.track import load_track
+    from ..torcs.install import TorcsError, load_install
+    from ..torcs.race import TorcsServer
+    from ..torcs.trackxml import export_track
+    from .torcs_session import REPLY_TIMEOUT_MS
+
+    try:
+        inst = load_install(args.torcs_dir)
+    except (TorcsError, FileNotFoundError) as exc:
+        raise TorcsError(f"--simulator torcs: {exc}") from None
+    export_track(args.track, inst.data)
+    with tempfile.TemporaryDirectory(prefix="comfort-irl-judge-") as tmp:
+        race_dir = Path(args.out) / "torcs" if args.out else Path(tmp)
+        with TorcsServer(inst, race_dir, load_track(args.track).name, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS,
+                         connect_timeout_s=60.0):
+            yield
 
 
 def _run_env(stem: Path) -> dict:

@@ -3,7 +3,7 @@
     comfort-irl torcs build [--dir DIR] [--torcs-src SRC]     # compile the robot, lay out DIR
     comfort-irl torcs export-track zcourse [--dir DIR]         # TOML -> DIR/data/tracks/comfort/
     comfort-irl torcs serve --track zcourse --port 3001 [--cars N] [--out RUN]
-    comfort-irl torcs compare --run RUN [--torcs-run TRUN] [--no-drive]   # built-in vs TORCS -> RUN/torcs/
+    comfort-irl torcs compare --run RUN [--torcs-run TRUN] [--no-drive] [--shaped]   # built-in vs TORCS -> RUN/torcs/
     comfort-irl torcs fidelity --out DIR [--run RUN] [--programs A,B]    # open-loop programs in both -> DIR/fidelity.json
     comfort-irl torcs fit --out DIR [--no-write]                          # identify -> sim/torcs_fit.toml
 
@@ -62,6 +62,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument("--experts", type=int, default=10, help="the first N experts of RUN/experts (default 10)")
     c.add_argument("--port", type=port, default=3601, help="UDP port of the TORCS car (default 3601)")
     c.add_argument("--seed", type=int, default=0, help="rollout seed of expert k: seed + k, in both simulators (default 0)")
+    c.add_argument("--shaped", action="store_true", help="also drive the shaped stage's reported policies, each as the "
+                   "stage judged it (no noise, its training seed), in both simulators: the comfortable counts side by side")
 
     f = tsub.add_parser("fidelity", help="open-loop steering programs (steps, ramps, sines, a chirp, a run's experts' "
                                          "recorded commands) in both simulators: DIR/fidelity.json and fidelity.png")
@@ -130,10 +132,11 @@ def _compare(args: argparse.Namespace) -> int:
 
     run = Path(args.run)
     res = run_compare(run, torcs_run=args.torcs_run, local_dir=args.dir, torcs_src=args.torcs_src, experts=args.experts,
-                      port=args.port, seed=args.seed, drive=not args.no_drive, log=print)
+                      port=args.port, seed=args.seed, drive=not args.no_drive, shaped=args.shaped, log=print)
     refreshed = refresh_report(run, load_run_config(run))
     tr = res["torcs_run"]
     print(json.dumps({"compare": str(run / COMPARE_JSON), "drive": (res["drive"] or {}).get("summary"),
+                      "shaped": (res.get("shaped") or {}).get("summary"),
                       "torcs_run": tr and {"path": tr["path"], "table3_train": tr["table3"]["train"].get("indices_paper_convention")},
                       "report_refreshed": refreshed}, indent=2))
     return 0

@@ -8,6 +8,11 @@ rolling start to 80 km/h at the line, reply timeout 1 s). Per trajectory: finish
 max |a_y| proxy and physical (after the 1 s start transient), and the RMS difference of the
 lateral position (trackPos × half width) along distRaced over the distance both drove.
 
+The shaped drive (``--shaped``): each reported policy of the shaped stage (RUN/shaped/policy_TAG)
+drives its deterministic course run as the stage judged it (no noise, rollout seed = its training
+seed) in both simulators, judged by the run's comfort test: the comfortable counts built-in
+(driven again, beside the count the stage reported) and in TORCS.
+
 The TORCS run: a run reproduced on TORCS (``comfort-irl reproduce --simulator scr://...``)
 carries Table III, the datasets, the shaped stage and the controls from TORCS data in its
 results.json; ``--torcs-run`` copies those numbers beside the drive, so that the report of RUN
@@ -31,7 +36,8 @@ from ..io import ArtifactError, read_json, write_json
 from ..sim.observation import IDX_TRACK_POS, IDX_Z
 
 __all__ = ["COMPARE_JSON", "FIGURE", "NOISE", "trajectory_metrics", "lateral_rms", "summarize_drive", "drive_experts",
-           "plot_overlay", "torcs_run_entry", "run_compare", "expert_stems"]
+           "plot_overlay", "torcs_run_entry", "run_compare", "expert_stems", "shaped_stems", "drive_shaped",
+           "summarize_shaped"]
 
 COMPARE_JSON = TORCS_COMPARE  # the file the report's section reads
 FIGURE = "figures/torcs_vs_builtin.png"
@@ -145,6 +151,73 @@ def drive_experts(stems: Sequence[Path], env_config, install, race_dir: Path, *,
     return rows, pairs
 
 
+def shaped_stems(run: Path) -> list[Path]:
+    """The shaped stage's reported policies (RUN/shaped/policy_TAG stems, in tag order)."""
+    stems = sorted(p.with_suffix("") for p in (run / "shaped").glob("policy_*.safetensors"))
+    if not stems:
+        raise ArtifactError(f"{run / 'shaped'}: no policy_*.safetensors (run the shaped stage first: "
+                            f"`comfort-irl train-shaped --run {run}`)")
+    return stems
+
+
+def drive_shaped(stems: Sequence[Path], env_config, comfort, install, race_dir: Path, *, port: int,
+                 log: Callable[[str], None] = lambda line: None) -> list[dict[str, Any]]:
+    """Each policy's deterministic course run, as the shaped stage judged it (no noise, rollout
+    seed = the seed it was trained with, from its saved evaluation), in the built-in env and in
+    TORCS (one single-car race on ``port``), each judged by ``comfort``. One row per policy, with
+    the evaluation the stage reported beside."""
+    from ..agents.policy import Policy
+    from ..io import read_json
+    from ..rollout import rollout_course
+    from ..rollout.judge import course_metrics
+    from ..sim.track import load_track
+    from ..torcs.race import TorcsServer
+    from ..torcs.trackxml import export_track
+
+    track = load_track(env_config.track)
+    export_track(env_config.track, install.data)
+    cfgs = {"builtin": dataclasses.replace(env_config, simulator="builtin"),
+            "torcs": dataclasses.replace(env_config, simulator=f"scr://127.0.0.1:{port}")}
+    rows = []
+    with TorcsServer(install, race_dir, track.name, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS, connect_timeout_s=60.0):
+        for stem in stems:
+            reported = read_json(stem.with_suffix(".json")).get("evaluation") or {}
+            if "seed" not in reported:
+                raise ArtifactError(f"{stem.with_suffix('.json')}: no evaluation.seed (a policy saved by the shaped stage "
+                                    "was expected)")
+            policy, seed = Policy.load(stem), int(reported["seed"])
+            row: dict[str, Any] = {"policy": stem.name, "seed": seed,
+                                   "reported": {k: reported.get(k) for k in ("success", "comfortable", "max_lat_acc_g")}}
+            trajs = {}
+            for sim, cfg in cfgs.items():
+                trajs[sim] = rollout_course(policy, cfg, num_cars=1, seed=seed, steer_noise=0.0)[0]
+                m = course_metrics(trajs[sim], cfg.control_dt, comfort.threshold_g, comfort.measure, seed)
+                row[sim] = {k: m[k] for k in ("success", "comfortable", "max_lat_acc_g", "distance_m")}
+            row["rms_lateral_diff_m"] = _r4(lateral_rms(trajs["builtin"], trajs["torcs"], track.half_width_m))
+            rows.append(row)
+            log(f"{stem.name}: built-in {'comfortable' if row['builtin']['comfortable'] else 'not comfortable'} "
+                f"({row['builtin']['max_lat_acc_g']:.3f} g), TORCS "
+                f"{'comfortable' if row['torcs']['comfortable'] else 'not comfortable'} "
+                f"({row['torcs']['max_lat_acc_g']:.3f} g, {row['torcs']['distance_m']:.0f} m)")
+    return rows
+
+
+def summarize_shaped(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Counts (finished, comfortable) as reported and per simulator, the median max |a_y| per
+    simulator, the median RMS lateral difference, and how many policies' verdicts differ."""
+    def med(vals):
+        return _nanmedian([v for v in vals if v is not None])
+
+    out: dict[str, Any] = {"n": len(rows)}
+    for src in ("reported", *SIMS):
+        out[src] = {"finished": sum(bool(r[src].get("success")) for r in rows),
+                    "comfortable": sum(bool(r[src].get("comfortable")) for r in rows),
+                    "median_max_lat_acc_g": med([r[src].get("max_lat_acc_g") for r in rows])}
+    out["verdicts_differ"] = sum(bool(r["builtin"]["comfortable"]) != bool(r["torcs"]["comfortable"]) for r in rows)
+    out["median_rms_lateral_diff_m"] = _nanmedian([r["rms_lateral_diff_m"] for r in rows])
+    return out
+
+
 def plot_overlay(pairs: Mapping[tuple[str, str], tuple[Any, Any]], expert: str, half_width: float, track: str,
                  path: Path) -> Path:
     """Lateral position along distRaced of one expert's runs, both noise levels, both simulators."""
@@ -232,16 +305,17 @@ def _config_simulator(run: Path) -> str | None:
 
 def run_compare(run_dir: str | Path, *, torcs_run: str | Path | None = None, local_dir: str | Path | None = None,
                 torcs_src: str | Path | None = None, experts: int = 10, port: int = 3601, seed: int = 0,
-                drive: bool = True, log: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
-    """Drive (unless ``drive`` is False: the existing drive part of compare.json is kept), copy
+                drive: bool = True, shaped: bool = False, log: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
+    """Drive (unless ``drive`` is False: the existing drive part of compare.json is kept; with
+    ``shaped`` the shaped stage's policies too, else their existing part is kept), copy
     the TORCS run's numbers (``torcs_run``; else the existing ones are kept), write
     RUN/torcs/compare.json and, after a drive, RUN/figures/torcs_vs_builtin.png. Returns compare.json's content."""
     from ..sim.track import load_track
     from ..pipeline.config import load_run_config
 
     run = Path(run_dir)
-    if not drive and torcs_run is None:
-        raise ValueError("--no-drive: nothing to do without --torcs-run TRUN (the TORCS run whose numbers to add)")
+    if not drive and not shaped and torcs_run is None:
+        raise ValueError("--no-drive: nothing to do without --torcs-run TRUN (the TORCS run whose numbers to add) or --shaped")
     if experts < 1:
         raise ValueError(f"argument --experts: expected a positive number, got {experts}")
     if seed < 0:
@@ -252,14 +326,18 @@ def run_compare(run_dir: str | Path, *, torcs_run: str | Path | None = None, loc
     out_path = run / COMPARE_JSON
     old = read_json(out_path) if out_path.exists() else {}
     entry = torcs_run_entry(Path(torcs_run), course) if torcs_run is not None else old.get("torcs_run")
-    if drive:
+    # what to drive is checked before any TORCS is looked for
+    stems = expert_stems(run, experts) if drive else []
+    policies = shaped_stems(run) if shaped else []
+    inst = None
+    if drive or shaped:
         from ..torcs.install import TorcsError, build_robot, load_install
 
-        stems = expert_stems(run, experts)
         try:
             inst = load_install(local_dir)
         except (TorcsError, FileNotFoundError):
             inst = build_robot(local_dir, torcs_src)
+    if drive:
         rows, pairs = drive_experts(stems, env_cfg, inst, run / "torcs" / "race", port=port, seed=seed, log=log)
         plot_overlay(pairs, stems[0].name, track.half_width_m, track.name, run / FIGURE)
         drive_part = {"experts": len(stems), "seed": seed, "noise": dict(NOISE), "reply_timeout_ms": REPLY_TIMEOUT_MS,
@@ -267,7 +345,16 @@ def run_compare(run_dir: str | Path, *, torcs_run: str | Path | None = None, loc
                       "trajectories": rows}
     else:
         drive_part = old.get("drive")
+    if shaped:
+        run_cfg = load_run_config(run)
+        rows = drive_shaped(policies, env_cfg, run_cfg.comfort, inst, run / "torcs" / "race_shaped", port=port,
+                            log=log)
+        shaped_part = {"trainer": run_cfg.shaped.trainer, "comfort": {"threshold_g": run_cfg.comfort.threshold_g,
+                                                                       "measure": run_cfg.comfort.measure},
+                       "reply_timeout_ms": REPLY_TIMEOUT_MS, "summary": summarize_shaped(rows), "policies": rows}
+    else:
+        shaped_part = old.get("shaped")
     result = {"schema": "comfort-irl torcs compare 1", "run": str(run), "course": course,
-              "drive": drive_part, "torcs_run": entry}
+              "drive": drive_part, "shaped": shaped_part, "torcs_run": entry}
     write_json(out_path, result)
     return result
