@@ -4,18 +4,21 @@
 
 The learned reward r(s, s') of RUN/irl/reward_model reaches TD3 through ``ShapedRewardWrapper``
 (the env's own reward is replaced); ``judge_policy`` then drives TD3's deterministic policy down
-the course and applies the same comfort test and measures as the pipeline's stages.
+the course and applies the same comfort test and measures as the pipeline's stages. Both run on
+RUN's env settings (its config.json: course, state, simulator set-up), else ``EnvConfig()``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import gymnasium as gym
 
 from comfort_irl.irl import RewardModel, ShapedRewardWrapper
 from comfort_irl.layout import RunLayout
+from comfort_irl.pipeline.config import load_run_config
 from comfort_irl.rollout import judge_policy
 from comfort_irl.sim import ENV_ID, EnvConfig
 
@@ -23,7 +26,7 @@ from comfort_irl.sim import ENV_ID, EnvConfig
 def train_and_judge(run: str, steps: int, seeds: tuple[int, ...], out: str | None = None, seed: int = 0) -> dict:
     from stable_baselines3 import TD3
 
-    env_config = EnvConfig()
+    env_config = load_run_config(run).env if (Path(run) / "config.json").exists() else EnvConfig()
     model = RewardModel.load(RunLayout(run).require_reward_model())
     env = ShapedRewardWrapper(gym.make(ENV_ID, cfg=env_config, max_episode_steps=env_config.max_episode_steps), model)
     td3 = TD3("MlpPolicy", env, seed=seed, learning_starts=min(1000, steps // 2), verbose=0)
