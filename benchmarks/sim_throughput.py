@@ -1,6 +1,7 @@
 """Simulator throughput: car-steps per second (one 20 ms control step of one car) and peak memory.
 
     .venv/bin/python benchmarks/sim_throughput.py [--repeats 5] [--quick] [--dynamics nominal|torcs]
+    .venv/bin/python benchmarks/sim_throughput.py --pair-dynamics [--rounds 15]
 
 Prints one JSON object: the single Gymnasium env's ``step`` (``gymnasium.make``, wrappers
 included), the vector env (``gymnasium.make_vec``, one kernel call per step) at N = 1, 64, 1024,
@@ -15,6 +16,12 @@ Each entry gives ``wall`` (car-steps per second of elapsed time: the target's me
 machine the wall figure drops with their load, the CPU figure much less. The load average at
 start and end is recorded for that reason. ``--dynamics`` picks the simulator's set-up
 (``EnvConfig.dynamics``; the profiles run ``torcs``, whose control clock is kept in Python).
+
+``--pair-dynamics`` prints what the torcs set-up costs against nominal: for the vector env at
+N = 1, 64, 1024, 4096, one env of each in the same process, their timed blocks taken back to back
+(order alternating) ``--rounds`` times; per N the median of the per-round ratios torcs/nominal.
+Pairs of adjacent blocks see the same machine, so the ratio holds on a shared, noisy machine
+where two separate runs' medians do not.
 """
 
 from __future__ import annotations
@@ -96,6 +103,50 @@ def bench_vector(n: int, repeats: int, steps: int, dynamics: str = "nominal") ->
     return _medians(run, steps, n, repeats)
 
 
+def pair_dynamics(rounds: int, scale: float = 1.0) -> dict:
+    """Per N: car-steps/s of each set-up (medians of their blocks) and the median ratio torcs/nominal
+    of adjacent blocks."""
+    import gymnasium as gym
+
+    from comfort_irl.sim.controller import lane_keeping_steer
+
+    out = {}
+    for n, steps in ((1, 1000), (64, 300), (1024, 60), (4096, 30)):
+        k = max(5, int(steps * scale))
+        envs, obs = {}, {}
+        for d in ("nominal", "torcs"):
+            envs[d] = gym.make_vec("comfort_irl/ZCourse-v0", num_envs=n, dynamics=d)
+            obs[d], _ = envs[d].reset(seed=0)
+        rng = np.random.default_rng(0)
+
+        def block(d):
+            o, wall = obs[d], 0.0
+            for _ in range(k):
+                a = (lane_keeping_steer(o) + rng.uniform(-0.01, 0.01, n)).astype(np.float32)[:, None]
+                t0 = time.perf_counter()
+                o, *_ = envs[d].step(a)
+                wall += time.perf_counter() - t0
+            obs[d] = o
+            return k * n / wall
+
+        for d in envs:  # warm-up: compile or load the cache, fill the caches
+            block(d)
+        rates = {"nominal": [], "torcs": []}
+        ratios = []
+        for r in range(rounds):
+            order = ("nominal", "torcs") if r % 2 == 0 else ("torcs", "nominal")
+            got = {d: block(d) for d in order}
+            for d in got:
+                rates[d].append(got[d])
+            ratios.append(got["torcs"] / got["nominal"])
+        for e in envs.values():
+            e.close()
+        out[str(n)] = {"nominal_wall": statistics.median(rates["nominal"]), "torcs_wall": statistics.median(rates["torcs"]),
+                       "ratio_torcs_over_nominal": statistics.median(ratios),
+                       "ratio_range": [min(ratios), max(ratios)]}
+    return out
+
+
 def bench_kernel_parts(n: int, repeats: int, steps: int, dynamics: str = "nominal") -> dict[str, dict[str, float]]:
     from comfort_irl.sim.env import EnvConfig, build_simulator
 
@@ -129,6 +180,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--quick", action="store_true", help="a quarter of the steps per timed block")
     ap.add_argument("--dynamics", choices=["nominal", "torcs"], default="nominal",
                     help="the simulator's set-up (EnvConfig.dynamics): nominal, or torcs (the profiles')")
+    ap.add_argument("--pair-dynamics", action="store_true", help="only the torcs/nominal ratio, in adjacent blocks")
+    ap.add_argument("--rounds", type=int, default=15, help="--pair-dynamics: pairs of blocks per N (default 15)")
     args = ap.parse_args(argv)
     t_import = time.perf_counter()
     import comfort_irl  # noqa: F401  (registers the env)
@@ -148,6 +201,15 @@ def main(argv: list[str] | None = None) -> dict:
     }
     scale = 0.25 if args.quick else 1.0
     t0 = time.perf_counter()
+    if args.pair_dynamics:
+        out.pop("dynamics")
+        out["unit"] = "car-steps/s of the vector env; ratios of adjacent blocks, median over rounds"
+        out["rounds"] = args.rounds
+        out["vector_env"] = pair_dynamics(args.rounds, scale)
+        out["load_average_1min_end"] = os.getloadavg()[0]
+        out["wall_s"] = time.perf_counter() - t0
+        print(json.dumps(out, indent=2))
+        return out
     out["single_env"] = bench_single(args.repeats, int(4000 * scale), args.dynamics)
     out["first_call_s"] = time.perf_counter() - t_import
     out["vector_env"] = {}
