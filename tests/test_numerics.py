@@ -133,14 +133,17 @@ from comfort_irl.agents.ddpg import train_ddpg
 from comfort_irl.pipeline.experts import ExpertSearchConfig
 from comfort_irl.sim.env import ZCourseVectorEnv
 h = lambda *a: hashlib.sha256(b"".join(np.ascontiguousarray(x).tobytes() for x in a)).hexdigest()
-venv = ZCourseVectorEnv(num_envs=67)  # a vector body and a remainder at either width
-obs, _ = venv.reset(seed=0)
-rng, out = np.random.default_rng(0), [obs]
-for _ in range(300):  # steering large enough that cars slide (the magic formula's far branch)
-    out.extend(venv.step(rng.uniform(-0.5, 0.5, (67, 1)).astype(np.float32))[:2])
+sims = {}
+for dynamics in ("nominal", "torcs"):  # the dataclass default and the profiles' set-up (10 or 11 substeps)
+    venv = ZCourseVectorEnv(num_envs=67, dynamics=dynamics)  # a vector body and a remainder at either width
+    obs, _ = venv.reset(seed=0)
+    rng, out = np.random.default_rng(0), [obs]
+    for _ in range(300):  # steering large enough that cars slide (the magic formula's far branch)
+        out.extend(venv.step(rng.uniform(-0.5, 0.5, (67, 1)).astype(np.float32))[:2])
+    sims[dynamics] = h(*out)
 e = ExpertSearchConfig()
 policy, _ = train_ddpg(e.env, dataclasses.replace(e.ddpg, total_env_steps=1500, eval_interval=0), seed=0, progress=False)
-print(json.dumps({"cpu": numba.config.CPU_NAME, "sim": h(*out), "actor": h(*[p.detach().numpy() for p in policy.actor.parameters()])}))
+print(json.dumps({"cpu": numba.config.CPU_NAME, "sim": sims["nominal"], "sim_torcs": sims["torcs"], "actor": h(*[p.detach().numpy() for p in policy.actor.parameters()])}))
 """
 
 
@@ -150,8 +153,8 @@ _V2 = {"NUMBA_CPU_NAME": "x86-64-v2", "NUMBA_CPU_FEATURES": "+64bit,+cmov,+cx16,
 
 
 def test_portable_bits_do_not_depend_on_the_vector_width():
-    """Portable mode compiles for the CPU's widest vectors: the simulator (sliding cars in a batch)
-    and DDPG's compiled update give the same bits from that code as from narrower code, forced here
+    """Portable mode compiles for the CPU's widest vectors: the simulator (sliding cars in a batch,
+    in both set-ups of env.dynamics) and DDPG's compiled update give the same bits from that code as from narrower code, forced here
     by setting Numba's two pins: x86-64-v2 (128-bit) always, x86-64-v3 (256-bit) where the CPU runs
     AVX-512 (x86-64-v4)."""
     clean = {k: v for k, v in os.environ.items() if k not in numerics.PINS and k != numerics.ENV_VAR}
@@ -168,7 +171,8 @@ def test_portable_bits_do_not_depend_on_the_vector_width():
         if mode == "portable":
             got.append(json.loads(out.stdout.strip().splitlines()[-1]))
     assert [g["cpu"] for g in got] == [numerics.numba_target()[0], *(w["NUMBA_CPU_NAME"] for w in widths[1:])]
-    assert len({(g["sim"], g["actor"]) for g in got}) == 1
+    assert len({(g["sim"], g["sim_torcs"], g["actor"]) for g in got}) == 1
+    assert got[0]["sim"] != got[0]["sim_torcs"]
 
 
 DDPG_PROBE = """
