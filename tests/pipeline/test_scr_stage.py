@@ -18,13 +18,13 @@ from comfort_irl.scr.server import SCRServer, ServerConfig
 from comfort_irl.sim.env import EnvConfig
 
 
-def _server(num_cars: int) -> SCRServer:
+def _server(num_cars: int, env_config: EnvConfig) -> SCRServer:
     rng = np.random.default_rng()
     for _ in range(50):
         base = int(rng.integers(20000, 60000))
         try:
             return SCRServer(ServerConfig(port=base, num_cars=num_cars, reply_timeout_s=5.0, client_timeout_s=60.0),
-                             env_config=EnvConfig()).start()
+                             env_config=env_config).start()
         except OSError:
             continue
     raise RuntimeError("no free consecutive UDP ports")
@@ -36,7 +36,7 @@ def test_generate_over_scr_matches_builtin(tmp_path):
         write_handmade_experts(run, 2)
     overrides = ["generate.episodes_per_model=1", "generate.figures=false"]
     run_generate(builtin_run, load_pipeline_config("quick", overrides=overrides), progress=False)
-    srv = _server(num_cars=2)
+    srv = _server(num_cars=2, env_config=load_pipeline_config("quick").env)  # the profile's simulator set-up, served
     try:
         cfg = load_pipeline_config("quick", overrides=overrides, simulator=f"scr://127.0.0.1:{srv.ports[0]}")
         assert cfg.env.simulator.startswith("scr://") and cfg.experts.env == cfg.env
