@@ -80,7 +80,9 @@ def bench_single(repeats: int, steps: int, dynamics: str = "nominal") -> dict[st
     return _medians(run, steps, 1, repeats)
 
 
-def bench_vector(n: int, repeats: int, steps: int, dynamics: str = "nominal") -> dict[str, float]:
+def _vector_runner(n: int, dynamics: str = "nominal"):
+    """(venv, run): ``run(k)`` steps the vector env k times and returns the (wall, cpu) seconds of
+    its step calls alone."""
     import gymnasium as gym
 
     from comfort_irl.sim.controller import lane_keeping_steer
@@ -99,6 +101,11 @@ def bench_vector(n: int, repeats: int, steps: int, dynamics: str = "nominal") ->
         state["obs"] = obs
         return wall, cpu
 
+    return venv, run
+
+
+def bench_vector(n: int, repeats: int, steps: int, dynamics: str = "nominal") -> dict[str, float]:
+    _, run = _vector_runner(n, dynamics)
     run(10)
     return _medians(run, steps, n, repeats)
 
@@ -106,36 +113,18 @@ def bench_vector(n: int, repeats: int, steps: int, dynamics: str = "nominal") ->
 def pair_dynamics(rounds: int, scale: float = 1.0) -> dict:
     """Per N: car-steps/s of each set-up (medians of their blocks) and the median ratio torcs/nominal
     of adjacent blocks."""
-    import gymnasium as gym
-
-    from comfort_irl.sim.controller import lane_keeping_steer
-
     out = {}
     for n, steps in ((1, 1000), (64, 300), (1024, 60), (4096, 30)):
         k = max(5, int(steps * scale))
-        envs, obs = {}, {}
+        envs, runs = {}, {}
         for d in ("nominal", "torcs"):
-            envs[d] = gym.make_vec("comfort_irl/ZCourse-v0", num_envs=n, dynamics=d)
-            obs[d], _ = envs[d].reset(seed=0)
-        rng = np.random.default_rng(0)
-
-        def block(d):
-            o, wall = obs[d], 0.0
-            for _ in range(k):
-                a = (lane_keeping_steer(o) + rng.uniform(-0.01, 0.01, n)).astype(np.float32)[:, None]
-                t0 = time.perf_counter()
-                o, *_ = envs[d].step(a)
-                wall += time.perf_counter() - t0
-            obs[d] = o
-            return k * n / wall
-
-        for d in envs:  # warm-up: compile or load the cache, fill the caches
-            block(d)
+            envs[d], runs[d] = _vector_runner(n, d)
+            runs[d](k)  # warm-up: compile or load the cache, fill the caches
         rates = {"nominal": [], "torcs": []}
         ratios = []
         for r in range(rounds):
             order = ("nominal", "torcs") if r % 2 == 0 else ("torcs", "nominal")
-            got = {d: block(d) for d in order}
+            got = {d: k * n / runs[d](k)[0] for d in order}
             for d in got:
                 rates[d].append(got[d])
             ratios.append(got["torcs"] / got["nominal"])

@@ -86,21 +86,17 @@ def _torcs_race(args: argparse.Namespace, port: int | None) -> Iterator[None]:
         return
     import tempfile
 
-    from ..sim.track import load_track
     from ..torcs.install import TorcsError, load_install
-    from ..torcs.race import TorcsServer
-    from ..torcs.trackxml import export_track
+    from ..torcs.race import course_server
     from .torcs_session import REPLY_TIMEOUT_MS
 
     try:
         inst = load_install(args.torcs_dir)
     except (TorcsError, FileNotFoundError) as exc:
         raise TorcsError(f"--simulator torcs: {exc}") from None
-    export_track(args.track, inst.data)
     with tempfile.TemporaryDirectory(prefix="comfort-irl-judge-") as tmp:
         race_dir = Path(args.out) / "torcs" if args.out else Path(tmp)
-        with TorcsServer(inst, race_dir, load_track(args.track).name, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS,
-                         connect_timeout_s=60.0):
+        with course_server(inst, args.track, race_dir, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS):
             yield
 
 

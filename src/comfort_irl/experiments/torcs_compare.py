@@ -126,16 +126,13 @@ def drive_experts(stems: Sequence[Path], env_config, install, race_dir: Path, *,
     from ..agents.policy import Policy
     from ..rollout import rollout_course
     from ..sim.track import load_track
-    from ..torcs.race import TorcsServer
-    from ..torcs.trackxml import export_track
+    from ..torcs.race import course_server
 
-    track = load_track(env_config.track)
-    half = track.half_width_m
-    export_track(env_config.track, install.data)
+    half = load_track(env_config.track).half_width_m
     builtin_cfg = dataclasses.replace(env_config, simulator="builtin")
     torcs_cfg = dataclasses.replace(env_config, simulator=f"scr://127.0.0.1:{port}")
     rows, pairs = [], {}
-    with TorcsServer(install, race_dir, track.name, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS, connect_timeout_s=60.0):
+    with course_server(install, env_config.track, race_dir, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS):
         for k, stem in enumerate(stems):
             policy = Policy.load(stem)
             torcs_policy = policy if not policy_z_shift else _ZShifted(policy, policy_z_shift)
@@ -167,19 +164,15 @@ def drive_shaped(stems: Sequence[Path], env_config, comfort, install, race_dir: 
     TORCS (one single-car race on ``port``), each judged by ``comfort``. One row per policy, with
     the evaluation the stage reported beside."""
     from ..agents.policy import Policy
-    from ..io import read_json
-    from ..rollout import rollout_course
-    from ..rollout.judge import course_metrics
+    from ..pipeline.shaped import judge
     from ..sim.track import load_track
-    from ..torcs.race import TorcsServer
-    from ..torcs.trackxml import export_track
+    from ..torcs.race import course_server
 
-    track = load_track(env_config.track)
-    export_track(env_config.track, install.data)
+    half = load_track(env_config.track).half_width_m
     cfgs = {"builtin": dataclasses.replace(env_config, simulator="builtin"),
             "torcs": dataclasses.replace(env_config, simulator=f"scr://127.0.0.1:{port}")}
     rows = []
-    with TorcsServer(install, race_dir, track.name, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS, connect_timeout_s=60.0):
+    with course_server(install, env_config.track, race_dir, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS):
         for stem in stems:
             reported = read_json(stem.with_suffix(".json")).get("evaluation") or {}
             if "seed" not in reported:
@@ -189,11 +182,10 @@ def drive_shaped(stems: Sequence[Path], env_config, comfort, install, race_dir: 
             row: dict[str, Any] = {"policy": stem.name, "seed": seed,
                                    "reported": {k: reported.get(k) for k in ("success", "comfortable", "max_lat_acc_g")}}
             trajs = {}
-            for sim, cfg in cfgs.items():
-                trajs[sim] = rollout_course(policy, cfg, num_cars=1, seed=seed, steer_noise=0.0)[0]
-                m = course_metrics(trajs[sim], cfg.control_dt, comfort.threshold_g, comfort.measure, seed)
+            for sim, cfg in cfgs.items():  # the stage's own judgement, on each simulator
+                m, trajs[sim] = judge(policy, cfg, seed, comfort.threshold_g, comfort.measure, {"id": stem.name, "seed": seed})
                 row[sim] = {k: m[k] for k in ("success", "comfortable", "max_lat_acc_g", "distance_m")}
-            row["rms_lateral_diff_m"] = _r4(lateral_rms(trajs["builtin"], trajs["torcs"], track.half_width_m))
+            row["rms_lateral_diff_m"] = _r4(lateral_rms(trajs["builtin"], trajs["torcs"], half))
             rows.append(row)
             log(f"{stem.name}: built-in {'comfortable' if row['builtin']['comfortable'] else 'not comfortable'} "
                 f"({row['builtin']['max_lat_acc_g']:.3f} g), TORCS "
@@ -320,7 +312,8 @@ def run_compare(run_dir: str | Path, *, torcs_run: str | Path | None = None, loc
         raise ValueError(f"argument --experts: expected a positive number, got {experts}")
     if seed < 0:
         raise ValueError(f"argument --seed: expected a number >= 0, got {seed}")
-    env_cfg = load_run_config(run).env
+    run_cfg = load_run_config(run)
+    env_cfg = run_cfg.env
     track = load_track(env_cfg.track)
     course = {"track": track.name, "length_m": float(track.length_m), "target_speed_kmh": env_cfg.target_speed_kmh}
     out_path = run / COMPARE_JSON
@@ -346,7 +339,6 @@ def run_compare(run_dir: str | Path, *, torcs_run: str | Path | None = None, loc
     else:
         drive_part = old.get("drive")
     if shaped:
-        run_cfg = load_run_config(run)
         rows = drive_shaped(policies, env_cfg, run_cfg.comfort, inst, run / "torcs" / "race_shaped", port=port,
                             log=log)
         shaped_part = {"trainer": run_cfg.shaped.trainer, "comfort": {"threshold_g": run_cfg.comfort.threshold_g,

@@ -33,7 +33,7 @@ from ..io import atomic_write_text
 from .install import MAX_CARS, ROBOT, SYSTEM_DATA, SYSTEM_LIB, TorcsError, TorcsInstall
 from .trackxml import CATEGORY
 
-__all__ = ["race_xml", "TorcsServer", "TorcsServerGroup"]
+__all__ = ["race_xml", "TorcsServer", "TorcsServerGroup", "course_server"]
 
 
 def race_xml(track: str, cars: int = 1, *, category: str = CATEGORY, laps: int = 1, grid_distance_m: float = 1.0,
@@ -253,3 +253,15 @@ class TorcsServerGroup:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def course_server(install: TorcsInstall, track: str, run_dir: str | Path, *, port: int, reply_timeout_ms: float,
+                  connect_timeout_s: float = 60.0) -> TorcsServer:
+    """A single-car race on ``track`` (a name or TOML file, exported into the install first) on
+    ``port``, output under ``run_dir``: enter it with ``with`` to drive one car at a time."""
+    from ..sim.track import load_track
+    from .trackxml import export_track
+
+    export_track(track, install.data)
+    return TorcsServer(install, run_dir, load_track(track).name, port=port, reply_timeout_ms=reply_timeout_ms,
+                       connect_timeout_s=connect_timeout_s)
