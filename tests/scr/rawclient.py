@@ -43,6 +43,11 @@ class RawClient:
         assert codec.server_event(self.recv()) == "identified"
         return codec.parse_state(self.recv())
 
+    def restart(self) -> None:
+        """(meta 1), answered by ***restart***: the race waits for a new init (as TORCS's)."""
+        self.send(codec.format_control(CarControl(meta=1)))
+        assert codec.server_event(self.recv()) == "restart"
+
     def control(self, ctrl: CarControl = CarControl()) -> bytes:
         self.send(codec.format_control(ctrl))
         return self.recv()

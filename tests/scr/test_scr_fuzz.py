@@ -109,7 +109,9 @@ def test_after_the_fuzz_a_whole_episode_is_served(fuzz_server):
     srv, owner, _ = fuzz_server
     for data in (b"\xff" * 50, b"(accel", b"(steer nan)", VALID * 200):
         owner.send(data)
-    s0 = owner.init()  # a fresh episode, then driven to the end of a short course
+    # a fresh episode ((meta 1), as TORCS wants before a new init), driven to a short course's end
+    owner.restart()
+    s0 = owner.init()
     srv._cars[0].sim.length_m = 3.0
     steps, last = 0, s0
     while True:

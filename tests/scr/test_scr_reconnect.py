@@ -309,3 +309,47 @@ def test_a_server_that_dies_in_the_handshake_and_is_relaunched_at_once_is_identi
         env.close()
         for srv in relaunched:
             srv.close()
+
+
+def test_a_server_that_stalls_for_longer_than_gone_after_s_is_waited_for(caplog):
+    """A live server that does not answer for 1.5 s (a long garbage collection on a loaded CI
+    machine: seen three times in the whole suite) is only slow: the client's init, sent after
+    GONE_AFTER_S of silence, is ignored by a race it is driving, so the episode goes on with no
+    reconnection and finishes as an unstalled one does."""
+    from comfort_irl.scr.simcar import SimCar
+
+    stall = {"at": 40, "n": 0}
+
+    def factory(angles_deg):
+        sim = SimCar(CFG.track, angles_deg, env_config=CFG)
+        step = sim.step
+
+        def slow_step(*a, **kw):
+            stall["n"] += 1
+            if stall["n"] == stall["at"]:
+                time.sleep(GONE_AFTER_S + 0.5)
+            return step(*a, **kw)
+
+        sim.step = slow_step
+        return sim
+
+    caplog.set_level(logging.WARNING)
+    results = []
+    for stalled in (False, True):
+        stall["n"], stall["at"] = 0, 40 if stalled else -1
+        srv = SCRServer(ServerConfig(port=0, reply_timeout_s=5.0, client_timeout_s=60.0, seed=SEED),
+                        sim_factory=factory).start()
+        env = SCRClientEnv("127.0.0.1", srv.ports[0], CFG, step_timeout_s=30.0)
+        try:
+            obs, _ = env.reset(seed=SEED)
+            t0 = time.monotonic()
+            obs, r, te, tr, info = drive(env, obs)
+            results.append((obs, r, te, tr, info["distRaced"], env.reconnects, time.monotonic() - t0))
+        finally:
+            env.close()
+            srv.close()
+    (o0, r0, te0, tr0, d0, n0, _), (o1, r1, te1, tr1, d1, n1, took) = results
+    assert te0 and te1 and not tr1 and n0 == n1 == 0
+    assert took > GONE_AFTER_S + 0.5  # the stall happened inside the driven episode
+    assert np.array_equal(o0, o1) and r0 == r1 and d0 == d1
+    assert not any("restarted" in rec.getMessage() for rec in caplog.records)

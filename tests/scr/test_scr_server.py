@@ -134,6 +134,21 @@ def test_new_init_takes_over_the_car(server, client):
         other.close()
 
 
+def test_an_init_from_the_cars_own_client_mid_race_is_ignored(server, client):
+    """As our TORCS robot: the client's identification retry or its probe after a second of
+    silence must not restart the race it is driving (a slow server would lose the episode)."""
+    client.init()
+    t = [codec.parse_state(client.control(CarControl(accel=1.0))).curLapTime for _ in range(3)]
+    client.send(codec.format_init())
+    assert client.pending(0.2) == []  # no ***identified***, no new first state
+    st = server.stats()[0]
+    assert st["ignored"] == 1 and st["episodes"] == 1 and st["dropped_total"] == 0
+    s = codec.parse_state(client.control(CarControl(accel=1.0)))
+    assert s.curLapTime == pytest.approx(t[-1] + 0.02) and len(car(server).inputs) == 4
+    client.restart()
+    assert client.init().curLapTime == 0.0 and server.stats()[0]["episodes"] == 2  # after (meta 1): a new one
+
+
 @pytest.mark.parametrize("junk, reason", [
     (b"(accel 1", "malformed"), (b"\xff\xfe(accel 1)", "binary"), (b"(accel 1)" * 200, "oversized"),
     (b"(accel 1)\x00garbage", "binary"), (b"hello", "malformed"), (b"SCR(init 1 2 3)", "malformed init"),
@@ -235,11 +250,15 @@ def test_seeds_per_car_and_from_the_init():
         first_a, first_b = v(a.init()), v(b.init())
         assert first_a == round(np.random.default_rng(5).uniform(), 4)  # car i: default_rng(seed + i)
         assert first_b == round(np.random.default_rng(6).uniform(), 4)
+        a.restart()
         second_a = v(a.init())  # the generator goes on, as reset() without a seed
         rng = np.random.default_rng(5)
         rng.uniform()
         assert second_a == round(rng.uniform(), 4)
-        seeded = [v(a.init(raw=codec.format_init(seed=11))) for _ in range(2)]  # reset(seed=11), twice
+        seeded = []
+        for _ in range(2):  # reset(seed=11), twice
+            a.restart()
+            seeded.append(v(a.init(raw=codec.format_init(seed=11))))
         assert seeded == [round(np.random.default_rng(11).uniform(), 4)] * 2
     finally:
         a.close()

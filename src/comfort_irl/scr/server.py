@@ -11,8 +11,12 @@ state, then ``***shutdown***``, and waits for a new init.
 
 Beyond TORCS:
 
-* **A new init at any time** takes the car over (from any address) and restarts the episode,
-  so a crashed client can reconnect.
+* **A new init at any time** from another address takes the car over and restarts the
+  episode, so a crashed client can reconnect. An init from the car's own client while its race
+  runs is ignored, as our TORCS robot ignores it: it is the client's identification retry, or
+  its probe after a second of silence (``connection.GONE_AFTER_S``), and restarting on it would
+  turn a server that was only slow (a long garbage collection) into a lost episode. That client
+  restarts with ``(meta 1)`` first.
 * **Seeds.** Car i draws its episode starts from ``numpy.random.default_rng(seed + i)``,
   continued over its episodes; an init carrying our ``(seed n)`` group (see ``codec``)
   restarts that generator from n, as ``reset(seed=n)`` of a Gymnasium env does.
@@ -302,6 +306,11 @@ class SCRServer:
                 req = codec.parse_init(data)
             except SCRProtocolError as exc:
                 self._drop(car, "malformed init", f"{exc} (from {addr[0]}:{addr[1]})")
+                return
+            if car.mode == "running" and car.addr == addr:
+                car.ignored += 1  # its own client's retry or probe (module docstring): alive
+                car.last_heard = now
+                log.debug("SCR port %d: init from the car's own client %s:%d mid-race ignored", car.port, *addr)
                 return
             self._identify(car, req, addr, now)
             return
