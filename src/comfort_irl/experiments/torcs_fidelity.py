@@ -243,8 +243,7 @@ def run_fidelity(out_dir: str | Path, *, env_config=None, run: str | Path | None
     from ..sim import EnvConfig
     from ..sim.track import load_track
     from ..torcs.install import TorcsError, build_robot, load_install
-    from ..torcs.race import TorcsServer
-    from ..torcs.trackxml import export_track
+    from ..torcs.race import course_server
     from ..pipeline.config import load_run_config
 
     out = Path(out_dir)
@@ -268,10 +267,8 @@ def run_fidelity(out_dir: str | Path, *, env_config=None, run: str | Path | None
     for track_name in dict.fromkeys(p.track for p in progs):
         cfg = dataclasses.replace(base, track=track_name, simulator="builtin", dynamics=dyn)
         track = load_track(cfg.track)
-        export_track(cfg.track, inst.data)
         scr_cfg = dataclasses.replace(cfg, simulator=f"scr://127.0.0.1:{port}", dynamics="nominal")
-        with TorcsServer(inst, out / "race" / track.name, track.name, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS,
-                         connect_timeout_s=60.0):
+        with course_server(inst, cfg.track, out / "race" / track.name, port=port, reply_timeout_ms=REPLY_TIMEOUT_MS):
             b_env, t_env = make_env(cfg), make_env(scr_cfg)
             try:
                 for p in (p for p in progs if p.track == track_name):

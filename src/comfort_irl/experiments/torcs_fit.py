@@ -117,11 +117,9 @@ def run_fit(out_dir: str | Path, *, write: bool = True, local_dir: str | Path | 
     from ..sim import EnvConfig
     from ..sim.env import ZCourseEnv
     from ..sim.torcs_fit import FIT_FILE, TorcsFit
-    from ..sim.track import load_track
     from ..sim.vehicle import VehicleParams
     from ..torcs.install import TorcsError, build_robot, load_install
-    from ..torcs.race import TorcsServer
-    from ..torcs.trackxml import export_track
+    from ..torcs.race import course_server
 
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -132,10 +130,8 @@ def run_fit(out_dir: str | Path, *, write: bool = True, local_dir: str | Path | 
     except (TorcsError, FileNotFoundError):
         inst = build_robot(local_dir)
     traces: dict[str, Any] = {}
-    track = load_track(tf.SYNTHETIC_TRACK)
-    export_track(tf.SYNTHETIC_TRACK, inst.data)
     cfg = dataclasses.replace(base, track=tf.SYNTHETIC_TRACK)
-    with TorcsServer(inst, out / "race", track.name, port=port, reply_timeout_ms=tf.REPLY_TIMEOUT_MS, connect_timeout_s=60.0):
+    with course_server(inst, tf.SYNTHETIC_TRACK, out / "race", port=port, reply_timeout_ms=tf.REPLY_TIMEOUT_MS):
         env = make_env(dataclasses.replace(cfg, simulator=f"scr://127.0.0.1:{port}"))
         try:
             for p in programs:
